@@ -1,0 +1,61 @@
+"""dualadapt: dual adaptive control of robot manipulators.
+
+The paper's dual adaptive controller (Slotine-Li regressor adaptation + adaptive fuzzy
+friction compensation + a tanh robust term), its baselines, a compiled closed-loop simulator
+and the metrics to compare them.
+
+>>> import dualadapt as da
+>>> scenario = da.paper_scenario()
+>>> result = scenario.simulate("dual")
+>>> print(da.compute_metrics(result).table())  # doctest: +SKIP
+"""
+
+from importlib.metadata import PackageNotFoundError, version
+
+from .controllers import (
+    CONTROLLERS,
+    DEFAULT_GAINS,
+    ComputedTorque,
+    Controller,
+    ControllerState,
+    ControlOutput,
+    FrictionFeedforward,
+    FuzzyFriction,
+    Gains,
+    ModelCompensation,
+    RobustTanh,
+    SlidingFeedback,
+    Term,
+    adaptive_fuzzy,
+    computed_torque,
+    dual_adaptive,
+    slotine_li,
+)
+from .friction import Friction, NoFriction, Stribeck, ViscousCoulomb
+from .fuzzy import FuzzyBasis
+from .metrics import JointMetrics, Metrics, compute_metrics
+from .models import RobotModel, TwoLinkArm
+from .result import DivergedError, SimulationResult, Status
+from .scenario import Scenario, paper_scenario
+from .simulate import Plant, simulate
+from .trajectories import Quintic, Sinusoid, SumOfSines, Trajectory
+
+try:
+    __version__ = version("dualadapt")
+except PackageNotFoundError:  # pragma: no cover - running from a source tree
+    __version__ = "0.0.0+unknown"
+
+__all__ = [
+    "__version__",
+    "RobotModel", "TwoLinkArm",
+    "Friction", "ViscousCoulomb", "Stribeck", "NoFriction",
+    "FuzzyBasis",
+    "Trajectory", "SumOfSines", "Sinusoid", "Quintic",
+    "Controller", "ControllerState", "ControlOutput", "Term",
+    "ModelCompensation", "ComputedTorque", "FuzzyFriction", "FrictionFeedforward", "SlidingFeedback", "RobustTanh",
+    "Gains", "DEFAULT_GAINS", "CONTROLLERS",
+    "dual_adaptive", "slotine_li", "adaptive_fuzzy", "computed_torque",
+    "Plant", "simulate", "SimulationResult", "Status", "DivergedError",
+    "Metrics", "JointMetrics", "compute_metrics",
+    "Scenario", "paper_scenario",
+]

@@ -1,0 +1,61 @@
+"""Small dense linear algebra for the compiled hot path.
+
+At two to seven joints the call overhead of LAPACK (through ``np.linalg``) is larger than the
+arithmetic, so the closed loop solves ``D(q) ddq = rhs`` with this in-place Cholesky
+factorisation.  Outside the hot path, use SciPy.
+"""
+
+from __future__ import annotations
+
+import math
+
+from ._jit import helper
+
+__all__ = ["cholesky_solve", "matvec_add"]
+
+
+@helper
+def cholesky_solve(D, b, L, out):
+    """Solve ``D out = b`` for symmetric positive definite ``D``.
+
+    ``L`` is an ``(n, n)`` work array.  Returns ``False`` (and leaves ``out`` undefined) if ``D``
+    is not numerically positive definite, so the caller can report a diverged run.
+    """
+    n = b.shape[0]
+    for j in range(n):
+        acc = D[j, j]
+        for k in range(j):
+            acc -= L[j, k] * L[j, k]
+        if not acc > 0.0:  # also catches NaN
+            return False
+        ljj = math.sqrt(acc)
+        L[j, j] = ljj
+        for i in range(j + 1, n):
+            acc = D[i, j]
+            for k in range(j):
+                acc -= L[i, k] * L[j, k]
+            L[i, j] = acc / ljj
+    # forward substitution L y = b
+    for i in range(n):
+        acc = b[i]
+        for k in range(i):
+            acc -= L[i, k] * out[k]
+        out[i] = acc / L[i, i]
+    # back substitution L^T x = y
+    for i in range(n - 1, -1, -1):
+        acc = out[i]
+        for k in range(i + 1, n):
+            acc -= L[k, i] * out[k]
+        out[i] = acc / L[i, i]
+    return True
+
+
+@helper
+def matvec_add(M, x, alpha, out):
+    """``out += alpha * M @ x`` without allocating."""
+    n, m = M.shape
+    for i in range(n):
+        acc = 0.0
+        for j in range(m):
+            acc += M[i, j] * x[j]
+        out[i] += alpha * acc

@@ -1,0 +1,166 @@
+"""A controller: its own nominal model, the sliding-variable gain Lambda and a sum of terms.
+
+The controller holds parameters only.  Its adaptive estimates live in a
+:class:`ControllerState` ``(a_hat, theta)`` that the caller passes in and gets the time
+derivative of back, so the same object serves a simulation (where the integrator carries the
+state with ``q`` and ``dq``), many simulations at once, or a user's own real-time loop.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import lru_cache
+from typing import Any, NamedTuple
+
+import numba as nb
+import numpy as np
+
+from .._jit import FRICTION_FN, REGRESSOR_FN, jit_enabled, python_twin
+from .._validate import as_gain_matrix, as_vector
+from ..friction import stribeck_friction
+from ..models.base import RobotModel
+from .law import LawData, LawWork, control_law
+from .terms import FuzzyFriction, Term, format_gain
+
+__all__ = ["Controller", "ControllerState", "ControlOutput"]
+
+
+class ControllerState(NamedTuple):
+    """Adaptive estimates: ``a_hat (p,)`` model parameters and ``theta (n, m)`` fuzzy weights."""
+
+    a_hat: np.ndarray
+    theta: np.ndarray
+
+
+class ControlOutput(NamedTuple):
+    """One evaluation of the law."""
+
+    tau: np.ndarray  #: torque (n,)
+    s: np.ndarray  #: sliding variable (n,)
+    friction_estimate: np.ndarray  #: the controller's friction compensation (n,)
+    state_derivative: ControllerState  #: (d a_hat/dt, d theta/dt)
+
+
+@lru_cache(maxsize=None)
+def compiled_control_step(law_type, work_type):
+    """The law compiled with first-class kernel arguments (one machine-code copy for every
+    controller and every compiled model; cached on disk)."""
+    A1, A2 = nb.types.float64[::1], nb.types.float64[:, ::1]
+    sig = nb.types.void(
+        A1, A1, A1, A2, A1, A1, A1, REGRESSOR_FN, FRICTION_FN, law_type, work_type, A1, A1, A2, A1, A1
+    )
+    return nb.njit(sig, cache=True)(control_law.py_func)
+
+
+@dataclass(frozen=True)
+class Controller:
+    """A control law ``tau = sum(terms)`` around the controller's own nominal ``model``.
+
+    Parameters
+    ----------
+    model : RobotModel
+        The controller's model.  Its parameters are the initial estimate ``a_hat(0)`` (and the
+        fixed model of non-adaptive controllers); it is never the plant.
+    terms : tuple of Term
+        At most one term per slot (model, fuzzy, friction, feedback, robust).
+    lam : float, vector or (n, n) matrix
+        :math:`\\Lambda` of :math:`s = \\dot e + \\Lambda e` (symmetric positive definite).
+    name : str
+        Short name used in results and reports.
+    """
+
+    model: RobotModel
+    terms: tuple[Term, ...]
+    lam: Any = 5.0
+    name: str = "controller"
+    law: LawData = field(init=False, repr=False, compare=False)
+    _described: tuple[str, ...] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        if not isinstance(self.model, RobotModel):
+            raise TypeError(f"Controller.model must be a RobotModel, got {type(self.model).__name__}")
+        terms = tuple(self.terms)
+        slots = [t.slot for t in terms]
+        for t in terms:
+            if not isinstance(t, Term):
+                raise TypeError(f"Controller.terms must be Term objects, got {type(t).__name__}")
+        dup = {s for s in slots if slots.count(s) > 1}
+        if dup:
+            raise ValueError(f"Controller {self.name!r} has more than one term for slot(s) {sorted(dup)}")
+        n, p = self.model.n_joints, self.model.n_params
+        fuzzy = next((t for t in terms if isinstance(t, FuzzyFriction)), None)
+        m = fuzzy.resolved_basis(n).n_sets if fuzzy else 0
+        data: dict[str, Any] = dict(
+            flags=np.zeros(7, dtype=np.int64),
+            lam=as_gain_matrix("lam (sliding gain Lambda)", self.lam, n),
+            kd=np.zeros((n, n)), kp=np.zeros((n, n)), kv=np.zeros((n, n)), gamma=np.zeros((p, p)),
+            centres=np.zeros((n, m)), widths=np.ones((n, m)), rate=np.zeros(n),
+            w=np.zeros(n), phi=np.ones(n), friction=np.zeros((n, 4)) + [0.0, 0.0, 1.0, 0.0],
+            constants=np.ascontiguousarray(self.model.constants, dtype=np.float64),
+        )
+        for t in terms:
+            t.lower(n, p, data)
+        lines = [f"Lambda = {format_gain(data['lam'])}"] + [t.describe(data) for t in terms]
+        object.__setattr__(self, "terms", terms)
+        object.__setattr__(self, "law", LawData(**{k: np.ascontiguousarray(v) for k, v in data.items()}))
+        object.__setattr__(self, "_described", tuple(lines))
+
+    # -- shapes -------------------------------------------------------------------------------
+    @property
+    def n_joints(self) -> int:
+        return self.model.n_joints
+
+    @property
+    def n_params(self) -> int:
+        return self.model.n_params
+
+    @property
+    def n_sets(self) -> int:
+        return int(self.law.centres.shape[1])
+
+    @property
+    def adapts_params(self) -> bool:
+        return bool(self.law.flags[1])
+
+    @property
+    def adapts_friction(self) -> bool:
+        return bool(self.law.flags[3])
+
+    def initial_state(self) -> ControllerState:
+        """``a_hat(0)`` = the controller model's parameters, ``theta(0)`` from the fuzzy term."""
+        fuzzy = next((t for t in self.terms if isinstance(t, FuzzyFriction)), None)
+        theta = fuzzy.initial_theta(self.n_joints) if fuzzy else np.zeros((self.n_joints, 0))
+        return ControllerState(self.model.params, np.ascontiguousarray(theta))
+
+    def describe(self) -> str:
+        """The controller and its gains, one term per line."""
+        return f"{self.name}: " + "; ".join(self._described)
+
+    # -- evaluation ---------------------------------------------------------------------------
+    def output(self, q, dq, state: ControllerState, q_d, dq_d, ddq_d) -> ControlOutput:
+        """Evaluate the law at measured ``(q, dq)`` against the reference ``(q_d, dq_d, ddq_d)``.
+
+        Returns the torque, the sliding variable, the friction compensation and the time
+        derivative of ``state`` (which is not modified).
+        """
+        n, p, m = self.n_joints, self.n_params, self.n_sets
+        args = [as_vector(k, v, n) for k, v in (("q", q), ("dq", dq))]
+        a_hat = as_vector("state.a_hat", state.a_hat, p)
+        theta = np.ascontiguousarray(state.theta, dtype=np.float64)
+        if theta.shape != (n, m) or not np.all(np.isfinite(theta)):
+            raise ValueError(f"state.theta must be finite with shape {(n, m)}, got {theta.shape}")
+        refs = [as_vector(k, v, n) for k, v in (("q_d", q_d), ("dq_d", dq_d), ("ddq_d", ddq_d))]
+        tau, s, fhat, da, dth = np.empty(n), np.empty(n), np.empty(n), np.empty(p), np.empty((n, m))
+        work = LawWork.allocate(n, p, m)
+        step = self.step_function()
+        step(args[0], args[1], a_hat, theta, *refs, self.model.kernels.regressor, stribeck_friction,
+             self.law, work, tau, da, dth, s, fhat)
+        return ControlOutput(tau, s, fhat, ControllerState(da, dth))
+
+    def step_function(self):
+        """The compiled law when the model is compiled, else the same law as pure Python."""
+        if self.model.compiled and jit_enabled():
+            work = LawWork.allocate(self.n_joints, self.n_params, self.n_sets)
+            return compiled_control_step(nb.typeof(self.law), nb.typeof(work))
+        return python_twin(control_law)
+

@@ -1,0 +1,159 @@
+r"""The control law as a sum of terms, compiled once for every controller.
+
+With :math:`e = q - q_d`, :math:`\dot q_r = \dot q_d - \Lambda e`,
+:math:`\ddot q_r = \ddot q_d - \Lambda \dot e` and :math:`s = \dot e + \Lambda e` (section III),
+
+.. math::
+
+    \tau = \underbrace{Y(q, \dot q, \dot q_r, \ddot q_r)\hat a + y_0}_{\text{model compensation}}
+         + \underbrace{\hat F(\dot q \mid \Theta)}_{\text{fuzzy friction}}
+         - \underbrace{K_D s}_{\text{feedback}}
+         - \underbrace{W \tanh(s / \phi)}_{\text{robust}}
+    \qquad\text{(section V, final law)}
+
+    \dot{\hat a} = -\Gamma Y^T s \quad\text{(eq. 12)},\qquad
+    \dot\Theta_i = -\lambda_i^{-1} s_i\, \xi(\dot q_i) \quad\text{(eq. 5)}.
+
+Each term is switched on by the controller that uses it (see :mod:`dualadapt.controllers.terms`).
+Computed torque replaces the model term by
+:math:`\hat D(\ddot q_d - K_v\dot e - K_p e) + \hat C\dot q + \hat G = Y(q, \dot q, \dot q, \ddot q_d - K_v\dot e - K_p e)\hat a + y_0`
+and a known friction model may be fed forward.  The same function runs inside the compiled
+closed loop and behind :meth:`Controller.output`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from .._jit import higher_order
+from .._linalg import matvec_add
+from ..fuzzy import fuzzy_basis
+
+__all__ = ["LawData", "LawWork", "control_law", "MODEL_NONE", "MODEL_SLIDING", "MODEL_COMPUTED_TORQUE"]
+
+MODEL_NONE = 0
+MODEL_SLIDING = 1
+MODEL_COMPUTED_TORQUE = 2
+
+# indices into LawData.flags
+F_MODEL, F_ADAPT_A, F_FUZZY, F_ADAPT_THETA, F_FRICTION, F_FEEDBACK, F_ROBUST = range(7)
+
+
+class LawData(NamedTuple):
+    """Everything the law needs besides the state: flags, gains and known constants."""
+
+    flags: np.ndarray  # int64 (7,)
+    lam: np.ndarray  # (n, n)
+    kd: np.ndarray  # (n, n)
+    kp: np.ndarray  # (n, n)
+    kv: np.ndarray  # (n, n)
+    gamma: np.ndarray  # (p, p)
+    centres: np.ndarray  # (n, m)
+    widths: np.ndarray  # (n, m)
+    rate: np.ndarray  # (n,)  1 / lambda_i
+    w: np.ndarray  # (n,)
+    phi: np.ndarray  # (n,)
+    friction: np.ndarray  # (n, 4) known friction fed forward
+    constants: np.ndarray  # the controller model's known constants c
+
+
+class LawWork(NamedTuple):
+    """Scratch arrays, allocated once per simulation."""
+
+    e: np.ndarray
+    de: np.ndarray
+    dq_r: np.ndarray
+    ddq_r: np.ndarray
+    Y: np.ndarray
+    y0: np.ndarray
+    xi: np.ndarray
+    fc: np.ndarray
+
+    @staticmethod
+    def allocate(n: int, p: int, m: int) -> "LawWork":
+        return LawWork(
+            np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty((n, p)), np.empty(n),
+            np.empty(max(m, 1)), np.empty(n),
+        )
+
+
+@higher_order
+def control_law(q, dq, a_hat, theta, q_d, dq_d, ddq_d, regressor, friction, L, W, tau, da, dtheta, s, fhat):
+    """Evaluate the law: fills ``tau``, ``da`` (= d a_hat/dt), ``dtheta``, ``s`` and ``fhat``."""
+    n = q.shape[0]
+    p = a_hat.shape[0]
+    m = theta.shape[1]
+    fl = L.flags
+    e, de, dq_r, ddq_r = W.e, W.de, W.dq_r, W.ddq_r
+    for i in range(n):
+        e[i] = q[i] - q_d[i]
+        de[i] = dq[i] - dq_d[i]
+    for i in range(n):
+        dq_r[i] = dq_d[i]
+        ddq_r[i] = ddq_d[i]
+        tau[i] = 0.0
+        fhat[i] = 0.0
+    matvec_add(L.lam, e, -1.0, dq_r)
+    matvec_add(L.lam, de, -1.0, ddq_r)
+    for i in range(n):
+        s[i] = dq[i] - dq_r[i]
+    for j in range(p):
+        da[j] = 0.0
+    for i in range(n):
+        for k in range(m):
+            dtheta[i, k] = 0.0
+
+    # model compensation (Slotine-Li / dual) or computed torque
+    mode = fl[F_MODEL]
+    if mode == MODEL_SLIDING:
+        regressor(q, dq, dq_r, ddq_r, L.constants, W.Y, W.y0)
+    elif mode == MODEL_COMPUTED_TORQUE:
+        # v = ddq_d - Kv de - Kp e, reusing ddq_r as storage
+        for i in range(n):
+            ddq_r[i] = ddq_d[i]
+        matvec_add(L.kv, de, -1.0, ddq_r)
+        matvec_add(L.kp, e, -1.0, ddq_r)
+        regressor(q, dq, dq, ddq_r, L.constants, W.Y, W.y0)
+    if mode != MODEL_NONE:
+        for i in range(n):
+            tau[i] += W.y0[i]
+        matvec_add(W.Y, a_hat, 1.0, tau)
+        if fl[F_ADAPT_A] != 0:
+            # da = -Gamma Y^T s
+            for j in range(p):
+                acc = 0.0
+                for i in range(n):
+                    acc += W.Y[i, j] * s[i]
+                for k in range(p):
+                    da[k] -= L.gamma[k, j] * acc
+
+    # adaptive fuzzy friction compensation
+    if fl[F_FUZZY] != 0:
+        xi = W.xi
+        for i in range(n):
+            fuzzy_basis(dq[i], L.centres[i], L.widths[i], xi)
+            acc = 0.0
+            for k in range(m):
+                acc += theta[i, k] * xi[k]
+            fhat[i] += acc
+            if fl[F_ADAPT_THETA] != 0:
+                g = -L.rate[i] * s[i]
+                for k in range(m):
+                    dtheta[i, k] = g * xi[k]
+
+    # known friction fed forward
+    if fl[F_FRICTION] != 0:
+        friction(dq, L.friction, W.fc)
+        for i in range(n):
+            fhat[i] += W.fc[i]
+
+    for i in range(n):
+        tau[i] += fhat[i]
+    if fl[F_FEEDBACK] != 0:
+        matvec_add(L.kd, s, -1.0, tau)
+    if fl[F_ROBUST] != 0:
+        for i in range(n):
+            tau[i] -= L.w[i] * math.tanh(s[i] / L.phi[i])

@@ -1,0 +1,173 @@
+r"""Gaussian fuzzy basis on joint velocity (paper, section IV).
+
+For joint :math:`i` with sets :math:`k = 1..m`, centres :math:`c_{ik}` and widths
+:math:`\sigma_{ik}`:
+
+.. math::
+
+    \mu_{ik}(x) = \exp\!\left(-\left(\frac{x - c_{ik}}{\sigma_{ik}}\right)^2\right),\qquad
+    \xi_{ik}(x) = \frac{\mu_{ik}(x)}{\sum_j \mu_{ij}(x)},\qquad
+    \hat F_i(\dot q_i \mid \Theta_i) = \Theta_i^T \xi_i(\dot q_i).
+
+The plain quotient is 0/0 once every :math:`\mu` underflows (:math:`|x| \gtrsim 5` rad/s for the
+paper's sets).  Here the exponents are shifted by their maximum before exponentiating,
+
+.. math:: \xi_{ik} = \frac{e^{-(z_k^2 - z_*^2)}}{\sum_j e^{-(z_j^2 - z_*^2)}},\quad z_* = \text{the } z \text{ of smallest } |z|,
+
+computed as :math:`(z_k - z_*)(z_k + z_*)`, so the denominator is at least 1 and the basis is exact,
+finite and sums to 1 for every finite velocity (velocities beyond :math:`\pm 10^{100}`, where the
+basis is constant to the last digit, are clipped there to keep the squares finite).
+
+The paper's five sets NB, NS, O, PS, PB have centres :math:`-\pi/6, -\pi/12, 0, \pi/12, \pi/6`
+and width :math:`\pi/24`; they cover only :math:`|\dot q| \lesssim 0.6` rad/s (NOTES.md), so centres
+and widths are configurable.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._jit import helper
+from ._validate import as_vector
+
+__all__ = ["FuzzyBasis", "fuzzy_basis", "PAPER_CENTRES", "PAPER_WIDTH"]
+
+PAPER_CENTRES = (-math.pi / 6, -math.pi / 12, 0.0, math.pi / 12, math.pi / 6)
+PAPER_WIDTH = math.pi / 24
+_CLIP = 1e100
+
+
+@helper
+def fuzzy_basis(x, centres, widths, out):
+    """Normalised memberships ``xi(x)`` of one joint into ``out`` (length m)."""
+    m = centres.shape[0]
+    if x > _CLIP:
+        x = _CLIP
+    elif x < -_CLIP:
+        x = -_CLIP
+    best = 0
+    zbest = abs((x - centres[0]) / widths[0])
+    for k in range(1, m):
+        z = abs((x - centres[k]) / widths[k])
+        if z < zbest:
+            zbest = z
+            best = k
+    total = 0.0
+    for k in range(m):
+        if k == best:
+            v = 1.0
+        else:
+            z = abs((x - centres[k]) / widths[k])
+            v = math.exp(-(z - zbest) * (z + zbest))
+        out[k] = v
+        total += v
+    for k in range(m):
+        out[k] /= total
+
+
+@helper
+def memberships(x, centres, widths, out):
+    """Raw memberships ``mu(x)`` of one joint (for plots; they may all underflow)."""
+    for k in range(centres.shape[0]):
+        z = (x - centres[k]) / widths[k]
+        out[k] = math.exp(-z * z)
+
+
+@dataclass(frozen=True)
+class FuzzyBasis:
+    """Gaussian sets on each joint's velocity.
+
+    Parameters
+    ----------
+    centres : array_like, shape (n, m)
+        Centre of each set, per joint, in rad/s.
+    widths : array_like, shape (n, m)
+        Width :math:`\\sigma` of each set (> 0), per joint.
+
+    Use :meth:`uniform` for the same sets on every joint and :meth:`paper` for the paper's five.
+    """
+
+    centres: np.ndarray
+    widths: np.ndarray
+
+    def __post_init__(self):
+        c = np.array(self.centres, dtype=np.float64)
+        w = np.array(self.widths, dtype=np.float64)
+        if c.ndim != 2 or c.shape[1] < 1:
+            raise ValueError(f"FuzzyBasis.centres must have shape (n_joints, n_sets), got {c.shape}")
+        if w.shape != c.shape:
+            raise ValueError(f"FuzzyBasis.widths must have the shape of centres {c.shape}, got {w.shape}")
+        if not (np.all(np.isfinite(c)) and np.all(np.isfinite(w))):
+            raise ValueError("FuzzyBasis centres and widths must be finite")
+        if np.any(w < 1e-12):
+            raise ValueError(f"FuzzyBasis.widths must be >= 1e-12 rad/s, got min {w.min():.3g}")
+        object.__setattr__(self, "centres", np.ascontiguousarray(c))
+        object.__setattr__(self, "widths", np.ascontiguousarray(w))
+
+    @classmethod
+    def uniform(cls, n_joints: int, centres, width) -> "FuzzyBasis":
+        """The same sets on every joint; ``width`` is a scalar or one per set."""
+        c = as_vector("centres", centres)
+        w = np.broadcast_to(as_vector("width", width) if np.ndim(width) else np.array([float(width)]), c.shape)
+        return cls(np.tile(c, (n_joints, 1)), np.tile(w, (n_joints, 1)))
+
+    @classmethod
+    def paper(cls, n_joints: int = 2) -> "FuzzyBasis":
+        """The paper's five sets (NB, NS, O, PS, PB) on every joint."""
+        return cls.uniform(n_joints, PAPER_CENTRES, PAPER_WIDTH)
+
+    @classmethod
+    def spread(cls, n_joints: int, n_sets: int, v_max: float) -> "FuzzyBasis":
+        """``n_sets`` evenly spaced sets on ``[-v_max, v_max]`` with width equal to the spacing / 2
+        (the paper's ratio), for trajectories faster than the paper's sets cover."""
+        if n_sets < 2 or not v_max > 0:
+            raise ValueError(f"spread needs n_sets >= 2 and v_max > 0, got {n_sets}, {v_max}")
+        c = np.linspace(-v_max, v_max, n_sets)
+        return cls.uniform(n_joints, c, (c[1] - c[0]) / 2.0)
+
+    @property
+    def n_joints(self) -> int:
+        return int(self.centres.shape[0])
+
+    @property
+    def n_sets(self) -> int:
+        return int(self.centres.shape[1])
+
+    def __call__(self, joint: int, x) -> np.ndarray:
+        """Normalised basis ``xi`` of ``joint`` at velocities ``x`` (scalar -> (m,), array -> (..., m))."""
+        xs = np.asarray(x, dtype=np.float64)
+        out = np.empty(xs.shape + (self.n_sets,))
+        flat = out.reshape(-1, self.n_sets)
+        for i, v in enumerate(xs.reshape(-1)):
+            fuzzy_basis(float(v), self.centres[joint], self.widths[joint], flat[i])
+        return out
+
+    def memberships(self, joint: int, x) -> np.ndarray:
+        """Raw (unnormalised) memberships ``mu`` of ``joint`` at ``x``, for plots."""
+        xs = np.asarray(x, dtype=np.float64)
+        out = np.empty(xs.shape + (self.n_sets,))
+        flat = out.reshape(-1, self.n_sets)
+        for i, v in enumerate(xs.reshape(-1)):
+            memberships(float(v), self.centres[joint], self.widths[joint], flat[i])
+        return out
+
+    def evaluate(self, theta, dq) -> np.ndarray:
+        """Fuzzy friction estimate ``F_i = theta_i^T xi_i(dq_i)`` for every joint."""
+        theta = np.asarray(theta, dtype=np.float64)
+        dq = as_vector("dq", dq, self.n_joints)
+        if theta.shape != (self.n_joints, self.n_sets):
+            raise ValueError(f"theta must have shape {(self.n_joints, self.n_sets)}, got {theta.shape}")
+        return np.array([theta[i] @ self(i, dq[i]) for i in range(self.n_joints)])
+
+    def __eq__(self, other):
+        return (
+            isinstance(other, FuzzyBasis)
+            and np.array_equal(self.centres, other.centres)
+            and np.array_equal(self.widths, other.widths)
+        )
+
+    def __hash__(self):
+        return hash((self.centres.tobytes(), self.widths.tobytes()))

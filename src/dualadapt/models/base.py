@@ -1,0 +1,145 @@
+r"""The robot-model interface shared by every model and every controller.
+
+A model of an :math:`n`-joint arm describes
+
+.. math::
+
+    D(q)\ddot q + C(q, \dot q)\dot q + G(q) = \tau \qquad \text{(paper, eq. 1, without friction)}
+
+and its linear parametrisation (paper, eq. 3, with the known part :math:`y_0`)
+
+.. math::
+
+    D(q)\ddot q_r + C(q, \dot q)\dot q_r + G(q) = Y(q, \dot q, \dot q_r, \ddot q_r)\, a + y_0 .
+
+``C`` is the Christoffel (skew-symmetric) form, so :math:`\dot D - 2C` is skew-symmetric
+(paper, Character 2).  A concrete model supplies four kernels with the signatures of
+:mod:`dualadapt._jit`, its parameter vector ``a`` with names, and its known constants ``c``;
+everything else (the Python methods below, the simulator, the controllers) is built on those
+kernels only, so a new model (a URDF robot through Pinocchio, say) needs no change elsewhere.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Callable, NamedTuple
+
+import numpy as np
+
+from .._validate import as_vector
+
+__all__ = ["ModelKernels", "RobotModel"]
+
+
+class ModelKernels(NamedTuple):
+    """The four functions that define a model (signatures in :mod:`dualadapt._jit`)."""
+
+    mass: Callable
+    coriolis: Callable
+    gravity: Callable
+    regressor: Callable
+
+
+class RobotModel(ABC):
+    """Abstract rigid-body model with a linear-in-parameters regressor.
+
+    Subclasses are immutable; :meth:`with_params` returns a copy with other parameters, which is
+    how a controller gets its own (wrong) nominal model while the plant keeps the true one.
+    """
+
+    #: True when the kernels are numba-compiled, so the compiled closed loop can call them.
+    compiled: bool = True
+
+    # -- what a subclass provides ---------------------------------------------------------
+    @property
+    @abstractmethod
+    def n_joints(self) -> int:
+        """Number of joints ``n``."""
+
+    @property
+    @abstractmethod
+    def params(self) -> np.ndarray:
+        """Parameter vector ``a`` (length ``p``), the unknowns of the adaptive law."""
+
+    @property
+    @abstractmethod
+    def param_names(self) -> tuple[str, ...]:
+        """Names of the entries of :attr:`params`."""
+
+    @property
+    @abstractmethod
+    def constants(self) -> np.ndarray:
+        """Known constants ``c`` passed to the kernels (never adapted)."""
+
+    @property
+    @abstractmethod
+    def kernels(self) -> ModelKernels:
+        """The model's kernels."""
+
+    @abstractmethod
+    def with_params(self, a) -> "RobotModel":
+        """A copy of this model with parameter vector ``a``."""
+
+    # -- derived, shared by every model ---------------------------------------------------
+    @property
+    def n_params(self) -> int:
+        """Length ``p`` of the parameter vector."""
+        return int(self.params.shape[0])
+
+    def _q(self, name, x):
+        return as_vector(name, x, self.n_joints)
+
+    def mass_matrix(self, q) -> np.ndarray:
+        """Inertia matrix :math:`D(q)`, ``(n, n)``, symmetric positive definite."""
+        out = np.empty((self.n_joints, self.n_joints))
+        self.kernels.mass(self._q("q", q), self.params, self.constants, out)
+        return out
+
+    def coriolis(self, q, dq) -> np.ndarray:
+        """Coriolis/centrifugal matrix :math:`C(q, \\dot q)`, ``(n, n)``."""
+        out = np.empty((self.n_joints, self.n_joints))
+        self.kernels.coriolis(self._q("q", q), self._q("dq", dq), self.params, self.constants, out)
+        return out
+
+    def gravity(self, q) -> np.ndarray:
+        """Gravity torque :math:`G(q)`, ``(n,)``."""
+        out = np.empty(self.n_joints)
+        self.kernels.gravity(self._q("q", q), self.params, self.constants, out)
+        return out
+
+    def regressor(self, q, dq, dq_r, ddq_r) -> tuple[np.ndarray, np.ndarray]:
+        """Regressor ``Y (n, p)`` and known part ``y0 (n,)``:
+        :math:`D \\ddot q_r + C(q, \\dot q) \\dot q_r + G = Y a + y_0`."""
+        n = self.n_joints
+        Y = np.empty((n, self.n_params))
+        y0 = np.empty(n)
+        self.kernels.regressor(
+            self._q("q", q), self._q("dq", dq), self._q("dq_r", dq_r), self._q("ddq_r", ddq_r),
+            self.constants, Y, y0,
+        )
+        return Y, y0
+
+    def inverse_dynamics(self, q, dq, ddq) -> np.ndarray:
+        """:math:`\\tau = D \\ddot q + C \\dot q + G` (rigid body, no friction)."""
+        return self.mass_matrix(q) @ self._q("ddq", ddq) + self.coriolis(q, dq) @ self._q("dq", dq) + self.gravity(q)
+
+    def forward_dynamics(self, q, dq, tau, friction=None) -> np.ndarray:
+        """:math:`\\ddot q = D^{-1}(\\tau - C \\dot q - G - F(\\dot q))` (paper, eq. 1)."""
+        dq = self._q("dq", dq)
+        rhs = self._q("tau", tau) - self.coriolis(q, dq) @ dq - self.gravity(q)
+        if friction is not None:
+            rhs = rhs - friction(dq)
+        return np.linalg.solve(self.mass_matrix(q), rhs)
+
+    def kinetic_energy(self, q, dq) -> float:
+        """:math:`\\tfrac12 \\dot q^T D(q) \\dot q`."""
+        dq = self._q("dq", dq)
+        return 0.5 * float(dq @ self.mass_matrix(q) @ dq)
+
+    def potential_energy(self, q) -> float:
+        """Potential :math:`P(q)` with :math:`\\nabla P = G`; models that know it override this."""
+        raise NotImplementedError(f"{type(self).__name__} does not provide a potential energy")
+
+    def describe(self) -> str:
+        """One line per parameter, for reports."""
+        return "\n".join(f"{k} = {v:.6g}" for k, v in zip(self.param_names, self.params))

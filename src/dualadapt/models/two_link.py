@@ -1,0 +1,229 @@
+r"""The paper's planar two-link arm (section VI).
+
+.. math::
+
+    D(q) = \begin{bmatrix} \alpha + 2\varepsilon\cos q_2 + 2\eta\sin q_2 & \beta + \varepsilon\cos q_2 + \eta\sin q_2 \\
+                           \beta + \varepsilon\cos q_2 + \eta\sin q_2 & \beta \end{bmatrix}
+
+    C(q, \dot q) = \begin{bmatrix} -h\dot q_2 & -h(\dot q_1 + \dot q_2) \\ h\dot q_1 & 0 \end{bmatrix},
+    \qquad h = \varepsilon\sin q_2 - \eta\cos q_2
+
+    G(q) = \begin{bmatrix} \varepsilon e_2\cos(q_1+q_2) + \eta e_2\sin(q_1+q_2) + (\alpha-\beta+e_1)e_2\cos q_1 \\
+                           \varepsilon e_2\cos(q_1+q_2) + \eta e_2\sin(q_1+q_2) \end{bmatrix}
+
+with unknown parameters :math:`a = [\alpha, \beta, \varepsilon, \eta]` and known constants
+:math:`e_1, e_2`.  ``C`` is the Christoffel form (so :math:`\dot D - 2C` is skew); the matrix
+printed in the paper, :math:`C_{11} = -2h\dot q_2,\ C_{12} = -h\dot q_2,\ C_{21} = h\dot q_1`,
+gives the same :math:`C\dot q` but is not skew-symmetric and changes :math:`C\dot q_r`; it is
+available as ``coriolis_form="printed"`` to reproduce the paper only (NOTES.md, slip 1).  The
+gravity term :math:`e_1 e_2\cos q_1` multiplies no unknown and goes into :math:`y_0`
+(NOTES.md, slip 2).
+
+References
+----------
+Slotine, J.-J. E. and Li, W., "On the adaptive control of robot manipulators", IJRR 6(3), 1987.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Literal
+
+import numpy as np
+
+from .._jit import CORIOLIS_SIG, GRAVITY_SIG, MASS_SIG, REGRESSOR_SIG, kernel
+from .base import ModelKernels, RobotModel
+
+__all__ = ["TwoLinkArm", "PAPER_PHYSICAL"]
+
+#: The physical values printed in section VI (``lce`` is printed as "I_ce").
+PAPER_PHYSICAL = dict(m1=1.0, l1=1.0, lc1=0.5, I1=1.0 / 12.0, me=3.0, lce=1.0, Ie=0.4, delta_e=0.0, g=9.81)
+
+
+@kernel(MASS_SIG)
+def _mass(q, a, c, D):
+    alpha, beta, eps, eta = a[0], a[1], a[2], a[3]
+    c2 = math.cos(q[1])
+    s2 = math.sin(q[1])
+    u = eps * c2 + eta * s2
+    D[0, 0] = alpha + 2.0 * u
+    D[0, 1] = beta + u
+    D[1, 0] = beta + u
+    D[1, 1] = beta
+
+
+@kernel(CORIOLIS_SIG)
+def _coriolis(q, dq, a, c, C):
+    eps, eta = a[2], a[3]
+    h = eps * math.sin(q[1]) - eta * math.cos(q[1])
+    if c[2] != 0.0:  # the paper's printed matrix
+        C[0, 0] = -2.0 * h * dq[1]
+        C[0, 1] = -h * dq[1]
+    else:  # Christoffel form
+        C[0, 0] = -h * dq[1]
+        C[0, 1] = -h * (dq[0] + dq[1])
+    C[1, 0] = h * dq[0]
+    C[1, 1] = 0.0
+
+
+@kernel(GRAVITY_SIG)
+def _gravity(q, a, c, G):
+    alpha, beta, eps, eta = a[0], a[1], a[2], a[3]
+    e1, e2 = c[0], c[1]
+    g12 = eps * e2 * math.cos(q[0] + q[1]) + eta * e2 * math.sin(q[0] + q[1])
+    G[0] = g12 + (alpha - beta + e1) * e2 * math.cos(q[0])
+    G[1] = g12
+
+
+@kernel(REGRESSOR_SIG)
+def _regressor(q, dq, dq_r, ddq_r, c, Y, y0):
+    e1, e2 = c[0], c[1]
+    c1 = math.cos(q[0])
+    c2 = math.cos(q[1])
+    s2 = math.sin(q[1])
+    c12 = math.cos(q[0] + q[1])
+    s12 = math.sin(q[0] + q[1])
+    v1, v2 = dq_r[0], dq_r[1]
+    w1, w2 = ddq_r[0], ddq_r[1]
+    # C(q, dq) dq_r = h * [k1, dq1 v1] with h = eps s2 - eta c2
+    if c[2] != 0.0:
+        k1 = -2.0 * dq[1] * v1 - dq[1] * v2
+    else:
+        k1 = -dq[1] * v1 - (dq[0] + dq[1]) * v2
+    k2 = dq[0] * v1
+    # row 1
+    Y[0, 0] = w1 + e2 * c1
+    Y[0, 1] = w2 - e2 * c1
+    Y[0, 2] = c2 * (2.0 * w1 + w2) + s2 * k1 + e2 * c12
+    Y[0, 3] = s2 * (2.0 * w1 + w2) - c2 * k1 + e2 * s12
+    # row 2
+    Y[1, 0] = 0.0
+    Y[1, 1] = w1 + w2
+    Y[1, 2] = c2 * w1 + s2 * k2 + e2 * c12
+    Y[1, 3] = s2 * w1 - c2 * k2 + e2 * s12
+    y0[0] = e1 * e2 * c1
+    y0[1] = 0.0
+
+
+_KERNELS = ModelKernels(mass=_mass, coriolis=_coriolis, gravity=_gravity, regressor=_regressor)
+
+
+@dataclass(frozen=True)
+class TwoLinkArm(RobotModel):
+    """The paper's two-link arm, parametrised by ``a = [alpha, beta, eps, eta]``.
+
+    Parameters
+    ----------
+    alpha, beta, eps, eta : float
+        The unknown parameters (see :meth:`from_physical` for their physical meaning).
+    e1, e2 : float
+        Known constants of the gravity term (``e2`` is the gravitational acceleration).
+    coriolis_form : {"christoffel", "printed"}
+        ``"christoffel"`` (default) is the skew-symmetric form the stability proof needs;
+        ``"printed"`` is the paper's matrix, for reproduction only.
+
+    Raises
+    ------
+    ValueError
+        If the values are not finite or ``D(q)`` would not be positive definite for every ``q``
+        (which needs ``beta > 0`` and ``beta (alpha - beta) > eps^2 + eta^2``).
+    """
+
+    alpha: float
+    beta: float
+    eps: float
+    eta: float = 0.0
+    e1: float = -7.0 / 12.0
+    e2: float = 9.81
+    coriolis_form: Literal["christoffel", "printed"] = "christoffel"
+    _a: np.ndarray = field(init=False, repr=False, compare=False)
+    _c: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        vals = dict(alpha=self.alpha, beta=self.beta, eps=self.eps, eta=self.eta, e1=self.e1, e2=self.e2)
+        for k, v in vals.items():
+            if not isinstance(v, (int, float, np.floating, np.integer)) or not math.isfinite(v):
+                raise ValueError(f"TwoLinkArm.{k} must be a finite number, got {v!r}")
+        if self.coriolis_form not in ("christoffel", "printed"):
+            raise ValueError(
+                f"TwoLinkArm.coriolis_form must be 'christoffel' or 'printed', got {self.coriolis_form!r}"
+            )
+        if not self.beta > 0:
+            raise ValueError(f"TwoLinkArm.beta must be > 0 (it is D22), got {self.beta!r}")
+        margin = self.beta * (self.alpha - self.beta) - (self.eps**2 + self.eta**2)
+        if not margin > 0:
+            raise ValueError(
+                "TwoLinkArm parameters give an inertia matrix that is not positive definite for every q: "
+                f"need beta*(alpha-beta) > eps^2 + eta^2, got {self.beta * (self.alpha - self.beta):.6g} "
+                f"<= {self.eps**2 + self.eta**2:.6g} (alpha={self.alpha}, beta={self.beta}, eps={self.eps}, eta={self.eta})"
+            )
+        object.__setattr__(self, "_a", np.array([self.alpha, self.beta, self.eps, self.eta], dtype=np.float64))
+        object.__setattr__(
+            self, "_c", np.array([self.e1, self.e2, 1.0 if self.coriolis_form == "printed" else 0.0])
+        )
+
+    # -- constructors -------------------------------------------------------------------------
+    @classmethod
+    def from_physical(cls, *, m1, l1, lc1, I1, me, lce, Ie, delta_e=0.0, g=9.81, coriolis_form="christoffel"):
+        r"""Build from the physical values of section VI.
+
+        .. math::
+
+            \alpha = I_1 + m_1 l_{c1}^2 + I_e + m_e l_{ce}^2 + m_e l_1^2,\quad
+            \beta = I_e + m_e l_{ce}^2,\quad
+            \varepsilon = m_e l_1 l_{ce}\cos\delta_e,\quad
+            \eta = m_e l_1 l_{ce}\sin\delta_e,
+
+            e_1 = m_1 l_1 l_{c1} - I_1 - m_1 l_1^2,\qquad e_2 = g.
+        """
+        return cls(
+            alpha=I1 + m1 * lc1**2 + Ie + me * lce**2 + me * l1**2,
+            beta=Ie + me * lce**2,
+            eps=me * l1 * lce * math.cos(delta_e),
+            eta=me * l1 * lce * math.sin(delta_e),
+            e1=m1 * l1 * lc1 - I1 - m1 * l1**2,
+            e2=g,
+            coriolis_form=coriolis_form,
+        )
+
+    @classmethod
+    def paper(cls, coriolis_form: Literal["christoffel", "printed"] = "christoffel") -> "TwoLinkArm":
+        """The arm of section VI: ``a = [6.7333, 3.4, 3.0, 0.0]``, ``e1 = -7/12``, ``e2 = 9.81``."""
+        return cls.from_physical(**PAPER_PHYSICAL, coriolis_form=coriolis_form)
+
+    # -- the interface ------------------------------------------------------------------------
+    @property
+    def n_joints(self) -> int:
+        return 2
+
+    @property
+    def params(self) -> np.ndarray:
+        return self._a.copy()
+
+    @property
+    def param_names(self) -> tuple[str, ...]:
+        return ("alpha", "beta", "eps", "eta")
+
+    @property
+    def constants(self) -> np.ndarray:
+        return self._c.copy()
+
+    @property
+    def kernels(self) -> ModelKernels:
+        return _KERNELS
+
+    def with_params(self, a) -> "TwoLinkArm":
+        a = np.asarray(a, dtype=np.float64)
+        if a.shape != (4,):
+            raise ValueError(f"TwoLinkArm parameters must have shape (4,) [alpha, beta, eps, eta], got {a.shape}")
+        return replace(self, alpha=float(a[0]), beta=float(a[1]), eps=float(a[2]), eta=float(a[3]))
+
+    def potential_energy(self, q) -> float:
+        r""":math:`P = \varepsilon e_2\sin(q_1+q_2) - \eta e_2\cos(q_1+q_2) + (\alpha-\beta+e_1)e_2\sin q_1`."""
+        q = self._q("q", q)
+        return float(
+            self.eps * self.e2 * math.sin(q[0] + q[1])
+            - self.eta * self.e2 * math.cos(q[0] + q[1])
+            + (self.alpha - self.beta + self.e1) * self.e2 * math.sin(q[0])
+        )

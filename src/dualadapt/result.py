@@ -1,0 +1,190 @@
+"""The result of a simulation: frozen, time-major arrays and a status.
+
+Array layout (``N`` samples, ``n`` joints, ``p`` parameters, ``m`` fuzzy sets per joint):
+
+==========================  ============  ============================================
+attribute                   shape         meaning
+==========================  ============  ============================================
+``t``                       ``(N,)``      time, s
+``q, dq``                   ``(N, n)``    plant joint position (rad) and velocity (rad/s)
+``q_d, dq_d, ddq_d``        ``(N, n)``    reference
+``e, de``                   ``(N, n)``    ``q - q_d`` and ``dq - dq_d``
+``tau``                     ``(N, n)``    control torque, N m
+``s``                       ``(N, n)``    sliding variable ``de + Lambda e``
+``a_hat``                   ``(N, p)``    parameter estimates
+``theta``                   ``(N, n, m)`` fuzzy weights
+``friction_estimate``       ``(N, n)``    the controller's friction compensation, N m
+``friction``                ``(N, n)``    the plant's true friction, N m
+==========================  ============  ============================================
+
+Row ``k`` is the state at ``t[k]`` and the torque the controller applies there.  A run that
+diverged keeps only its rows up to the last finite state: ``status`` says why, ``diverged_at``
+when.
+"""
+
+from __future__ import annotations
+
+import csv
+import enum
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["Status", "SimulationResult", "DivergedError"]
+
+
+class DivergedError(RuntimeError):
+    """Raised when a diverged result is asked for something only a complete run has."""
+
+
+class Status(enum.Enum):
+    """How a simulation ended."""
+
+    OK = "ok"
+    NONFINITE = "diverged: state not finite"
+    BOUND = "diverged: state exceeded the divergence bound"
+    SINGULAR = "diverged: plant inertia matrix not positive definite"
+
+    @classmethod
+    def from_code(cls, code: int) -> "Status":
+        return (cls.OK, cls.NONFINITE, cls.BOUND, cls.SINGULAR)[code]
+
+    @property
+    def diverged(self) -> bool:
+        return self is not Status.OK
+
+
+@dataclass(frozen=True, eq=False)
+class SimulationResult:
+    """Time-major simulation data (layout in the module docstring) and how the run ended."""
+
+    t: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+    q_d: np.ndarray
+    dq_d: np.ndarray
+    ddq_d: np.ndarray
+    tau: np.ndarray
+    s: np.ndarray
+    a_hat: np.ndarray
+    theta: np.ndarray
+    friction_estimate: np.ndarray
+    friction: np.ndarray
+    status: Status
+    dt: float
+    t_final: float
+    controller_name: str
+    param_names: tuple[str, ...]
+    a_true: np.ndarray | None
+    diverged_at: float | None = None
+    message: str = ""
+
+    def __post_init__(self):
+        for name in ("t", "q", "dq", "q_d", "dq_d", "ddq_d", "tau", "s", "a_hat", "theta",
+                     "friction_estimate", "friction"):
+            getattr(self, name).setflags(write=False)
+
+    @classmethod
+    def from_record(cls, rec, rows, status, *, dt, n, p, m, plant, controller, divergence_bound):
+        nsteps = rec.x.shape[0] - 1
+        # rows holds the recorded samples; as a last guard, never keep a row with a non-finite value
+        finite = np.ones(rows, dtype=bool)
+        for arr in rec:
+            finite &= np.all(np.isfinite(arr[:rows].reshape(rows, -1)), axis=1)
+        keep = rows if finite.all() else int(np.argmin(finite))
+        if keep < rows and not status.diverged:
+            status = Status.NONFINITE
+        keep = max(keep, 1)
+        x = rec.x[:keep]
+        t = np.arange(keep) * dt
+        a_true = None
+        if plant.model.param_names == controller.model.param_names:
+            a_true = plant.model.params
+        diverged_at = None
+        message = "completed"
+        if status.diverged:
+            diverged_at = float(rows * dt) if status is not Status.SINGULAR else float((rows - 1) * dt)
+            message = (
+                f"{controller.name}: {status.value} at t = {diverged_at:.4g} s "
+                f"(bound {divergence_bound:g}); data kept up to t = {t[-1]:.4g} s"
+            )
+        cut = lambda a: np.array(a[:keep])  # noqa: E731
+        return cls(
+            t=t,
+            q=np.array(x[:, :n]),
+            dq=np.array(x[:, n:2 * n]),
+            q_d=cut(rec.q_d), dq_d=cut(rec.dq_d), ddq_d=cut(rec.ddq_d),
+            tau=cut(rec.tau), s=cut(rec.s),
+            a_hat=np.array(x[:, 2 * n:2 * n + p]),
+            theta=np.array(x[:, 2 * n + p:]).reshape(keep, n, m),
+            friction_estimate=cut(rec.fhat), friction=cut(rec.f),
+            status=status, dt=dt, t_final=nsteps * dt, controller_name=controller.name,
+            param_names=tuple(controller.model.param_names), a_true=a_true,
+            diverged_at=diverged_at, message=message,
+        )
+
+    # -- derived --------------------------------------------------------------------------
+    @property
+    def e(self) -> np.ndarray:
+        """Position error ``q - q_d``, ``(N, n)``."""
+        return self.q - self.q_d
+
+    @property
+    def de(self) -> np.ndarray:
+        """Velocity error ``dq - dq_d``, ``(N, n)``."""
+        return self.dq - self.dq_d
+
+    @property
+    def ok(self) -> bool:
+        return self.status is Status.OK
+
+    @property
+    def n_joints(self) -> int:
+        return int(self.q.shape[1])
+
+    def require_ok(self) -> "SimulationResult":
+        """Return self, or raise :class:`DivergedError` with the reason if the run diverged."""
+        if not self.ok:
+            raise DivergedError(self.message)
+        return self
+
+    # -- export ---------------------------------------------------------------------------
+    def columns(self) -> dict[str, np.ndarray]:
+        """Flat, named columns (one per joint / parameter / weight), for tables and CSV."""
+        n = self.n_joints
+        cols: dict[str, np.ndarray] = {"t": self.t}
+        for name in ("q", "dq", "q_d", "dq_d", "ddq_d", "e", "de", "tau", "s", "friction_estimate", "friction"):
+            arr = getattr(self, name)
+            for i in range(n):
+                cols[f"{name}_{i + 1}"] = arr[:, i]
+        for j, pname in enumerate(self.param_names):
+            cols[f"a_hat_{pname}"] = self.a_hat[:, j]
+        for i in range(n):
+            for k in range(self.theta.shape[2]):
+                cols[f"theta_{i + 1}_{k + 1}"] = self.theta[:, i, k]
+        return cols
+
+    def to_pandas(self):
+        """A :class:`pandas.DataFrame` of :meth:`columns` indexed by ``t`` (needs pandas)."""
+        try:
+            import pandas as pd
+        except ImportError as exc:  # pragma: no cover - depends on the environment
+            raise ImportError("to_pandas() needs pandas: pip install 'dualadapt[pandas]'") from exc
+        cols = self.columns()
+        return pd.DataFrame(cols).set_index("t")
+
+    def to_csv(self, path) -> Path:
+        """Write :meth:`columns` as CSV (header row, full precision); returns the path.
+
+        Written to a temporary file and renamed, so an interrupted write leaves no partial file.
+        """
+        path = Path(path)
+        cols = self.columns()
+        tmp = path.with_name(path.name + ".part")
+        with open(tmp, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(cols.keys())
+            w.writerows(np.column_stack(list(cols.values())).tolist())
+        tmp.replace(path)
+        return path

@@ -1,0 +1,133 @@
+"""Scenarios: a plant, a reference, an initial state, a horizon and the controllers to compare.
+
+:func:`paper_scenario` is the paper's simulation study (section VI) with the project's
+defaults for everything the paper leaves out, stated here once and printed with every result
+(:meth:`Scenario.describe`):
+
+* plant: :meth:`TwoLinkArm.paper` (``a = [6.7333, 3.4, 3, 0]``, ``e1 = -7/12``, ``e2 = 9.81``)
+  with friction ``0.5 dq + 0.2 sign(dq)`` on each joint;
+* reference ``q_d = sin t`` on both joints; ``q(0) = [0.5, 0.5]``, ``dq(0) = 0``; ``T = 20`` s,
+  RK4 with ``dt = 1`` ms;
+* every controller's model: the same arm with ``a_hat(0) = 0.7 a``;
+* gains :data:`dualadapt.controllers.DEFAULT_GAINS`: Lambda = 5 I, K_D = 50 I, Gamma = 2 I,
+  1/lambda_i = 20, W = 0.5 I, phi = 0.05; computed torque Kp = 25 I, Kv = 10 I;
+  fuzzy sets: the paper's five, Theta(0) = 0.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .controllers import CONTROLLERS, DEFAULT_GAINS, Controller, Gains
+from .friction import ViscousCoulomb
+from .fuzzy import FuzzyBasis
+from .models import TwoLinkArm
+from .result import SimulationResult
+from .simulate import Plant, simulate
+from .trajectories import Sinusoid, Trajectory
+
+__all__ = ["Scenario", "paper_scenario", "PAPER_ESTIMATE_SCALE"]
+
+#: a_hat(0) = PAPER_ESTIMATE_SCALE * a_true in the paper scenario.
+PAPER_ESTIMATE_SCALE = 0.7
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Everything one comparison needs; :meth:`run` simulates every controller."""
+
+    name: str
+    plant: Plant
+    reference: Trajectory
+    controllers: tuple[Controller, ...]
+    q0: np.ndarray
+    dq0: np.ndarray
+    t_final: float = 20.0
+    dt: float = 1e-3
+    notes: tuple[str, ...] = field(default=())
+
+    def __post_init__(self):
+        names = [c.name for c in self.controllers]
+        if len(set(names)) != len(names):
+            raise ValueError(f"scenario {self.name!r}: controller names must be unique, got {names}")
+
+    def controller(self, name: str) -> Controller:
+        for c in self.controllers:
+            if c.name == name:
+                return c
+        raise KeyError(f"scenario {self.name!r} has no controller {name!r}; it has {[c.name for c in self.controllers]}")
+
+    def simulate(self, controller: Controller | str, **overrides) -> SimulationResult:
+        """Simulate one controller (a name of this scenario or a Controller)."""
+        if isinstance(controller, str):
+            controller = self.controller(controller)
+        kw = dict(t_final=self.t_final, dt=self.dt, q0=self.q0, dq0=self.dq0)
+        kw.update(overrides)
+        return simulate(self.plant, controller, self.reference, **kw)
+
+    def run(self, names=None) -> dict[str, SimulationResult]:
+        """Simulate the named controllers (all by default), in order."""
+        chosen = [c.name for c in self.controllers] if names is None else list(names)
+        return {name: self.simulate(name) for name in chosen}
+
+    def describe(self) -> str:
+        """The scenario as run: plant, reference, start, horizon, every controller and its gains."""
+        m = self.plant.model
+        lines = [
+            f"scenario {self.name}",
+            f"  plant: {type(m).__name__} " + ", ".join(f"{k}={v:.6g}" for k, v in zip(m.param_names, m.params)),
+        ]
+        f = self.plant.friction
+        if f is not None:
+            lines.append(
+                "  friction per joint: "
+                + "; ".join(f"Fv={fv:g} Fc={fc:g} Fs={fs:g} vs={vs:g}" for fc, fs, vs, fv in f.table)
+            )
+        lines.append(f"  reference: {type(self.reference).__name__}; q0={list(self.q0)}, dq0={list(self.dq0)}")
+        lines.append(f"  T = {self.t_final:g} s, RK4, dt = {self.dt:g} s")
+        for c in self.controllers:
+            lines.append("  " + c.describe())
+            lines.append("    model a_hat(0): " + ", ".join(f"{k}={v:.6g}" for k, v in zip(c.model.param_names, c.model.params)))
+        lines += [f"  note: {n}" for n in self.notes]
+        return "\n".join(lines)
+
+
+def paper_scenario(
+    *,
+    gains: Gains = DEFAULT_GAINS,
+    coriolis_form: str = "christoffel",
+    estimate_scale: float = PAPER_ESTIMATE_SCALE,
+    basis: FuzzyBasis | None = None,
+    t_final: float = 20.0,
+    dt: float = 1e-3,
+    controllers=("dual", "slotine_li", "fuzzy", "ctc"),
+) -> Scenario:
+    """The paper's simulation study (section VI); defaults in the module docstring.
+
+    ``coriolis_form="printed"`` reproduces the paper's (non-skew) Coriolis matrix in every model.
+    """
+    arm = TwoLinkArm.paper(coriolis_form=coriolis_form)
+    nominal = arm.with_params(estimate_scale * arm.params)
+    plant = Plant(arm, ViscousCoulomb(viscous=0.5, coulomb=0.2, n=2))
+    built = []
+    for name in controllers:
+        if name not in CONTROLLERS:
+            raise ValueError(f"unknown controller {name!r}; built-in: {sorted(CONTROLLERS)}")
+        kwargs = {"basis": basis} if name in ("dual", "fuzzy") else {}
+        built.append(CONTROLLERS[name](nominal, gains, **kwargs))
+    return Scenario(
+        name="paper",
+        plant=plant,
+        reference=Sinusoid(n_joints=2),
+        controllers=tuple(built),
+        q0=np.array([0.5, 0.5]),
+        dq0=np.zeros(2),
+        t_final=t_final,
+        dt=dt,
+        notes=(
+            f"a_hat(0) = {estimate_scale:g} a_true; Theta(0) = 0; Coriolis form: {coriolis_form}",
+            "gains are the project's defaults (the paper gives none)",
+        ),
+    )

@@ -1,0 +1,180 @@
+r"""Reference trajectories with consistent :math:`q_d, \dot q_d, \ddot q_d`.
+
+Each trajectory is an immutable object with a compiled kernel
+``reference(t, r, q_d, dq_d, ddq_d)`` (signature in :mod:`dualadapt._jit`) and its data ``r``;
+calling the object evaluates it from Python.
+
+* :class:`SumOfSines`: :math:`q_{d,i}(t) = o_i + \sum_k A_{ik}\sin(\omega_{ik} t + \varphi_{ik})`.
+  :func:`Sinusoid` is the one-term case; the paper's reference is ``Sinusoid(n_joints=2)``,
+  :math:`q_{d1} = q_{d2} = \sin t`.
+* :class:`Quintic`: a rest-to-rest fifth-order polynomial from ``q0`` at ``t0`` to ``q1`` at
+  ``t1`` (zero velocity and acceleration at both ends), held constant outside ``[t0, t1]``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ._jit import REFERENCE_SIG, kernel
+from ._validate import as_vector
+
+__all__ = ["Trajectory", "SumOfSines", "Sinusoid", "Quintic"]
+
+
+@kernel(REFERENCE_SIG)
+def _sum_of_sines(t, r, q_d, dq_d, ddq_d):
+    n = q_d.shape[0]
+    K = int(r[0])
+    base = 1 + n
+    for i in range(n):
+        q = r[1 + i]
+        v = 0.0
+        acc = 0.0
+        for k in range(K):
+            j = i * K + k
+            A = r[base + j]
+            w = r[base + n * K + j]
+            ph = r[base + 2 * n * K + j]
+            arg = w * t + ph
+            sa = math.sin(arg)
+            q += A * sa
+            v += A * w * math.cos(arg)
+            acc -= A * w * w * sa
+        q_d[i] = q
+        dq_d[i] = v
+        ddq_d[i] = acc
+
+
+@kernel(REFERENCE_SIG)
+def _quintic(t, r, q_d, dq_d, ddq_d):
+    n = q_d.shape[0]
+    t0, t1 = r[0], r[1]
+    T = t1 - t0
+    s = (t - t0) / T
+    moving = 1.0
+    if s <= 0.0:
+        s = 0.0
+        moving = 0.0
+    elif s >= 1.0:
+        s = 1.0
+        moving = 0.0
+    p = s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
+    dp = moving * 30.0 * s * s * (1.0 - s) * (1.0 - s) / T
+    ddp = moving * 60.0 * s * (1.0 - s) * (1.0 - 2.0 * s) / (T * T)
+    for i in range(n):
+        d = r[2 + n + i] - r[2 + i]
+        q_d[i] = r[2 + i] + d * p
+        dq_d[i] = d * dp
+        ddq_d[i] = d * ddp
+
+
+class Trajectory:
+    """Base of reference trajectories: ``kernel``, ``data`` and ``n_joints``."""
+
+    kernel = None
+    data: np.ndarray
+    n_joints: int
+
+    def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(q_d, dq_d, ddq_d)`` at time ``t``."""
+        n = self.n_joints
+        q, dq, ddq = np.empty(n), np.empty(n), np.empty(n)
+        self.kernel(float(t), self.data, q, dq, ddq)
+        return q, dq, ddq
+
+    def sample(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Evaluate at every time of ``t``; arrays of shape ``(len(t), n)``."""
+        t = np.asarray(t, dtype=np.float64).reshape(-1)
+        out = np.empty((3, t.shape[0], self.n_joints))
+        for k, tk in enumerate(t):
+            self.kernel(float(tk), self.data, out[0, k], out[1, k], out[2, k])
+        return out[0], out[1], out[2]
+
+
+@dataclass(frozen=True, eq=False)
+class SumOfSines(Trajectory):
+    """:math:`q_{d,i}(t) = o_i + \\sum_k A_{ik}\\sin(\\omega_{ik} t + \\varphi_{ik})`.
+
+    Parameters
+    ----------
+    amplitudes, frequencies, phases : array_like, shape (n, K)
+        Amplitude (rad), angular frequency (rad/s) and phase (rad) of each term.
+    offset : array_like, shape (n,)
+        Constant offset (rad), default 0.
+    """
+
+    amplitudes: np.ndarray
+    frequencies: np.ndarray
+    phases: np.ndarray | None = None
+    offset: np.ndarray | None = None
+    data: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self):
+        A = np.atleast_2d(np.array(self.amplitudes, dtype=np.float64))
+        n, K = A.shape
+        w = np.array(self.frequencies, dtype=np.float64).reshape(A.shape) if np.size(self.frequencies) == A.size else None
+        if w is None:
+            raise ValueError(f"SumOfSines.frequencies must have the shape of amplitudes {A.shape}")
+        ph = np.zeros_like(A) if self.phases is None else np.array(self.phases, dtype=np.float64)
+        if ph.shape != A.shape:
+            raise ValueError(f"SumOfSines.phases must have the shape of amplitudes {A.shape}, got {ph.shape}")
+        off = np.zeros(n) if self.offset is None else as_vector("SumOfSines.offset", self.offset, n)
+        for name, arr in (("amplitudes", A), ("frequencies", w), ("phases", ph)):
+            if not np.all(np.isfinite(arr)):
+                raise ValueError(f"SumOfSines.{name} must be finite")
+        for name, arr in (("amplitudes", A), ("frequencies", w), ("phases", ph), ("offset", off)):
+            object.__setattr__(self, name, arr)
+        data = np.concatenate([[float(K)], off, A.ravel(), w.ravel(), ph.ravel()])
+        object.__setattr__(self, "data", np.ascontiguousarray(data))
+
+    kernel = staticmethod(_sum_of_sines)
+
+    @property
+    def n_joints(self) -> int:
+        return int(self.amplitudes.shape[0])
+
+
+def Sinusoid(n_joints: int = 2, amplitude=1.0, frequency=1.0, phase=0.0, offset=0.0) -> SumOfSines:
+    """One sine per joint, :math:`q_{d,i} = o_i + A_i \\sin(\\omega_i t + \\varphi_i)`.
+
+    The defaults are the paper's reference, :math:`q_{d} = \\sin t` on every joint.
+    """
+    col = lambda name, x: as_vector(name, x, n_joints).reshape(n_joints, 1)  # noqa: E731
+    return SumOfSines(
+        amplitudes=col("amplitude", amplitude),
+        frequencies=col("frequency", frequency),
+        phases=col("phase", phase),
+        offset=as_vector("offset", offset, n_joints),
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class Quintic(Trajectory):
+    """Rest-to-rest quintic from ``q0`` (held before ``t0``) to ``q1`` (held after ``t1``).
+
+    :math:`q_d = q_0 + (q_1 - q_0)(10 s^3 - 15 s^4 + 6 s^5)`, :math:`s = (t - t_0)/(t_1 - t_0)`.
+    """
+
+    q0: np.ndarray
+    q1: np.ndarray
+    t1: float
+    t0: float = 0.0
+    data: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self):
+        q0 = as_vector("Quintic.q0", self.q0)
+        q1 = as_vector("Quintic.q1", self.q1, q0.shape[0])
+        if not (math.isfinite(self.t0) and math.isfinite(self.t1) and self.t1 > self.t0):
+            raise ValueError(f"Quintic needs finite t1 > t0, got t0={self.t0}, t1={self.t1}")
+        object.__setattr__(self, "q0", q0)
+        object.__setattr__(self, "q1", q1)
+        object.__setattr__(self, "data", np.concatenate([[float(self.t0), float(self.t1)], q0, q1]))
+
+    kernel = staticmethod(_quintic)
+
+    @property
+    def n_joints(self) -> int:
+        return int(self.q0.shape[0])
