@@ -2,10 +2,13 @@
 
 Every piece of math in dualadapt (model dynamics, regressors, friction, the fuzzy basis,
 reference trajectories, the control law, the integrator) is written **once**, as a plain
-NumPy-style function compiled with numba.  The compiled closed loop receives the model,
-friction and reference kernels as *first-class function* arguments of fixed signatures
-(below), so one compiled loop serves every combination and is cached on disk across
-processes.  Setting ``NUMBA_DISABLE_JIT=1`` runs the very same source as pure Python.
+NumPy-style function compiled with numba.  The control law and the closed loop are
+*templates* (:func:`higher_order`) that call the pluggable kernels by global name;
+:func:`instantiate` binds a model's and a trajectory's kernels and compiles the result, so
+the kernels are inlined (a call through a function pointer with array arguments costs about
+100 ns here, more than the arithmetic of a two-link arm) and the machine code is cached on
+disk across processes.  Setting ``NUMBA_DISABLE_JIT=1`` runs the very same source as Python,
+and so does a model whose kernels are Python callables.
 
 Kernel signatures (all arrays C-contiguous float64; outputs are written in place):
 
@@ -25,80 +28,97 @@ constants (gravity, structural options).
 
 from __future__ import annotations
 
+import hashlib
+import inspect
 import types as _pytypes
 from functools import lru_cache
 
 import numba as nb
-from numba import types
 
 __all__ = [
-    "A1",
-    "A2",
-    "MASS_SIG",
-    "CORIOLIS_SIG",
-    "GRAVITY_SIG",
-    "REGRESSOR_SIG",
-    "FRICTION_SIG",
-    "REFERENCE_SIG",
+    "JIT_OPTIONS",
     "kernel",
     "helper",
     "higher_order",
-    "python_twin",
+    "instantiate",
+    "unbound",
+    "jit_enabled",
 ]
 
-A1 = types.float64[::1]
-A2 = types.float64[:, ::1]
-
-MASS_SIG = types.void(A1, A1, A1, A2)
-CORIOLIS_SIG = types.void(A1, A1, A1, A1, A2)
-GRAVITY_SIG = types.void(A1, A1, A1, A1)
-REGRESSOR_SIG = types.void(A1, A1, A1, A1, A1, A2, A1)
-FRICTION_SIG = types.void(A1, A2, A1)
-REFERENCE_SIG = types.void(types.float64, A1, A1, A1, A1)
-
-MASS_FN = types.FunctionType(MASS_SIG)
-CORIOLIS_FN = types.FunctionType(CORIOLIS_SIG)
-GRAVITY_FN = types.FunctionType(GRAVITY_SIG)
-REGRESSOR_FN = types.FunctionType(REGRESSOR_SIG)
-FRICTION_FN = types.FunctionType(FRICTION_SIG)
-REFERENCE_FN = types.FunctionType(REFERENCE_SIG)
+#: Options of every compiled function.  ``_nrt=False``: the hot path allocates nothing (every
+#: array is passed in), so numba's reference counting is not needed; with it, the atomic
+#: incref/decref pairs on every array view and named-tuple field took over half of the run time.
+JIT_OPTIONS = dict(cache=True, nogil=True, _nrt=False)
 
 
-def kernel(signature):
-    """Compile a pluggable kernel with a fixed signature (eagerly, cached on disk)."""
-    return nb.njit(signature, cache=True, nogil=True)
+def kernel(fn):
+    """Compile a pluggable kernel (a model's, a trajectory's, a friction law's).
+
+    Compiled lazily (on first use, for the argument types it meets) and cached on disk; LLVM
+    inlines them into the closed loop."""
+    return nb.njit(**JIT_OPTIONS)(fn)
 
 
 def helper(fn):
     """Compile an internal helper lazily (specialised on first use, cached on disk)."""
-    return nb.njit(cache=True, nogil=True)(fn)
+    return nb.njit(**JIT_OPTIONS)(fn)
 
 
-_HIGHER_ORDER: set[int] = set()
+_TEMPLATES: set[int] = set()
+
+
+def unbound(name: str):
+    """A placeholder for a kernel that :func:`instantiate` binds (calling it is an error)."""
+
+    def placeholder(*args):
+        raise RuntimeError(f"kernel {name} is not bound: call this function through instantiate()")
+
+    placeholder.__name__ = name
+    return placeholder
 
 
 def higher_order(fn):
-    """Compile a helper that receives kernels as arguments (the law, the closed loop).
+    """Mark a function that calls pluggable kernels by global name (``REGRESSOR``, ``REFERENCE``,
+    ``PLANT_MASS``...).  It is a template: :func:`instantiate` binds the kernels and compiles it,
+    so the kernels are inlined into one machine-code function (no call through a pointer)."""
+    _TEMPLATES.add(id(fn))
+    return fn
 
-    Such a helper also has a :func:`python_twin`, used when a model's kernels are Python
-    callables (a Pinocchio model, for instance) that compiled code cannot call.
-    """
-    compiled = helper(fn)
-    _HIGHER_ORDER.add(id(compiled))
-    return compiled
+
+def _stamp(obj) -> str:
+    src = getattr(obj, "py_func", obj)
+    try:
+        text = inspect.getsource(src)
+    except (OSError, TypeError):
+        text = repr(src)
+    return f"{getattr(src, '__module__', '')}.{getattr(src, '__qualname__', repr(src))}:{text}"
 
 
 @lru_cache(maxsize=None)
-def python_twin(fn):
-    """The same source as ``fn``, run by Python, calling the Python twins of the higher-order
-    helpers it uses (leaf helpers stay compiled)."""
-    src = getattr(fn, "py_func", fn)
-    glb = dict(src.__globals__)
-    for name in src.__code__.co_names:
-        obj = glb.get(name)
-        if obj is not None and id(obj) in _HIGHER_ORDER:
-            glb[name] = python_twin(obj)
-    return _pytypes.FunctionType(src.__code__, glb, src.__name__, src.__defaults__, src.__closure__)
+def instantiate(template, bindings: tuple, compiled: bool):
+    """``template`` with the kernels of ``bindings`` (``((name, fn), ...)``) bound.
+
+    Higher-order callees of the template are instantiated with the same bindings.  With
+    ``compiled`` the result is numba-compiled and cached on disk under a name that hashes the
+    bound kernels' source, so a changed kernel never reuses a stale cache entry; otherwise it is
+    the same source run by Python (used for models whose kernels are Python callables).
+    """
+    glb = dict(template.__globals__)
+    glb.update(dict(bindings))
+    for name in template.__code__.co_names:
+        obj = template.__globals__.get(name)
+        if obj is not None and id(obj) in _TEMPLATES:
+            glb[name] = instantiate(obj, bindings, compiled)
+    fn = _pytypes.FunctionType(template.__code__, glb, template.__name__, template.__defaults__,
+                               template.__closure__)
+    if not compiled:
+        return fn
+    digest = hashlib.sha1("|".join(f"{k}={_stamp(v)}" for k, v in bindings).encode()).hexdigest()[:16]
+    fn.__qualname__ = f"{template.__qualname__}__{digest}"
+    opts = dict(JIT_OPTIONS)
+    if template.__name__ != "simulate_loop":
+        opts["inline"] = "always"
+    return nb.njit(**opts)(fn)
 
 
 def jit_enabled() -> bool:

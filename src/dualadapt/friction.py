@@ -19,21 +19,24 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._jit import FRICTION_SIG, kernel
+from ._jit import kernel
 from ._validate import as_vector
 
 __all__ = ["Friction", "ViscousCoulomb", "Stribeck", "NoFriction"]
 
 
-@kernel(FRICTION_SIG)
+@kernel
 def stribeck_friction(dq, f, F):
     """Friction torque of every joint; ``f`` rows are ``[F_c, F_s, v_s, F_v]``."""
     for i in range(dq.shape[0]):
         v = dq[i]
         sgn = 1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0)
         fc, fs, vs, fv = f[i, 0], f[i, 1], f[i, 2], f[i, 3]
-        r = v / vs
-        F[i] = (fc + (fs - fc) * math.exp(-r * r)) * sgn + fv * v
+        level = fc
+        if fs != fc:
+            r = v / vs
+            level += (fs - fc) * math.exp(-r * r)
+        F[i] = level * sgn + fv * v
 
 
 @dataclass(frozen=True)

@@ -26,14 +26,14 @@ and widths are configurable.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from ._jit import helper
 from ._validate import as_vector
 
-__all__ = ["FuzzyBasis", "fuzzy_basis", "PAPER_CENTRES", "PAPER_WIDTH"]
+__all__ = ["FuzzyBasis", "fuzzy_basis", "fuzzy_basis_grid", "evaluate_basis", "PAPER_CENTRES", "PAPER_WIDTH"]
 
 PAPER_CENTRES = (-math.pi / 6, -math.pi / 12, 0.0, math.pi / 12, math.pi / 6)
 PAPER_WIDTH = math.pi / 24
@@ -69,11 +69,74 @@ def fuzzy_basis(x, centres, widths, out):
 
 
 @helper
+def fuzzy_basis_grid(x, c0, delta, sigma, step, out):
+    """The same basis for evenly spaced centres ``c0 + k delta`` of equal width ``sigma``.
+
+    With ``j`` the nearest centre, ``u = (x - c_j)/sigma`` and ``d = delta/sigma``,
+    ``mu_{j+i}/mu_j = exp(2 i d u - i^2 d^2)``, so from the neighbour ratios
+    ``r_i = r_{i-1} * exp(+-2 d u) * exp(-(2i - 1) d^2)`` (``step[i]`` holds the last factor) one
+    exponential per side gives every set.  ``|u| <= d/2`` towards any existing neighbour, so every
+    ratio lies in [0, 1]: nothing overflows.
+    """
+    m = out.shape[0]
+    if x > _CLIP:
+        x = _CLIP
+    elif x < -_CLIP:
+        x = -_CLIP
+    fj = math.floor((x - c0) / delta + 0.5)
+    j = 0 if fj < 0.0 else (m - 1 if fj > m - 1 else int(fj))
+    u = (x - (c0 + j * delta)) / sigma
+    d = delta / sigma
+    out[j] = 1.0
+    total = 1.0
+    if j < m - 1:
+        e = math.exp(2.0 * d * u)
+        r = 1.0
+        for i in range(1, m - j):
+            r *= e * step[i]
+            out[j + i] = r
+            total += r
+    if j > 0:
+        e = math.exp(-2.0 * d * u)
+        r = 1.0
+        for i in range(1, j + 1):
+            r *= e * step[i]
+            out[j - i] = r
+            total += r
+    for k in range(m):
+        out[k] /= total
+
+
+@helper
 def memberships(x, centres, widths, out):
     """Raw memberships ``mu(x)`` of one joint (for plots; they may all underflow)."""
     for k in range(centres.shape[0]):
         z = (x - centres[k]) / widths[k]
         out[k] = math.exp(-z * z)
+
+
+@helper
+def evaluate_basis(x, i, centres, widths, grid, step, out):
+    """Basis of joint ``i`` at velocity ``x``: the grid path where it applies, else the general one."""
+    if grid[i, 0] != 0.0:
+        fuzzy_basis_grid(x, grid[i, 1], grid[i, 2], grid[i, 3], step[i], out)
+    else:
+        fuzzy_basis(x, centres[i], widths[i], out)
+
+
+def _as_grid(c: np.ndarray, w: np.ndarray):
+    """``(c0, delta, sigma)`` if the centres are evenly spaced, increasing, of one width, and
+    neighbours overlap enough (``delta/sigma <= 10``) for the one-exponential path; else None."""
+    if c.shape[0] < 2:
+        return None
+    delta = (c[-1] - c[0]) / (c.shape[0] - 1)
+    if not delta > 0:
+        return None
+    if not np.allclose(np.diff(c), delta, rtol=1e-12, atol=0.0) or not np.all(w == w[0]):
+        return None
+    if delta / w[0] > 10.0:
+        return None
+    return float(c[0]), float(delta), float(w[0])
 
 
 @dataclass(frozen=True)
@@ -92,6 +155,10 @@ class FuzzyBasis:
 
     centres: np.ndarray
     widths: np.ndarray
+    #: per joint ``[is_grid, c0, delta, sigma]``: evenly spaced centres of equal width take the
+    #: one-exponential path of :func:`fuzzy_basis_grid`
+    grid: np.ndarray = field(init=False, repr=False, compare=False)
+    grid_step: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         c = np.array(self.centres, dtype=np.float64)
@@ -106,6 +173,16 @@ class FuzzyBasis:
             raise ValueError(f"FuzzyBasis.widths must be >= 1e-12 rad/s, got min {w.min():.3g}")
         object.__setattr__(self, "centres", np.ascontiguousarray(c))
         object.__setattr__(self, "widths", np.ascontiguousarray(w))
+        grid = np.zeros((c.shape[0], 4))
+        step = np.zeros(c.shape)
+        for i in range(c.shape[0]):
+            g = _as_grid(c[i], w[i])
+            if g is not None:
+                grid[i] = (1.0, *g)
+                d2 = (g[1] / g[2]) ** 2
+                step[i, 1:] = np.exp(-(2.0 * np.arange(1, c.shape[1]) - 1.0) * d2)
+        object.__setattr__(self, "grid", grid)
+        object.__setattr__(self, "grid_step", step)
 
     @classmethod
     def uniform(cls, n_joints: int, centres, width) -> "FuzzyBasis":
@@ -142,7 +219,7 @@ class FuzzyBasis:
         out = np.empty(xs.shape + (self.n_sets,))
         flat = out.reshape(-1, self.n_sets)
         for i, v in enumerate(xs.reshape(-1)):
-            fuzzy_basis(float(v), self.centres[joint], self.widths[joint], flat[i])
+            evaluate_basis(float(v), joint, self.centres, self.widths, self.grid, self.grid_step, flat[i])
         return out
 
     def memberships(self, joint: int, x) -> np.ndarray:

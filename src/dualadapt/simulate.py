@@ -23,13 +23,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import lru_cache
 from typing import NamedTuple
 
-import numba as nb
 import numpy as np
 
-from ._jit import FRICTION_FN, GRAVITY_FN, MASS_FN, CORIOLIS_FN, REFERENCE_FN, REGRESSOR_FN, helper, higher_order, jit_enabled, python_twin
+from ._jit import helper, higher_order, instantiate, jit_enabled, unbound
 from ._linalg import cholesky_solve
 from ._validate import as_positive, as_vector
 from .controllers.controller import Controller, ControllerState
@@ -108,69 +106,81 @@ class Record(NamedTuple):
         return Record(np.zeros((rows, nx)), z(), z(), z(), z(), z(), z(), z())
 
 
+# bound by instantiate(): the plant model's kernels and the reference trajectory's kernel
+PLANT_MASS = unbound("PLANT_MASS")
+PLANT_CORIOLIS = unbound("PLANT_CORIOLIS")
+PLANT_GRAVITY = unbound("PLANT_GRAVITY")
+REFERENCE = unbound("REFERENCE")
+
+
 @higher_order
-def closed_loop_rhs(t, x, dx, mass, coriolis, gravity, pa, pc, pfric, pf, ref, r, reg, cfric, L, W, P, n, p, m):
+def closed_loop_rhs(t, x, dx, pa, pc, pf, r, L, W, P, n, p, m):
     """dx/dt of the closed loop; returns False if the plant's D(q) is not positive definite."""
     q = x[0:n]
     dq = x[n:2 * n]
     a_hat = x[2 * n:2 * n + p]
-    theta = x[2 * n + p:].reshape((n, m))
-    ref(t, r, P.q_d, P.dq_d, P.ddq_d)
-    control_law(q, dq, a_hat, theta, P.q_d, P.dq_d, P.ddq_d, reg, cfric, L, W,
-                P.tau, dx[2 * n:2 * n + p], dx[2 * n + p:].reshape((n, m)), P.s, P.fhat)
-    mass(q, pa, pc, P.D)
-    coriolis(q, dq, pa, pc, P.C)
-    gravity(q, pa, pc, P.G)
-    pfric(dq, pf, P.F)
+    theta = x[2 * n + p:]
+    q_d, dq_d, ddq_d, tau, D, C, G, F, b = P.q_d, P.dq_d, P.ddq_d, P.tau, P.D, P.C, P.G, P.F, P.b
+    REFERENCE(t, r, q_d, dq_d, ddq_d)
+    control_law(q, dq, a_hat, theta, q_d, dq_d, ddq_d, L, W,
+                tau, dx[2 * n:2 * n + p], dx[2 * n + p:], P.s, P.fhat)
+    PLANT_MASS(q, pa, pc, D)
+    PLANT_CORIOLIS(q, dq, pa, pc, C)
+    PLANT_GRAVITY(q, pa, pc, G)
+    stribeck_friction(dq, pf, F)
     for i in range(n):
-        acc = P.tau[i] - P.G[i] - P.F[i]
+        acc = tau[i] - G[i] - F[i]
         for j in range(n):
-            acc -= P.C[i, j] * dq[j]
-        P.b[i] = acc
+            acc -= C[i, j] * dq[j]
+        b[i] = acc
         dx[i] = dq[i]
-    return cholesky_solve(P.D, P.b, P.L, dx[n:2 * n])
+    return cholesky_solve(D, b, P.L, dx[n:2 * n])
 
 
 @helper
 def _record(k, x, P, R):
-    R.x[k, :] = x
-    R.q_d[k, :] = P.q_d
-    R.dq_d[k, :] = P.dq_d
-    R.ddq_d[k, :] = P.ddq_d
-    R.tau[k, :] = P.tau
-    R.s[k, :] = P.s
-    R.fhat[k, :] = P.fhat
-    R.f[k, :] = P.F
+    Rx, Rqd, Rdqd, Rddqd, Rtau, Rs, Rfhat, Rf = R.x, R.q_d, R.dq_d, R.ddq_d, R.tau, R.s, R.fhat, R.f
+    q_d, dq_d, ddq_d, tau, s, fhat, F = P.q_d, P.dq_d, P.ddq_d, P.tau, P.s, P.fhat, P.F
+    for j in range(x.shape[0]):
+        Rx[k, j] = x[j]
+    for i in range(tau.shape[0]):
+        Rqd[k, i] = q_d[i]
+        Rdqd[k, i] = dq_d[i]
+        Rddqd[k, i] = ddq_d[i]
+        Rtau[k, i] = tau[i]
+        Rs[k, i] = s[i]
+        Rfhat[k, i] = fhat[i]
+        Rf[k, i] = F[i]
 
 
 @higher_order
-def simulate_loop(x0, t0, dt, nsteps, bound, mass, coriolis, gravity, pa, pc, pfric, pf, ref, r, reg, cfric,
-                  L, W, P, R, n, p, m):
-    """RK4 over ``nsteps`` steps.  Returns ``(status, rows)``: rows of ``R`` that hold data."""
-    nx = x0.shape[0]
-    x = x0.copy()
-    xt = np.empty(nx)
-    k1, k2, k3, k4 = np.empty(nx), np.empty(nx), np.empty(nx), np.empty(nx)
+def simulate_loop(x, t0, dt, nsteps, bound, pa, pc, pf, r, L, W, P, K, R, n, p, m):
+    """RK4 over ``nsteps`` steps from ``x`` (overwritten).  Returns ``(status, rows)``: the
+    number of rows of ``R`` that hold data.  ``K`` holds five state-sized work vectors."""
+    nx = x.shape[0]
+    xt, k1, k2, k3, k4 = K[0], K[1], K[2], K[3], K[4]
     h2 = 0.5 * dt
     for k in range(nsteps + 1):
         t = t0 + k * dt
-        ok = closed_loop_rhs(t, x, k1, mass, coriolis, gravity, pa, pc, pfric, pf, ref, r, reg, cfric, L, W, P, n, p, m)
-        _record(k, x, P, R)
-        if not ok:
-            return 3, k + 1
-        if k == nsteps:
-            break
-        for j in range(nx):
-            xt[j] = x[j] + h2 * k1[j]
-        ok = closed_loop_rhs(t + h2, xt, k2, mass, coriolis, gravity, pa, pc, pfric, pf, ref, r, reg, cfric, L, W, P, n, p, m)
-        for j in range(nx):
-            xt[j] = x[j] + h2 * k2[j]
-        ok &= closed_loop_rhs(t + h2, xt, k3, mass, coriolis, gravity, pa, pc, pfric, pf, ref, r, reg, cfric, L, W, P, n, p, m)
-        for j in range(nx):
-            xt[j] = x[j] + dt * k3[j]
-        ok &= closed_loop_rhs(t + dt, xt, k4, mass, coriolis, gravity, pa, pc, pfric, pf, ref, r, reg, cfric, L, W, P, n, p, m)
-        if not ok:
-            return 3, k + 1
+        # the four stages share one call site, so the closed loop is inlined (and compiled) once
+        for stage in range(4):
+            if stage == 0:
+                ts = t
+                for j in range(nx):
+                    xt[j] = x[j]
+            else:
+                c = dt if stage == 3 else h2
+                prev = K[stage]
+                ts = t + c
+                for j in range(nx):
+                    xt[j] = x[j] + c * prev[j]
+            ok = closed_loop_rhs(ts, xt, K[stage + 1], pa, pc, pf, r, L, W, P, n, p, m)
+            if stage == 0:
+                _record(k, x, P, R)
+                if k == nsteps:
+                    return (0 if ok else 3), k + 1
+            if not ok:
+                return 3, k + 1
         worst = 0.0
         for j in range(nx):
             x[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
@@ -184,14 +194,15 @@ def simulate_loop(x0, t0, dt, nsteps, bound, mass, coriolis, gravity, pa, pc, pf
     return 0, nsteps + 1
 
 
-@lru_cache(maxsize=None)
-def _compiled_loop(law_type, work_type, plant_work_type, record_type):
-    A1, A2, f8, i8 = nb.types.float64[::1], nb.types.float64[:, ::1], nb.types.float64, nb.types.int64
-    sig = nb.types.UniTuple(i8, 2)(
-        A1, f8, f8, i8, f8, MASS_FN, CORIOLIS_FN, GRAVITY_FN, A1, A1, FRICTION_FN, A2, REFERENCE_FN, A1,
-        REGRESSOR_FN, FRICTION_FN, law_type, work_type, plant_work_type, record_type, i8, i8, i8,
+def loop_function(plant: Plant, controller: Controller, reference: Trajectory):
+    """The closed loop with these kernels bound: compiled when both models are, else Python."""
+    pk = plant.model.kernels
+    bindings = (
+        ("PLANT_MASS", pk.mass), ("PLANT_CORIOLIS", pk.coriolis), ("PLANT_GRAVITY", pk.gravity),
+        ("REFERENCE", reference.kernel), ("REGRESSOR", controller.model.kernels.regressor),
     )
-    return nb.njit(sig, cache=True)(simulate_loop.py_func)
+    compiled = plant.model.compiled and controller.model.compiled and jit_enabled()
+    return instantiate(simulate_loop, bindings, compiled)
 
 
 def simulate(
@@ -252,18 +263,13 @@ def simulate(
     work = LawWork.allocate(n, p, m)
     pwork = PlantWork.allocate(n)
     rec = Record.allocate(nsteps + 1, n, x0.shape[0])
-    pk, ck = plant.model.kernels, controller.model.kernels
     args = (
-        x0, 0.0, dt, nsteps, divergence_bound,
-        pk.mass, pk.coriolis, pk.gravity,
+        x0.copy(), 0.0, dt, nsteps, divergence_bound,
         np.ascontiguousarray(plant.model.params), np.ascontiguousarray(plant.model.constants),
-        stribeck_friction, plant.friction_table, reference.kernel, reference.data,
-        ck.regressor, stribeck_friction, controller.law, work, pwork, rec, n, p, m,
+        plant.friction_table, reference.data, controller.law, work, pwork, np.zeros((5, x0.shape[0])), rec,
+        n, p, m,
     )
-    if plant.model.compiled and controller.model.compiled and jit_enabled():
-        loop = _compiled_loop(nb.typeof(controller.law), nb.typeof(work), nb.typeof(pwork), nb.typeof(rec))
-    else:
-        loop = python_twin(simulate_loop)
+    loop = loop_function(plant, controller, reference)
     code, rows = loop(*args)
     return SimulationResult.from_record(
         rec, rows, Status.from_code(int(code)), dt=dt, n=n, p=p, m=m,

@@ -18,13 +18,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._jit import REFERENCE_SIG, kernel
+from ._jit import kernel
 from ._validate import as_vector
 
 __all__ = ["Trajectory", "SumOfSines", "Sinusoid", "Quintic"]
 
 
-@kernel(REFERENCE_SIG)
+@kernel
 def _sum_of_sines(t, r, q_d, dq_d, ddq_d):
     n = q_d.shape[0]
     K = int(r[0])
@@ -48,7 +48,7 @@ def _sum_of_sines(t, r, q_d, dq_d, ddq_d):
         ddq_d[i] = acc
 
 
-@kernel(REFERENCE_SIG)
+@kernel
 def _quintic(t, r, q_d, dq_d, ddq_d):
     n = q_d.shape[0]
     t0, t1 = r[0], r[1]

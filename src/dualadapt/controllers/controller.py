@@ -9,15 +9,12 @@ state with ``q`` and ``dq``), many simulations at once, or a user's own real-tim
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import lru_cache
 from typing import Any, NamedTuple
 
-import numba as nb
 import numpy as np
 
-from .._jit import FRICTION_FN, REGRESSOR_FN, jit_enabled, python_twin
+from .._jit import instantiate, jit_enabled
 from .._validate import as_gain_matrix, as_vector
-from ..friction import stribeck_friction
 from ..models.base import RobotModel
 from .law import LawData, LawWork, control_law
 from .terms import FuzzyFriction, Term, format_gain
@@ -39,17 +36,6 @@ class ControlOutput(NamedTuple):
     s: np.ndarray  #: sliding variable (n,)
     friction_estimate: np.ndarray  #: the controller's friction compensation (n,)
     state_derivative: ControllerState  #: (d a_hat/dt, d theta/dt)
-
-
-@lru_cache(maxsize=None)
-def compiled_control_step(law_type, work_type):
-    """The law compiled with first-class kernel arguments (one machine-code copy for every
-    controller and every compiled model; cached on disk)."""
-    A1, A2 = nb.types.float64[::1], nb.types.float64[:, ::1]
-    sig = nb.types.void(
-        A1, A1, A1, A2, A1, A1, A1, REGRESSOR_FN, FRICTION_FN, law_type, work_type, A1, A1, A2, A1, A1
-    )
-    return nb.njit(sig, cache=True)(control_law.py_func)
 
 
 @dataclass(frozen=True)
@@ -94,7 +80,8 @@ class Controller:
             flags=np.zeros(7, dtype=np.int64),
             lam=as_gain_matrix("lam (sliding gain Lambda)", self.lam, n),
             kd=np.zeros((n, n)), kp=np.zeros((n, n)), kv=np.zeros((n, n)), gamma=np.zeros((p, p)),
-            centres=np.zeros((n, m)), widths=np.ones((n, m)), rate=np.zeros(n),
+            centres=np.zeros((n, m)), widths=np.ones((n, m)), grid=np.zeros((n, 4)), grid_step=np.zeros((n, m)),
+            rate=np.zeros(n),
             w=np.zeros(n), phi=np.ones(n), friction=np.zeros((n, 4)) + [0.0, 0.0, 1.0, 0.0],
             constants=np.ascontiguousarray(self.model.constants, dtype=np.float64),
         )
@@ -150,17 +137,13 @@ class Controller:
         if theta.shape != (n, m) or not np.all(np.isfinite(theta)):
             raise ValueError(f"state.theta must be finite with shape {(n, m)}, got {theta.shape}")
         refs = [as_vector(k, v, n) for k, v in (("q_d", q_d), ("dq_d", dq_d), ("ddq_d", ddq_d))]
-        tau, s, fhat, da, dth = np.empty(n), np.empty(n), np.empty(n), np.empty(p), np.empty((n, m))
+        tau, s, fhat, da, dth = np.empty(n), np.empty(n), np.empty(n), np.empty(p), np.empty(n * m)
         work = LawWork.allocate(n, p, m)
         step = self.step_function()
-        step(args[0], args[1], a_hat, theta, *refs, self.model.kernels.regressor, stribeck_friction,
-             self.law, work, tau, da, dth, s, fhat)
-        return ControlOutput(tau, s, fhat, ControllerState(da, dth))
+        step(args[0], args[1], a_hat, theta.ravel(), *refs, self.law, work, tau, da, dth, s, fhat)
+        return ControlOutput(tau, s, fhat, ControllerState(da, dth.reshape(n, m)))
 
     def step_function(self):
-        """The compiled law when the model is compiled, else the same law as pure Python."""
-        if self.model.compiled and jit_enabled():
-            work = LawWork.allocate(self.n_joints, self.n_params, self.n_sets)
-            return compiled_control_step(nb.typeof(self.law), nb.typeof(work))
-        return python_twin(control_law)
-
+        """The law with this controller's model bound: compiled when the model is, else Python."""
+        compiled = self.model.compiled and jit_enabled()
+        return instantiate(control_law, (("REGRESSOR", self.model.kernels.regressor),), compiled)

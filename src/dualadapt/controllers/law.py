@@ -28,9 +28,13 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .._jit import higher_order
+from .._jit import higher_order, unbound
 from .._linalg import matvec_add
-from ..fuzzy import fuzzy_basis
+from ..friction import stribeck_friction
+from ..fuzzy import evaluate_basis
+
+#: bound by instantiate(): the controller model's regressor kernel
+REGRESSOR = unbound("REGRESSOR")
 
 __all__ = ["LawData", "LawWork", "control_law", "MODEL_NONE", "MODEL_SLIDING", "MODEL_COMPUTED_TORQUE"]
 
@@ -53,6 +57,8 @@ class LawData(NamedTuple):
     gamma: np.ndarray  # (p, p)
     centres: np.ndarray  # (n, m)
     widths: np.ndarray  # (n, m)
+    grid: np.ndarray  # (n, 4) see FuzzyBasis.grid
+    grid_step: np.ndarray  # (n, m)
     rate: np.ndarray  # (n,)  1 / lambda_i
     w: np.ndarray  # (n,)
     phi: np.ndarray  # (n,)
@@ -76,84 +82,90 @@ class LawWork(NamedTuple):
     def allocate(n: int, p: int, m: int) -> "LawWork":
         return LawWork(
             np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty((n, p)), np.empty(n),
-            np.empty(max(m, 1)), np.empty(n),
+            np.empty(m), np.empty(n),
         )
 
 
 @higher_order
-def control_law(q, dq, a_hat, theta, q_d, dq_d, ddq_d, regressor, friction, L, W, tau, da, dtheta, s, fhat):
-    """Evaluate the law: fills ``tau``, ``da`` (= d a_hat/dt), ``dtheta``, ``s`` and ``fhat``."""
+def control_law(q, dq, a_hat, theta, q_d, dq_d, ddq_d, L, W, tau, da, dtheta, s, fhat):
+    """Evaluate the law: fills ``tau``, ``da`` (= d a_hat/dt), ``dtheta``, ``s`` and ``fhat``.
+
+    ``theta`` and ``dtheta`` are the fuzzy weights flattened row by row (``theta[i*m + k]``)."""
+    # (named-tuple fields are read once into locals: each read in a loop costs a refcount pair)
     n = q.shape[0]
     p = a_hat.shape[0]
-    m = theta.shape[1]
+    m = L.centres.shape[1]
     fl = L.flags
-    e, de, dq_r, ddq_r = W.e, W.de, W.dq_r, W.ddq_r
+    lam, gamma = L.lam, L.gamma
+    e, de, dq_r, ddq_r, Y, y0 = W.e, W.de, W.dq_r, W.ddq_r, W.Y, W.y0
     for i in range(n):
         e[i] = q[i] - q_d[i]
         de[i] = dq[i] - dq_d[i]
-    for i in range(n):
         dq_r[i] = dq_d[i]
         ddq_r[i] = ddq_d[i]
         tau[i] = 0.0
         fhat[i] = 0.0
-    matvec_add(L.lam, e, -1.0, dq_r)
-    matvec_add(L.lam, de, -1.0, ddq_r)
+    matvec_add(lam, e, -1.0, dq_r)
+    matvec_add(lam, de, -1.0, ddq_r)
     for i in range(n):
         s[i] = dq[i] - dq_r[i]
     for j in range(p):
         da[j] = 0.0
-    for i in range(n):
-        for k in range(m):
-            dtheta[i, k] = 0.0
+    for k in range(n * m):
+        dtheta[k] = 0.0
 
     # model compensation (Slotine-Li / dual) or computed torque
     mode = fl[F_MODEL]
     if mode == MODEL_SLIDING:
-        regressor(q, dq, dq_r, ddq_r, L.constants, W.Y, W.y0)
+        REGRESSOR(q, dq, dq_r, ddq_r, L.constants, Y, y0)
     elif mode == MODEL_COMPUTED_TORQUE:
         # v = ddq_d - Kv de - Kp e, reusing ddq_r as storage
         for i in range(n):
             ddq_r[i] = ddq_d[i]
         matvec_add(L.kv, de, -1.0, ddq_r)
         matvec_add(L.kp, e, -1.0, ddq_r)
-        regressor(q, dq, dq, ddq_r, L.constants, W.Y, W.y0)
+        REGRESSOR(q, dq, dq, ddq_r, L.constants, Y, y0)
     if mode != MODEL_NONE:
         for i in range(n):
-            tau[i] += W.y0[i]
-        matvec_add(W.Y, a_hat, 1.0, tau)
+            tau[i] += y0[i]
+        matvec_add(Y, a_hat, 1.0, tau)
         if fl[F_ADAPT_A] != 0:
             # da = -Gamma Y^T s
             for j in range(p):
                 acc = 0.0
                 for i in range(n):
-                    acc += W.Y[i, j] * s[i]
+                    acc += Y[i, j] * s[i]
                 for k in range(p):
-                    da[k] -= L.gamma[k, j] * acc
+                    da[k] -= gamma[k, j] * acc
 
     # adaptive fuzzy friction compensation
     if fl[F_FUZZY] != 0:
-        xi = W.xi
+        xi, rate = W.xi, L.rate
+        centres, widths, grid, step = L.centres, L.widths, L.grid, L.grid_step
+        adapt = fl[F_ADAPT_THETA] != 0
         for i in range(n):
-            fuzzy_basis(dq[i], L.centres[i], L.widths[i], xi)
+            evaluate_basis(dq[i], i, centres, widths, grid, step, xi)
             acc = 0.0
             for k in range(m):
-                acc += theta[i, k] * xi[k]
+                acc += theta[i * m + k] * xi[k]
             fhat[i] += acc
-            if fl[F_ADAPT_THETA] != 0:
-                g = -L.rate[i] * s[i]
+            if adapt:
+                g = -rate[i] * s[i]
                 for k in range(m):
-                    dtheta[i, k] = g * xi[k]
+                    dtheta[i * m + k] = g * xi[k]
 
     # known friction fed forward
     if fl[F_FRICTION] != 0:
-        friction(dq, L.friction, W.fc)
+        fc = W.fc
+        stribeck_friction(dq, L.friction, fc)
         for i in range(n):
-            fhat[i] += W.fc[i]
+            fhat[i] += fc[i]
 
     for i in range(n):
         tau[i] += fhat[i]
     if fl[F_FEEDBACK] != 0:
         matvec_add(L.kd, s, -1.0, tau)
     if fl[F_ROBUST] != 0:
+        w, phi = L.w, L.phi
         for i in range(n):
-            tau[i] -= L.w[i] * math.tanh(s[i] / L.phi[i])
+            tau[i] -= w[i] * math.tanh(s[i] / phi[i])

@@ -146,6 +146,8 @@ class FuzzyFriction(Term):
         data["flags"][F_FUZZY] = 1
         data["centres"] = basis.centres
         data["widths"] = basis.widths
+        data["grid"] = basis.grid
+        data["grid_step"] = basis.grid_step
         if self.rate is not None:
             data["rate"] = as_positive_vector("rate (fuzzy learning rate 1/lambda_i)", self.rate, n)
             data["flags"][F_ADAPT_THETA] = 1

@@ -32,7 +32,7 @@ from typing import Literal
 
 import numpy as np
 
-from .._jit import CORIOLIS_SIG, GRAVITY_SIG, MASS_SIG, REGRESSOR_SIG, kernel
+from .._jit import kernel
 from .base import ModelKernels, RobotModel
 
 __all__ = ["TwoLinkArm", "PAPER_PHYSICAL"]
@@ -41,7 +41,7 @@ __all__ = ["TwoLinkArm", "PAPER_PHYSICAL"]
 PAPER_PHYSICAL = dict(m1=1.0, l1=1.0, lc1=0.5, I1=1.0 / 12.0, me=3.0, lce=1.0, Ie=0.4, delta_e=0.0, g=9.81)
 
 
-@kernel(MASS_SIG)
+@kernel
 def _mass(q, a, c, D):
     alpha, beta, eps, eta = a[0], a[1], a[2], a[3]
     c2 = math.cos(q[1])
@@ -53,7 +53,7 @@ def _mass(q, a, c, D):
     D[1, 1] = beta
 
 
-@kernel(CORIOLIS_SIG)
+@kernel
 def _coriolis(q, dq, a, c, C):
     eps, eta = a[2], a[3]
     h = eps * math.sin(q[1]) - eta * math.cos(q[1])
@@ -67,7 +67,7 @@ def _coriolis(q, dq, a, c, C):
     C[1, 1] = 0.0
 
 
-@kernel(GRAVITY_SIG)
+@kernel
 def _gravity(q, a, c, G):
     alpha, beta, eps, eta = a[0], a[1], a[2], a[3]
     e1, e2 = c[0], c[1]
@@ -76,7 +76,7 @@ def _gravity(q, a, c, G):
     G[1] = g12
 
 
-@kernel(REGRESSOR_SIG)
+@kernel
 def _regressor(q, dq, dq_r, ddq_r, c, Y, y0):
     e1, e2 = c[0], c[1]
     c1 = math.cos(q[0])
