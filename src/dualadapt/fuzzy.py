@@ -83,8 +83,10 @@ def fuzzy_basis_grid(x, c0, delta, sigma, step, out):
         x = _CLIP
     elif x < -_CLIP:
         x = -_CLIP
-    fj = math.floor((x - c0) / delta + 0.5)
-    j = 0 if fj < 0.0 else (m - 1 if fj > m - 1 else int(fj))
+    # clamp in floating point before converting: numba's floor returns int64, which wraps for
+    # huge x
+    f = (x - c0) / delta + 0.5
+    j = 0 if f < 1.0 else (m - 1 if f >= m - 1.0 else int(f))
     u = (x - (c0 + j * delta)) / sigma
     d = delta / sigma
     out[j] = 1.0

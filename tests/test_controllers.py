@@ -1,0 +1,117 @@
+"""Every controller on every model: conformance, the law term by term, gain validation."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import dualadapt as da
+from dualadapt.conformance import check_controller, check_model
+from conftest import MODELS, SKEW_MODELS, make_controllers
+
+
+def test_model_conformance(model):
+    check_model(model, skew=model in SKEW_MODELS.values())
+
+
+def test_controller_conformance(model, controller_name):
+    check_controller(make_controllers(model)[controller_name])
+
+
+def _law_by_hand(ctrl, model, q, dq, state, q_d, dq_d, ddq_d, gains, basis):
+    """The paper's final law and adaptive laws written out with NumPy."""
+    lam = gains.lam * np.eye(2)
+    e, de = q - q_d, dq - dq_d
+    dq_r, ddq_r = dq_d - lam @ e, ddq_d - lam @ de
+    s = de + lam @ e
+    Y, y0 = model.regressor(q, dq, dq_r, ddq_r)
+    xi = [basis(i, dq[i]) for i in range(2)]
+    fhat = np.array([state.theta[i] @ xi[i] for i in range(2)])
+    tau = Y @ state.a_hat + y0 + fhat - gains.kd * s - gains.w * np.tanh(s / gains.phi)
+    da_ = -gains.gamma * Y.T @ s
+    dth = np.array([-gains.fuzzy_rate * s[i] * xi[i] for i in range(2)])
+    return tau, s, fhat, da_, dth
+
+
+def test_dual_law_matches_the_paper_term_by_term():
+    arm = MODELS["eta-nonzero"]
+    nominal = arm.with_params(0.7 * arm.params)
+    gains = da.Gains(lam=3.0, kd=20.0, gamma=1.5, fuzzy_rate=7.0, w=0.8, phi=0.2)
+    basis = da.FuzzyBasis.paper(2)
+    ctrl = da.dual_adaptive(nominal, gains)
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        q, dq, q_d, dq_d, ddq_d = (rng.uniform(-1, 1, 2) for _ in range(5))
+        state = da.ControllerState(nominal.params + rng.normal(0, 0.3, 4), rng.normal(0, 0.5, (2, 5)))
+        out = ctrl.output(q, dq, state, q_d, dq_d, ddq_d)
+        tau, s, fhat, da_, dth = _law_by_hand(ctrl, nominal, q, dq, state, q_d, dq_d, ddq_d, gains, basis)
+        np.testing.assert_allclose(out.tau, tau, rtol=1e-12, atol=1e-10)
+        np.testing.assert_allclose(out.s, s, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(out.friction_estimate, fhat, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(out.state_derivative.a_hat, da_, rtol=1e-12, atol=1e-10)
+        np.testing.assert_allclose(out.state_derivative.theta, dth, rtol=1e-12, atol=1e-12)
+
+
+def test_computed_torque_matches_its_formula():
+    arm = MODELS["paper"]
+    nominal = arm.with_params(0.7 * arm.params)
+    ctrl = da.computed_torque(nominal, da.Gains(kp=25.0, kv=10.0))
+    q, dq, q_d, dq_d, ddq_d = np.array([0.3, -0.2]), np.array([0.5, 1.0]), np.array([0.1, 0.0]), np.array([0.2, -0.1]), np.array([1.0, 2.0])
+    out = ctrl.output(q, dq, ctrl.initial_state(), q_d, dq_d, ddq_d)
+    v = ddq_d - 10.0 * (dq - dq_d) - 25.0 * (q - q_d)
+    expect = nominal.mass_matrix(q) @ v + nominal.coriolis(q, dq) @ dq + nominal.gravity(q)
+    np.testing.assert_allclose(out.tau, expect, rtol=1e-12)
+    np.testing.assert_allclose(out.friction_estimate, 0.0)
+
+
+def test_friction_feedforward_adds_the_known_friction():
+    arm = MODELS["paper"]
+    fr = da.ViscousCoulomb(0.5, 0.2, n=2)
+    plain, comp = da.computed_torque(arm), da.computed_torque(arm, friction=fr)
+    args = (np.array([0.3, -0.2]), np.array([0.5, -1.0]))
+    refs = (np.zeros(2), np.zeros(2), np.zeros(2))
+    d = comp.output(*args, comp.initial_state(), *refs).tau - plain.output(*args, plain.initial_state(), *refs).tau
+    np.testing.assert_allclose(d, fr(args[1]), rtol=1e-14)
+
+
+def test_describe_states_every_gain():
+    ctrl = da.dual_adaptive(MODELS["paper"])
+    text = ctrl.describe()
+    for piece in ("Lambda = 5 I", "Gamma = 2 I", "1/lambda = 20", "K_D = 50 I", "W = 0.5", "phi = 0.05"):
+        assert piece in text, (piece, text)
+
+
+@pytest.mark.parametrize(
+    "gains, match",
+    [
+        (dict(kd=-1.0), r"kd \(feedback gain K_D\) must be positive definite"),
+        (dict(lam=0.0), r"lam \(sliding gain Lambda\) must be positive definite"),
+        (dict(gamma=[1.0, 2.0]), r"gamma .* must have length 4"),
+        (dict(gamma=[[1.0, 2.0], [0.0, 1.0]]), r"gamma .* must be a scalar, a length-4 vector or \(4, 4\)"),
+        (dict(kd=[[50.0, 1.0], [0.0, 50.0]]), "must be symmetric"),
+        (dict(fuzzy_rate=-2.0), r"rate .* must be > 0"),
+        (dict(w=[0.5, 0.0]), r"w \(robust gain W\) must be > 0"),
+        (dict(phi=float("nan")), "finite"),
+    ],
+)
+def test_bad_gains_are_rejected_with_the_name(gains, match):
+    with pytest.raises(ValueError, match=match):
+        da.dual_adaptive(MODELS["paper"], da.Gains(**gains))
+
+
+def test_two_terms_in_one_slot_are_rejected():
+    with pytest.raises(ValueError, match="more than one term for slot"):
+        da.Controller(MODELS["paper"], (da.SlidingFeedback(1.0), da.SlidingFeedback(2.0)))
+
+
+def test_output_rejects_bad_measurements():
+    ctrl = da.dual_adaptive(MODELS["paper"])
+    st = ctrl.initial_state()
+    with pytest.raises(ValueError, match="q must be finite"):
+        ctrl.output([math.nan, 0.0], [0, 0], st, [0, 0], [0, 0], [0, 0])
+    with pytest.raises(ValueError, match=r"dq must have shape \(2,\)"):
+        ctrl.output([0, 0], [0, 0, 0], st, [0, 0], [0, 0], [0, 0])
+    with pytest.raises(ValueError, match="state.theta"):
+        ctrl.output([0, 0], [0, 0], da.ControllerState(st.a_hat, np.zeros((2, 3))), [0, 0], [0, 0], [0, 0])
