@@ -3,13 +3,13 @@
 ==========================  ==========================================================
 metric                      definition (samples of the result, ``T`` = final time)
 ==========================  ==========================================================
-``rms_error``               :math:`\\sqrt{\\operatorname{mean}_{[0,T]} e^2}`, rad
+``rms_error``               :math:`\\sqrt{\\tfrac{1}{T}\\int_0^T e^2\\,dt}`, rad (trapezoid rule)
 ``rms_error_second_half``   the same over :math:`[T/2, T]` (steady state), rad
 ``max_error_after_5s``      :math:`\\max_{[5, T]} |e|`, rad (``None`` if ``T < 5``)
 ``settling_time``           first time after which :math:`|e| < 0.01` rad for good, s
                             (``None`` if the error is above it at the end)
-``rms_velocity_error``      :math:`\\sqrt{\\operatorname{mean} \\dot e^2}`, rad/s
-``rms_torque``              :math:`\\sqrt{\\operatorname{mean} \\tau^2}`, N m
+``rms_velocity_error``      the time-RMS of :math:`\\dot e`, rad/s
+``rms_torque``              the time-RMS of :math:`\\tau`, N m
 ``peak_torque``             :math:`\\max |\\tau|`, N m
 ``torque_variation_per_s``  :math:`\\sum_k |\\tau_{k+1} - \\tau_k| / T`, N m/s: a chattering index
 ==========================  ==========================================================
@@ -82,8 +82,15 @@ class Metrics:
         return "\n".join(rows)
 
 
-def _rms(x: np.ndarray) -> np.ndarray:
-    return np.sqrt(np.mean(x * x, axis=0))
+def _rms(x: np.ndarray, t: np.ndarray) -> float:
+    """Time-RMS ``sqrt(1/T int x^2 dt)`` by the trapezoid rule.
+
+    Not the sample mean: that weights the first sample by a full step and, with the large
+    initial error of a tracking run, makes the metric depend on ``dt`` at the 1e-3 level.
+    """
+    if t.shape[0] < 2:
+        return float(abs(x[0]))
+    return float(np.sqrt(np.trapezoid(x * x, t) / (t[-1] - t[0])))
 
 
 def compute_metrics(result: SimulationResult) -> Metrics:
@@ -107,12 +114,12 @@ def compute_metrics(result: SimulationResult) -> Metrics:
         else:
             settling = float(t[above[-1] + 1])
         joints.append(JointMetrics(
-            rms_error=float(_rms(e[:, i])),
-            rms_error_second_half=float(_rms(e[half, i])),
+            rms_error=_rms(e[:, i], t),
+            rms_error_second_half=_rms(e[half, i], t[half]),
             max_error_after_5s=float(ei[after5].max()) if after5.any() and T >= 5.0 else None,
             settling_time=settling,
-            rms_velocity_error=float(_rms(de[:, i])),
-            rms_torque=float(_rms(tau[:, i])),
+            rms_velocity_error=_rms(de[:, i], t),
+            rms_torque=_rms(tau[:, i], t),
             peak_torque=float(np.abs(tau[:, i]).max()),
             torque_variation_per_s=float(np.abs(np.diff(tau[:, i])).sum() / T) if T > 0 else 0.0,
         ))

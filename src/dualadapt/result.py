@@ -174,17 +174,23 @@ class SimulationResult:
         cols = self.columns()
         return pd.DataFrame(cols).set_index("t")
 
-    def to_csv(self, path) -> Path:
+    def to_csv(self, path, *, overwrite: bool = False) -> Path:
         """Write :meth:`columns` as CSV (header row, full precision); returns the path.
 
-        Written to a temporary file and renamed, so an interrupted write leaves no partial file.
+        An existing file is kept (``FileExistsError``) unless ``overwrite``.  Written to a
+        temporary file and renamed, so an interrupted write leaves no partial file.
         """
         path = Path(path)
+        if path.exists() and not overwrite:
+            raise FileExistsError(f"{path} exists; pass overwrite=True to replace it")
         cols = self.columns()
-        tmp = path.with_name(path.name + ".part")
-        with open(tmp, "w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(cols.keys())
-            w.writerows(np.column_stack(list(cols.values())).tolist())
-        tmp.replace(path)
+        tmp = path.with_name(f".{path.name}.part")
+        try:
+            with open(tmp, "w", newline="") as fh:
+                w = csv.writer(fh)
+                w.writerow(cols.keys())
+                w.writerows(np.column_stack(list(cols.values())).tolist())
+            tmp.replace(path)
+        finally:
+            tmp.unlink(missing_ok=True)
         return path
