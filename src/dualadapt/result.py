@@ -89,10 +89,11 @@ class SimulationResult:
     def from_record(cls, rec, rows, status, *, dt, n, p, m, plant, controller, divergence_bound):
         nsteps = rec.x.shape[0] - 1
         # rows holds the recorded samples; as a last guard, never keep a row with a non-finite value
-        finite = np.ones(rows, dtype=bool)
+        keep = rows
         for arr in rec:
-            finite &= np.all(np.isfinite(arr[:rows].reshape(rows, -1)), axis=1)
-        keep = rows if finite.all() else int(np.argmin(finite))
+            block = arr[:keep].reshape(keep, -1)
+            if not np.isfinite(block).all():
+                keep = int(np.argmin(np.isfinite(block).all(axis=1)))
         if keep < rows and not status.diverged:
             status = Status.NONFINITE
         keep = max(keep, 1)
@@ -109,15 +110,15 @@ class SimulationResult:
                 f"{controller.name}: {status.value} at t = {diverged_at:.4g} s "
                 f"(bound {divergence_bound:g}); data kept up to t = {t[-1]:.4g} s"
             )
-        cut = lambda a: np.array(a[:keep])  # noqa: E731
+        cut = lambda a: a[:keep]  # noqa: E731  (views of the freshly allocated record: no copy)
         return cls(
             t=t,
-            q=np.array(x[:, :n]),
-            dq=np.array(x[:, n:2 * n]),
+            q=x[:, :n],
+            dq=x[:, n:2 * n],
             q_d=cut(rec.q_d), dq_d=cut(rec.dq_d), ddq_d=cut(rec.ddq_d),
             tau=cut(rec.tau), s=cut(rec.s),
-            a_hat=np.array(x[:, 2 * n:2 * n + p]),
-            theta=np.array(x[:, 2 * n + p:]).reshape(keep, n, m),
+            a_hat=x[:, 2 * n:2 * n + p],
+            theta=x[:, 2 * n + p:].reshape(keep, n, m),
             friction_estimate=cut(rec.fhat), friction=cut(rec.f),
             status=status, dt=dt, t_final=nsteps * dt, controller_name=controller.name,
             param_names=tuple(controller.model.param_names), a_true=a_true,

@@ -102,8 +102,8 @@ class Record(NamedTuple):
 
     @staticmethod
     def allocate(rows: int, n: int, nx: int) -> "Record":
-        z = lambda: np.zeros((rows, n))  # noqa: E731
-        return Record(np.zeros((rows, nx)), z(), z(), z(), z(), z(), z(), z())
+        z = lambda: np.empty((rows, n))  # noqa: E731
+        return Record(np.empty((rows, nx)), z(), z(), z(), z(), z(), z(), z())
 
 
 # bound by instantiate(): the plant model's kernels and the reference trajectory's kernel
@@ -114,14 +114,18 @@ REFERENCE = unbound("REFERENCE")
 
 
 @higher_order
-def closed_loop_rhs(t, x, dx, pa, pc, pf, r, L, W, P, n, p, m):
-    """dx/dt of the closed loop; returns False if the plant's D(q) is not positive definite."""
+def closed_loop_rhs(t, new_t, x, dx, pa, pc, pf, r, L, W, P, n, p, m):
+    """dx/dt of the closed loop; returns False if the plant's D(q) is not positive definite.
+
+    ``new_t`` False means ``t`` is the time of the previous call (RK4's two midpoint stages),
+    whose reference is still in ``P``."""
     q = x[0:n]
     dq = x[n:2 * n]
     a_hat = x[2 * n:2 * n + p]
     theta = x[2 * n + p:]
     q_d, dq_d, ddq_d, tau, D, C, G, F, b = P.q_d, P.dq_d, P.ddq_d, P.tau, P.D, P.C, P.G, P.F, P.b
-    REFERENCE(t, r, q_d, dq_d, ddq_d)
+    if new_t:
+        REFERENCE(t, r, q_d, dq_d, ddq_d)
     control_law(q, dq, a_hat, theta, q_d, dq_d, ddq_d, L, W,
                 tau, dx[2 * n:2 * n + p], dx[2 * n + p:], P.s, P.fhat)
     PLANT_MASS(q, pa, pc, D)
@@ -174,7 +178,7 @@ def simulate_loop(x, t0, dt, nsteps, bound, pa, pc, pf, r, L, W, P, K, R, n, p, 
                 ts = t + c
                 for j in range(nx):
                     xt[j] = x[j] + c * prev[j]
-            ok = closed_loop_rhs(ts, xt, K[stage + 1], pa, pc, pf, r, L, W, P, n, p, m)
+            ok = closed_loop_rhs(ts, stage != 2, xt, K[stage + 1], pa, pc, pf, r, L, W, P, n, p, m)
             if stage == 0:
                 _record(k, x, P, R)
                 if k == nsteps:
