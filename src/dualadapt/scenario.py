@@ -27,8 +27,9 @@ from .models import TwoLinkArm
 from .result import SimulationResult
 from .simulate import Plant, simulate
 from .trajectories import Sinusoid, Trajectory
+from ._validate import as_positive, as_vector
 
-__all__ = ["Scenario", "paper_scenario", "PAPER_ESTIMATE_SCALE"]
+__all__ = ["Scenario", "paper_scenario", "PAPER_ESTIMATE_SCALE", "SCENARIOS"]
 
 #: a_hat(0) = PAPER_ESTIMATE_SCALE * a_true in the paper scenario.
 PAPER_ESTIMATE_SCALE = 0.7
@@ -49,6 +50,14 @@ class Scenario:
     notes: tuple[str, ...] = field(default=())
 
     def __post_init__(self):
+        t_final = as_positive("t_final", self.t_final)
+        dt = as_positive("dt", self.dt)
+        steps = round(t_final / dt)
+        if steps < 1 or abs(steps * dt - t_final) > 1e-9 * max(1.0, t_final):
+            raise ValueError(f"t_final / dt must be a whole number of steps >= 1, got t_final={t_final}, dt={dt}")
+        n = self.plant.n_joints
+        object.__setattr__(self, "q0", as_vector("q0", self.q0, n))
+        object.__setattr__(self, "dq0", as_vector("dq0", self.dq0, n))
         names = [c.name for c in self.controllers]
         if len(set(names)) != len(names):
             raise ValueError(f"scenario {self.name!r}: controller names must be unique, got {names}")
@@ -85,7 +94,8 @@ class Scenario:
                 "  friction per joint: "
                 + "; ".join(f"Fv={fv:g} Fc={fc:g} Fs={fs:g} vs={vs:g}" for fc, fs, vs, fv in f.table)
             )
-        lines.append(f"  reference: {type(self.reference).__name__}; q0={list(self.q0)}, dq0={list(self.dq0)}")
+        lines.append(f"  reference: {self.reference.describe()}")
+        lines.append(f"  initial state: q0 = {self.q0.tolist()}, dq0 = {self.dq0.tolist()}")
         lines.append(f"  T = {self.t_final:g} s, RK4, dt = {self.dt:g} s")
         for c in self.controllers:
             lines.append("  " + c.describe())
@@ -131,3 +141,12 @@ def paper_scenario(
             "gains are the project's defaults (the paper gives none)",
         ),
     )
+
+
+#: Built-in scenarios by name: a one-line summary and the factory (keyword overrides allowed).
+SCENARIOS = {
+    "paper": (
+        "the paper's two-link arm, sin t tracking, 20 s: dual adaptive vs Slotine-Li, fuzzy-only and computed torque",
+        paper_scenario,
+    ),
+}

@@ -198,15 +198,19 @@ def simulate_loop(x, t0, dt, nsteps, bound, pa, pc, pf, r, L, W, P, K, R, n, p, 
     return 0, nsteps + 1
 
 
-def loop_function(plant: Plant, controller: Controller, reference: Trajectory):
-    """The closed loop with these kernels bound: compiled when both models are, else Python."""
+def loop_bindings(plant: Plant, controller: Controller, reference: Trajectory) -> tuple:
+    """The kernels the closed-loop templates call, as ``instantiate`` bindings."""
     pk = plant.model.kernels
-    bindings = (
+    return (
         ("PLANT_MASS", pk.mass), ("PLANT_CORIOLIS", pk.coriolis), ("PLANT_GRAVITY", pk.gravity),
         ("REFERENCE", reference.kernel), ("REGRESSOR", controller.model.kernels.regressor),
     )
+
+
+def loop_function(plant: Plant, controller: Controller, reference: Trajectory):
+    """The closed loop with these kernels bound: compiled when both models are, else Python."""
     compiled = plant.model.compiled and controller.model.compiled and jit_enabled()
-    return instantiate(simulate_loop, bindings, compiled)
+    return instantiate(simulate_loop, loop_bindings(plant, controller, reference), compiled)
 
 
 def simulate(

@@ -85,6 +85,10 @@ class Trajectory:
         self.kernel(float(t), self.data, q, dq, ddq)
         return q, dq, ddq
 
+    def describe(self) -> str:
+        """One line stating the trajectory."""
+        return type(self).__name__
+
     def sample(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Evaluate at every time of ``t``; arrays of shape ``(len(t), n)``."""
         t = np.asarray(t, dtype=np.float64).reshape(-1)
@@ -136,6 +140,17 @@ class SumOfSines(Trajectory):
     def n_joints(self) -> int:
         return int(self.amplitudes.shape[0])
 
+    def describe(self) -> str:
+        joints = []
+        for i in range(self.n_joints):
+            terms = [f"{a:g} sin({w:g} t{'' if p == 0 else f' + {p:g}'})"
+                     for a, w, p in zip(self.amplitudes[i], self.frequencies[i], self.phases[i]) if a != 0]
+            off = self.offset[i]
+            joints.append(" + ".join(([f"{off:g}"] if off != 0 else []) + terms) or "0")
+        if len(set(joints)) == 1:
+            return f"q_d = {joints[0]} on every joint"
+        return "; ".join(f"q_d{i + 1} = {j}" for i, j in enumerate(joints))
+
 
 def Sinusoid(n_joints: int = 2, amplitude=1.0, frequency=1.0, phase=0.0, offset=0.0) -> SumOfSines:
     """One sine per joint, :math:`q_{d,i} = o_i + A_i \\sin(\\omega_i t + \\varphi_i)`.
@@ -174,6 +189,9 @@ class Quintic(Trajectory):
         object.__setattr__(self, "data", np.concatenate([[float(self.t0), float(self.t1)], q0, q1]))
 
     kernel = staticmethod(_quintic)
+
+    def describe(self) -> str:
+        return f"quintic rest-to-rest from q0={self.q0.tolist()} at t={self.t0:g} s to q1={self.q1.tolist()} at t={self.t1:g} s"
 
     @property
     def n_joints(self) -> int:

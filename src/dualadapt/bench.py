@@ -1,0 +1,246 @@
+"""Benchmarks: the paper's closed loop against baselines measured in the same run.
+
+``dualadapt bench`` (or ``python -m dualadapt.bench``) prints, for the paper's scenario (20 s at
+dt = 1 ms, RK4, four closed-loop evaluations a step):
+
+* ``compiled``: :func:`dualadapt.simulate` once warm (median and minimum of ``--repeat`` runs),
+  for every built-in controller;
+* ``numpy-loop``: the same RK4 written as a plain Python/NumPy loop over the public API
+  (``Controller.output`` and ``RobotModel.forward_dynamics``), the way one would write it first;
+* ``solve_ivp``: SciPy's adaptive RK45 (rtol 1e-8, atol 1e-10) on the same compiled closed-loop
+  right-hand side, called from Python;
+* ``cold``: a fresh process with an empty compilation cache (import plus compilation plus one
+  run) and a second fresh process that finds the cache.
+
+Every baseline's second-half RMS tracking error is printed next to its time, so the speed-up is
+shown on the same answer.  Timings are of this machine at this moment: compare ratios, not
+absolute figures, across machines.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .controllers.controller import ControllerState
+from .metrics import compute_metrics
+from .scenario import paper_scenario
+
+__all__ = ["run_benchmarks", "format_report", "main"]
+
+
+@dataclass
+class Row:
+    name: str
+    controller: str
+    seconds: float
+    rms_error_second_half: list[float]
+    note: str = ""
+    extra: dict = field(default_factory=dict)
+
+
+def _timed(fn, repeat: int):
+    times = []
+    out = None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return times, out
+
+
+def _numpy_loop(scenario, name: str, t_final: float):
+    """Plain RK4 over the public, per-call API: what a user would write without the simulator."""
+    c = scenario.controller(name)
+    plant, ref = scenario.plant, scenario.reference
+    n, p, m = c.n_joints, c.n_params, c.n_sets
+    dt = scenario.dt
+    steps = int(round(t_final / dt))
+
+    def rhs(t, x):
+        q, dq = x[:n], x[n:2 * n]
+        state = ControllerState(x[2 * n:2 * n + p], x[2 * n + p:].reshape(n, m))
+        out = c.output(q, dq, state, *ref(t))
+        ddq = plant.model.forward_dynamics(q, dq, out.tau, friction=plant.friction)
+        return np.concatenate([dq, ddq, out.state_derivative.a_hat, out.state_derivative.theta.ravel()])
+
+    st = c.initial_state()
+    x = np.concatenate([scenario.q0, scenario.dq0, st.a_hat, st.theta.ravel()])
+    t_arr = np.arange(steps + 1) * dt
+    e = np.empty((steps + 1, n))
+    for k in range(steps + 1):
+        t = t_arr[k]
+        e[k] = x[:n] - ref(t)[0]
+        if k == steps:
+            break
+        k1 = rhs(t, x)
+        k2 = rhs(t + dt / 2, x + dt / 2 * k1)
+        k3 = rhs(t + dt / 2, x + dt / 2 * k2)
+        k4 = rhs(t + dt, x + dt * k3)
+        x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return _second_half_rms(t_arr, e)
+
+
+def _second_half_rms(t, e):
+    half = t >= t[-1] / 2
+    return [float(np.sqrt(np.trapezoid(e[half, i] ** 2, t[half]) / (t[half][-1] - t[half][0]))) for i in range(e.shape[1])]
+
+
+def _solve_ivp(scenario, name: str):
+    from scipy.integrate import solve_ivp
+
+    from ._jit import instantiate
+    from .controllers.law import LawWork
+    from .simulate import PlantWork, closed_loop_rhs, loop_bindings
+
+    c = scenario.controller(name)
+    plant, ref = scenario.plant, scenario.reference
+    n, p, m = c.n_joints, c.n_params, c.n_sets
+    f = instantiate(closed_loop_rhs, loop_bindings(plant, c, ref), True)
+    work, pwork = LawWork.allocate(n, p, m), PlantWork.allocate(n)
+    pa, pc, pf = plant.model.params, plant.model.constants, plant.friction_table
+
+    def rhs(t, x):
+        dx = np.empty_like(x)
+        f(t, True, np.ascontiguousarray(x), dx, pa, pc, pf, ref.data, c.law, work, pwork, n, p, m)
+        return dx
+
+    st = c.initial_state()
+    x0 = np.concatenate([scenario.q0, scenario.dq0, st.a_hat, st.theta.ravel()])
+    t_eval = np.arange(int(round(scenario.t_final / scenario.dt)) + 1) * scenario.dt
+    rhs(0.0, x0)  # compile outside the timing
+
+    def go():
+        return solve_ivp(rhs, (0.0, scenario.t_final), x0, method="RK45", t_eval=t_eval, rtol=1e-8, atol=1e-10)
+
+    return go, t_eval, ref
+
+
+_COLD_SNIPPET = """
+import time
+t0 = time.perf_counter()
+import dualadapt as da
+t1 = time.perf_counter()
+da.paper_scenario(controllers=("dual",)).simulate("dual")
+t2 = time.perf_counter()
+print(t1 - t0, t2 - t0)
+"""
+
+
+def _cold(cache_dir: str) -> tuple[float, float, float]:
+    """(import, first call incl. import, process wall) of a fresh interpreter using ``cache_dir``."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir)
+    t0 = time.perf_counter()
+    out = subprocess.run([sys.executable, "-c", _COLD_SNIPPET], env=env, check=True, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    imp, first = (float(v) for v in out.stdout.split())
+    return imp, first, wall
+
+
+def run_benchmarks(*, repeat: int = 7, numpy_seconds: float = 2.0, cold: bool = True) -> dict:
+    """Run every benchmark; returns a JSON-ready dict (see :func:`format_report`)."""
+    sc = paper_scenario()
+    rows: list[Row] = []
+    warm = {}
+    for c in sc.controllers:
+        sc.simulate(c.name)  # compile / load from cache
+        times, res = _timed(lambda: sc.simulate(c.name), repeat)
+        m = compute_metrics(res)
+        warm[c.name] = times
+        rows.append(Row("compiled", c.name, statistics.median(times),
+                        [j.rms_error_second_half for j in m.joints],
+                        note=f"min {min(times) * 1e3:.1f} ms of {repeat}",
+                        extra={"min_s": min(times), "times_s": times}))
+    base = statistics.median(warm["dual"])
+
+    # plain NumPy loop: a shorter horizon, scaled (it is linear in the number of steps)
+    t_np = min(numpy_seconds, sc.t_final)
+    t0 = time.perf_counter()
+    _numpy_loop(sc, "dual", t_np)
+    np_time = (time.perf_counter() - t0) * sc.t_final / t_np
+    if t_np == sc.t_final:
+        err = _numpy_loop(sc, "dual", t_np)
+        note = "full horizon"
+    else:
+        err = [float("nan")] * 2
+        note = f"{t_np:g} s simulated, scaled x{sc.t_final / t_np:g}"
+    rows.append(Row("numpy-loop", "dual", np_time, err, note=note))
+
+    go, t_eval, ref = _solve_ivp(sc, "dual")
+    times, sol = _timed(go, max(1, repeat // 3))
+    n = 2
+    e = sol.y[:n].T - np.array([ref(t)[0] for t in t_eval])
+    rows.append(Row("solve_ivp", "dual", statistics.median(times), _second_half_rms(t_eval, e),
+                    note=f"RK45 rtol 1e-8, {sol.nfev} evaluations"))
+
+    cold_info = None
+    if cold:
+        with tempfile.TemporaryDirectory(prefix="dualadapt-bench-cache-") as d:
+            first = _cold(d)
+            second = _cold(d)
+        cold_info = {
+            "empty_cache": {"import_s": first[0], "first_call_s": first[1], "process_s": first[2]},
+            "warm_cache": {"import_s": second[0], "first_call_s": second[1], "process_s": second[2]},
+        }
+    return {
+        "scenario": "paper (20 s, dt = 1 ms, RK4)",
+        "machine": {"python": sys.version.split()[0], "cpu_count": os.cpu_count()},
+        "baseline": "compiled dual, median",
+        "baseline_s": base,
+        "rows": [
+            {**r.__dict__, "ratio_to_baseline": r.seconds / base} for r in rows
+        ],
+        "cold": cold_info,
+        "targets": {"warm_dual_s": 0.020, "cold_first_call_s": 3.0},
+    }
+
+
+def format_report(data: dict) -> str:
+    """The benchmark table as text."""
+    lines = [f"dualadapt benchmark: {data['scenario']}  (python {data['machine']['python']}, "
+             f"{data['machine']['cpu_count']} cpus)", ""]
+    lines.append(f"{'path':<12} {'controller':<11} {'time':>10} {'x compiled dual':>16}  "
+                 f"{'RMS e, 2nd half (j1, j2)':<28} note")
+    for r in data["rows"]:
+        e = ", ".join("-" if not np.isfinite(v) else f"{v:.3e}" for v in r["rms_error_second_half"])
+        lines.append(f"{r['name']:<12} {r['controller']:<11} {r['seconds'] * 1e3:>8.1f}ms "
+                     f"{r['ratio_to_baseline']:>16.2f}  {e:<28} {r['note']}")
+    c = data.get("cold")
+    if c:
+        lines += ["", "cold start (fresh process: import + compile or load + one dual run):"]
+        for key, label in (("empty_cache", "empty cache"), ("warm_cache", "second process")):
+            v = c[key]
+            lines.append(f"  {label:<15} import {v['import_s']:.2f} s, first result at {v['first_call_s']:.2f} s")
+    t = data["targets"]
+    lines += ["", f"targets: warm dual <= {t['warm_dual_s'] * 1e3:.0f} ms "
+              f"(now {data['baseline_s'] * 1e3:.1f} ms); cold first call < {t['cold_first_call_s']:.0f} s"
+              + (f" (now {c['empty_cache']['first_call_s']:.2f} s)" if c else "")]
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m dualadapt.bench", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--repeat", type=int, default=7, help="timed runs per controller (default 7)")
+    ap.add_argument("--json", type=Path, help="also write the figures as JSON to this file")
+    ap.add_argument("--no-cold", action="store_true", help="skip the fresh-process measurements")
+    args = ap.parse_args(argv)
+    data = run_benchmarks(repeat=args.repeat, cold=not args.no_cold)
+    print(format_report(data))
+    if args.json:
+        args.json.write_text(json.dumps(data, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

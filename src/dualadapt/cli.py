@@ -1,0 +1,122 @@
+"""The ``dualadapt`` command line (also ``python -m dualadapt``).
+
+Exit status: 0 done, 2 bad input (nothing run), 1 a simulation diverged (the results written say
+which and when).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import click
+
+from . import __version__
+from .scenario import SCENARIOS
+
+EXIT_OK, EXIT_DIVERGED, EXIT_BAD_INPUT = 0, 1, 2
+
+
+def _bad_input(message: str):
+    raise click.UsageError(message)
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="dualadapt")
+def main():
+    """Dual adaptive control of robot manipulators: run the paper's study, compare controllers,
+    benchmark the simulator."""
+
+
+@main.command("scenarios")
+def scenarios_cmd():
+    """List the built-in scenarios."""
+    for name, (summary, _) in SCENARIOS.items():
+        click.echo(f"{name:<10} {summary}")
+
+
+@main.command("run")
+@click.argument("scenario")
+@click.option("--out", "out", type=click.Path(path_type=Path), default=None,
+              help="Folder to write (default results/<scenario>-<timestamp>/); must not exist.")
+@click.option("--controllers", default=None, metavar="NAMES",
+              help="Comma-separated subset of the scenario's controllers (default: all).")
+@click.option("--t-final", type=float, default=None, help="Simulated time in seconds (default: the scenario's).")
+@click.option("--overwrite", is_flag=True, help="Replace an existing output folder.")
+@click.option("--quiet", "-q", is_flag=True, help="Print nothing but errors.")
+def run_cmd(scenario, out, controllers, t_final, overwrite, quiet):
+    """Run SCENARIO (see `dualadapt scenarios`) and write its results.
+
+    Writes metrics.json, metrics.csv, one time-series CSV per controller and scenario.txt into
+    the output folder, which appears only once complete.  Prints the metrics table.
+    """
+    from .output import write_run
+
+    if scenario not in SCENARIOS:
+        _bad_input(f"unknown scenario {scenario!r}; built-in: {', '.join(SCENARIOS)}")
+    kwargs = {}
+    if t_final is not None:
+        kwargs["t_final"] = t_final
+    try:
+        sc = SCENARIOS[scenario][1](**kwargs)
+    except ValueError as exc:
+        _bad_input(str(exc))
+    names = [c.name for c in sc.controllers]
+    if controllers is not None:
+        chosen = [c.strip() for c in controllers.split(",") if c.strip()]
+        unknown = [c for c in chosen if c not in names]
+        if unknown or not chosen:
+            _bad_input(f"--controllers: unknown {unknown or chosen!r}; scenario {scenario!r} has {', '.join(names)}")
+        names = chosen
+    if out is None:
+        out = Path("results") / f"{scenario}-{time.strftime('%Y%m%d-%H%M%S')}"
+    if out.exists() and not overwrite:
+        _bad_input(f"--out {out} exists; choose another folder or pass --overwrite")
+
+    echo = (lambda *a, **k: None) if quiet else click.echo
+    echo(sc.describe())
+    results = {}
+    t0 = time.perf_counter()
+    with click.progressbar(names, label="simulating", show_pos=True, file=sys.stderr if not quiet else _Null(),
+                           item_show_func=lambda n: n or "") as bar:
+        for name in bar:
+            results[name] = sc.simulate(name)
+    elapsed = time.perf_counter() - t0
+    summary = write_run(out, sc, results, elapsed=elapsed, overwrite=overwrite)
+    echo("")
+    echo(summary.table)
+    echo(f"\nwrote {out}  ({elapsed:.2f} s of simulation)")
+    diverged = [r.message for r in results.values() if not r.ok]
+    for msg in diverged:
+        click.echo(f"error: {msg}", err=True)
+    sys.exit(EXIT_DIVERGED if diverged else EXIT_OK)
+
+
+class _Null:
+    def write(self, *_):
+        pass
+
+    def flush(self):
+        pass
+
+    def isatty(self):
+        return False
+
+
+@main.command("bench")
+@click.option("--repeat", type=click.IntRange(1, 1000), default=7, show_default=True,
+              help="Timed runs per controller.")
+@click.option("--json", "json_path", type=click.Path(path_type=Path), default=None,
+              help="Also write the figures as JSON to this file.")
+@click.option("--no-cold", is_flag=True, help="Skip the fresh-process (cold start) measurements.")
+def bench_cmd(repeat, json_path, no_cold):
+    """Time the simulator against a NumPy loop and solve_ivp, measured in the same run."""
+    import json
+
+    from .bench import format_report, run_benchmarks
+
+    data = run_benchmarks(repeat=repeat, cold=not no_cold)
+    click.echo(format_report(data))
+    if json_path:
+        json_path.write_text(json.dumps(data, indent=2))
