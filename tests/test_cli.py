@@ -14,6 +14,10 @@ from dualadapt.cli import main
 from dualadapt.metrics import METRIC_NAMES
 
 
+def doc_value(out, name, joint, key):
+    return json.loads((out / "metrics.json").read_text())["controllers"][name]["joints"][joint][key]
+
+
 def invoke(*args):
     return CliRunner().invoke(main, list(args), catch_exceptions=False)
 
@@ -35,7 +39,16 @@ def test_run_paper_writes_every_file_and_the_library_metrics(tmp_path):
     assert r.exit_code == 0, r.output
     assert r.output == ""
     names = ["dual", "slotine_li", "fuzzy", "ctc"]
-    assert sorted(p.name for p in out.iterdir()) == ["metrics.csv", "metrics.json", "scenario.txt", "timeseries"]
+    assert sorted(p.name for p in out.iterdir()) == [
+        "figures", "metrics.csv", "metrics.json", "report.html", "scenario.txt", "timeseries"]
+    figs = {p.name for p in (out / "figures").iterdir()}
+    stems = ["memberships", "errors", "estimates-dual", "estimates-slotine_li", "friction-dual", "friction-fuzzy"]
+    stems += [f"{n}-{k}" for n in names for k in ("position", "position-error", "velocity", "velocity-error", "torque")]
+    assert figs == {f"{s}.{ext}" for s in stems for ext in ("png", "svg")}
+    page = (out / "report.html").read_text()
+    assert page.count("<img ") == len(stems) and page.count("src='data:image/png;base64,") == len(stems)
+    assert "http" not in page.replace("http-equiv", "") and "<script" not in page and "<link" not in page
+    assert "Gamma = 2 I" in page and f"{doc_value(out, 'dual', 0, 'rms_error'):.4g}" in page
     assert sorted(p.name for p in (out / "timeseries").iterdir()) == sorted(f"{n}.csv" for n in names)
     doc = json.loads((out / "metrics.json").read_text())
     assert doc["scenario"] == "paper" and list(doc["controllers"]) == names
@@ -58,7 +71,7 @@ def test_run_paper_writes_every_file_and_the_library_metrics(tmp_path):
 
 def test_run_prints_the_table_and_the_path(tmp_path):
     out = tmp_path / "o"
-    r = invoke("run", "paper", "--out", str(out), "--t-final", "1", "--controllers", "dual,ctc")
+    r = invoke("run", "paper", "--out", str(out), "--t-final", "1", "--controllers", "dual,ctc", "--no-figures")
     assert r.exit_code == 0
     assert "RMS e 2nd half" in r.output and f"wrote {out}" in r.output
     assert sorted(p.name for p in (out / "timeseries").iterdir()) == ["ctc.csv", "dual.csv"]
@@ -71,7 +84,7 @@ def test_existing_folder_is_not_overwritten(tmp_path):
     r = invoke("run", "paper", "--out", str(out), "--t-final", "1")
     assert r.exit_code == 2 and "exists" in r.output
     assert [p.name for p in out.iterdir()] == ["mine.txt"]
-    r = invoke("run", "paper", "--out", str(out), "--t-final", "1", "--overwrite", "-q")
+    r = invoke("run", "paper", "--out", str(out), "--t-final", "1", "--overwrite", "-q", "--no-figures")
     assert r.exit_code == 0 and (out / "metrics.json").exists() and not (out / "mine.txt").exists()
 
 

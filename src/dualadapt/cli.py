@@ -44,12 +44,14 @@ def scenarios_cmd():
               help="Comma-separated subset of the scenario's controllers (default: all).")
 @click.option("--t-final", type=float, default=None, help="Simulated time in seconds (default: the scenario's).")
 @click.option("--overwrite", is_flag=True, help="Replace an existing output folder.")
+@click.option("--no-figures", is_flag=True, help="Skip figures and report.html (faster).")
 @click.option("--quiet", "-q", is_flag=True, help="Print nothing but errors.")
-def run_cmd(scenario, out, controllers, t_final, overwrite, quiet):
+def run_cmd(scenario, out, controllers, t_final, overwrite, no_figures, quiet):
     """Run SCENARIO (see `dualadapt scenarios`) and write its results.
 
-    Writes metrics.json, metrics.csv, one time-series CSV per controller and scenario.txt into
-    the output folder, which appears only once complete.  Prints the metrics table.
+    Writes metrics.json, metrics.csv, one time-series CSV per controller, scenario.txt, the
+    figures (PNG and SVG, in figures/) and report.html into the output folder, which appears
+    only once complete.  Prints the metrics table and the report's path.
     """
     from .output import write_run
 
@@ -83,14 +85,36 @@ def run_cmd(scenario, out, controllers, t_final, overwrite, quiet):
         for name in bar:
             results[name] = sc.simulate(name)
     elapsed = time.perf_counter() - t0
-    summary = write_run(out, sc, results, elapsed=elapsed, overwrite=overwrite)
+    writers, skipped = _figure_writers(elapsed, no_figures)
+    summary = write_run(out, sc, results, elapsed=elapsed, overwrite=overwrite, extra_writers=writers)
     echo("")
     echo(summary.table)
     echo(f"\nwrote {out}  ({elapsed:.2f} s of simulation)")
+    if skipped:
+        echo(skipped)
+    elif writers:
+        echo(f"report: {out / 'report.html'}")
     diverged = [r.message for r in results.values() if not r.ok]
     for msg in diverged:
         click.echo(f"error: {msg}", err=True)
     sys.exit(EXIT_DIVERGED if diverged else EXIT_OK)
+
+
+def _figure_writers(elapsed, no_figures):
+    """Figure and report writers for write_run, or why they are skipped."""
+    if no_figures:
+        return [], ""
+    try:
+        from .figures import write_figures
+    except ImportError:
+        return [], "figures and report.html skipped: they need matplotlib (pip install 'dualadapt[plot]')"
+    from .report import write_report
+
+    def figures_and_report(tmp, scenario, results, metrics):
+        figs = write_figures(tmp / "figures", scenario, results)
+        write_report(tmp / "report.html", scenario, metrics, figs, elapsed=elapsed)
+
+    return [figures_and_report], ""
 
 
 class _Null:

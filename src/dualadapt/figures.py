@@ -1,0 +1,183 @@
+"""Figures of a run, in the paper's arrangement (both joints on each figure).
+
+Needs matplotlib (``pip install 'dualadapt[plot]'``); the rest of the package does not import
+this module.
+
+* ``memberships``: the fuzzy sets on each joint's velocity (paper, Fig. 2);
+* per controller ``<name>-position``, ``-position-error``, ``-velocity``, ``-velocity-error``,
+  ``-torque`` (paper, Figs 3-6 for the dual controller and 7-10 for computed torque);
+* ``errors``: |e| of every controller on a log scale;
+* ``estimates-<name>``: a^(t) against the true parameters, for each adaptive controller;
+* ``friction-<name>``: the learnt F^(dq) = Theta(T)^T xi(dq) against the true friction curve.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+try:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+except ImportError as exc:  # pragma: no cover - depends on the environment
+    raise ImportError("figures need matplotlib: pip install 'dualadapt[plot]'") from exc
+
+from .fuzzy import FuzzyBasis
+from .result import SimulationResult
+from .scenario import Scenario
+
+__all__ = ["write_figures", "FORMATS"]
+
+FORMATS = ("png", "svg")
+_COLORS = {"dual": "C0", "slotine_li": "C2", "fuzzy": "C4", "ctc": "C3"}
+
+
+#: at most this many samples are drawn per curve (every k-th sample; 20 s at 1 ms is 20 001)
+MAX_POINTS = 4000
+
+
+def _every(n_samples: int) -> slice:
+    return slice(None, None, max(1, -(-n_samples // MAX_POINTS)))
+
+
+def _save(fig, folder: Path, name: str, written: dict):
+    for ext in FORMATS:
+        fig.savefig(folder / f"{name}.{ext}", dpi=110)
+    plt.close(fig)
+    written[name] = folder / f"{name}.png"
+
+
+def _joint_axes(n: int, title: str):
+    fig, axes = plt.subplots(n, 1, figsize=(7.0, 1.9 + 1.6 * n), sharex=True, squeeze=False)
+    fig.suptitle(title)
+    return fig, axes[:, 0]
+
+
+def _mark_divergence(ax, r: SimulationResult):
+    if r.diverged_at is not None:
+        ax.axvline(r.diverged_at, color="k", ls=":", lw=1)
+        ax.text(r.diverged_at, ax.get_ylim()[1], f" diverged at {r.diverged_at:.3g} s", va="top", fontsize=8)
+
+
+def _per_controller(folder, name, r: SimulationResult, written):
+    n = r.n_joints
+    k = _every(len(r.t))
+    t = r.t[k]
+    tag = f"[{name}]" + ("" if r.ok else f" DIVERGED at t = {r.diverged_at:.3g} s")
+    specs = [
+        ("position", "position tracking", [(r.q, "q", "-"), (r.q_d, "q_d", "--")], "rad"),
+        ("position-error", "position error e = q - q_d", [(r.e, "e", "-")], "rad"),
+        ("velocity", "velocity tracking", [(r.dq, "dq", "-"), (r.dq_d, "dq_d", "--")], "rad/s"),
+        ("velocity-error", "velocity error", [(r.de, "de", "-")], "rad/s"),
+        ("torque", "control input", [(r.tau, "tau", "-")], "N m"),
+    ]
+    for key, title, series, unit in specs:
+        fig, axes = _joint_axes(n, f"{tag} {title}")
+        for i, ax in enumerate(axes):
+            for arr, label, ls in series:
+                ax.plot(t, arr[k, i], ls, lw=1.1, label=f"{label}{i + 1}")
+            ax.set_ylabel(f"joint {i + 1} [{unit}]")
+            ax.grid(alpha=0.3)
+            ax.legend(loc="upper right", fontsize=8)
+            _mark_divergence(ax, r)
+        axes[-1].set_xlabel("t [s]")
+        fig.tight_layout()
+        _save(fig, folder, f"{name}-{key}", written)
+
+
+def _memberships(folder, basis: FuzzyBasis, v_span: float, written):
+    fig, axes = _joint_axes(basis.n_joints, "fuzzy sets on joint velocity (paper, Fig. 2)")
+    v = np.linspace(-v_span, v_span, 801)
+    for i, ax in enumerate(axes):
+        mu = basis.memberships(i, v)
+        for k in range(basis.n_sets):
+            ax.plot(v, mu[:, k], lw=1.2, label=f"set {k + 1} (c = {basis.centres[i, k]:.3g})")
+        ax.plot(v, basis(i, v).max(axis=1), "k:", lw=0.8, label="largest normalised xi")
+        ax.set_ylabel(f"joint {i + 1}")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="center right")
+    axes[-1].set_xlabel("dq [rad/s]")
+    fig.tight_layout()
+    _save(fig, folder, "memberships", written)
+
+
+def _errors(folder, results, written):
+    n = next(iter(results.values())).n_joints
+    fig, axes = _joint_axes(n, "tracking error |e| of every controller")
+    for i, ax in enumerate(axes):
+        for name, r in results.items():
+            k = _every(len(r.t))
+            ax.semilogy(r.t[k], np.maximum(np.abs(r.e[k, i]), 1e-12), lw=0.9, color=_COLORS.get(name),
+                        label=name + ("" if r.ok else " (diverged)"))
+        ax.set_ylabel(f"joint {i + 1} [rad]")
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=8, loc="upper right")
+    axes[-1].set_xlabel("t [s]")
+    fig.tight_layout()
+    _save(fig, folder, "errors", written)
+
+
+def _estimates(folder, name, r: SimulationResult, written):
+    p = r.a_hat.shape[1]
+    fig, axes = plt.subplots(p, 1, figsize=(7.0, 1.3 + 1.2 * p), sharex=True, squeeze=False)
+    fig.suptitle(f"[{name}] parameter estimates a^(t)" + ("" if r.a_true is not None else " (true values unknown)"))
+    for j, ax in enumerate(axes[:, 0]):
+        k = _every(len(r.t))
+        ax.plot(r.t[k], r.a_hat[k, j], lw=1.1, label=f"{r.param_names[j]}^")
+        if r.a_true is not None:
+            ax.axhline(r.a_true[j], color="k", ls="--", lw=0.9, label="true")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="upper right")
+    axes[-1, 0].set_xlabel("t [s]")
+    fig.tight_layout()
+    _save(fig, folder, f"estimates-{name}", written)
+
+
+def _friction(folder, name, r: SimulationResult, basis: FuzzyBasis, plant, written):
+    n = r.n_joints
+    v_span = max(1.2 * float(np.abs(r.dq).max()), float(np.abs(basis.centres).max()) * 1.5)
+    v = np.linspace(-v_span, v_span, 601)
+    fig, axes = _joint_axes(n, f"[{name}] learnt F^(dq) = Theta(T)^T xi(dq) against the true friction")
+    for i, ax in enumerate(axes):
+        est = basis(i, v) @ r.theta[-1, i]
+        dq = np.zeros((v.shape[0], n))
+        dq[:, i] = v
+        true = np.array([plant.friction(row)[i] for row in dq]) if plant.friction is not None else 0 * v
+        ax.plot(v, true, "k--", lw=1.0, label="true F(dq)")
+        ax.plot(v, est, lw=1.2, label="F^(dq), t = T")
+        hi = np.abs(r.dq[:, i]).max()
+        ax.axvspan(-hi, hi, color="C1", alpha=0.08, label="velocities visited")
+        ax.set_ylabel(f"joint {i + 1} [N m]")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="upper left")
+    axes[-1].set_xlabel("dq [rad/s]")
+    fig.tight_layout()
+    _save(fig, folder, f"friction-{name}", written)
+
+
+def write_figures(folder, scenario: Scenario, results: dict[str, SimulationResult]) -> dict[str, Path]:
+    """Write every figure (PNG and SVG) into ``folder``; returns ``{name: png path}``."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    written: dict[str, Path] = {}
+    fuzzy = [c for c in scenario.controllers if c.n_sets > 0 and c.name in results and c.law.flags[2]]
+    if fuzzy:
+        c = fuzzy[0]
+        basis = FuzzyBasis(c.law.centres, c.law.widths)
+        span = max(1.5 * float(np.abs(basis.centres).max()), 1.0)
+        _memberships(folder, basis, span, written)
+    for name, r in results.items():
+        _per_controller(folder, name, r, written)
+    _errors(folder, results, written)
+    for c in scenario.controllers:
+        r = results.get(c.name)
+        if r is None:
+            continue
+        if c.adapts_params:
+            _estimates(folder, c.name, r, written)
+        if c.adapts_friction:
+            _friction(folder, c.name, r, FuzzyBasis(c.law.centres, c.law.widths), scenario.plant, written)
+    return written
