@@ -22,7 +22,7 @@ def invoke(*args):
     return CliRunner().invoke(main, list(args), catch_exceptions=False)
 
 
-@pytest.mark.parametrize("command", [[], ["run"], ["scenarios"], ["bench"]])
+@pytest.mark.parametrize("command", [[], ["run"], ["scenarios"], ["bench"], ["show"], ["validate"]])
 def test_help_of_every_command(command):
     r = invoke(*command, "--help")
     assert r.exit_code == 0 and "Usage:" in r.output
@@ -35,12 +35,12 @@ def test_scenarios_lists_paper():
 
 def test_run_paper_writes_every_file_and_the_library_metrics(tmp_path):
     out = tmp_path / "paper"
-    r = invoke("run", "paper", "--out", str(out), "--t-final", "6", "--quiet")
+    r = invoke("run", "paper", "--out", str(out), "--set", "t_final=6", "--quiet")
     assert r.exit_code == 0, r.output
     assert r.output == ""
     names = ["dual", "slotine_li", "fuzzy", "ctc"]
     assert sorted(p.name for p in out.iterdir()) == [
-        "figures", "metrics.csv", "metrics.json", "report.html", "scenario.txt", "timeseries"]
+        "figures", "metrics.csv", "metrics.json", "report.html", "scenario.toml", "scenario.txt", "timeseries"]
     figs = {p.name for p in (out / "figures").iterdir()}
     stems = ["memberships", "errors", "estimates-dual", "estimates-slotine_li", "friction-dual", "friction-fuzzy"]
     stems += [f"{n}-{k}" for n in names for k in ("position", "position-error", "velocity", "velocity-error", "torque")]
@@ -71,7 +71,7 @@ def test_run_paper_writes_every_file_and_the_library_metrics(tmp_path):
 
 def test_run_prints_the_table_and_the_path(tmp_path):
     out = tmp_path / "o"
-    r = invoke("run", "paper", "--out", str(out), "--t-final", "1", "--controllers", "dual,ctc", "--no-figures")
+    r = invoke("run", "paper", "--out", str(out), "--set", "t_final=1", "--controllers", "dual,ctc", "--no-figures")
     assert r.exit_code == 0
     assert "RMS e 2nd half" in r.output and f"wrote {out}" in r.output
     assert sorted(p.name for p in (out / "timeseries").iterdir()) == ["ctc.csv", "dual.csv"]
@@ -81,28 +81,86 @@ def test_existing_folder_is_not_overwritten(tmp_path):
     out = tmp_path / "keep"
     out.mkdir()
     (out / "mine.txt").write_text("precious")
-    r = invoke("run", "paper", "--out", str(out), "--t-final", "1")
+    r = invoke("run", "paper", "--out", str(out), "--set", "t_final=1")
     assert r.exit_code == 2 and "exists" in r.output
     assert [p.name for p in out.iterdir()] == ["mine.txt"]
-    r = invoke("run", "paper", "--out", str(out), "--t-final", "1", "--overwrite", "-q", "--no-figures")
+    r = invoke("run", "paper", "--out", str(out), "--set", "t_final=1", "--overwrite", "-q", "--no-figures")
     assert r.exit_code == 0 and (out / "metrics.json").exists() and not (out / "mine.txt").exists()
 
 
 @pytest.mark.parametrize(
     "args, match",
     [
-        (["run", "nosuch"], "unknown scenario 'nosuch'"),
+        (["run", "nosuch"], "neither a built-in scenario"),
         (["run", "paper", "--controllers", "dual,pid"], "--controllers"),
-        (["run", "paper", "--t-final", "-2"], "t_final"),
-        (["run", "paper", "--t-final", "0.0005"], "whole number"),
+        (["run", "paper", "--set", "t_final=-2"], "t_final: Input should be greater than 0 (got -2)"),
+        (["run", "paper", "--set", "dt=0.0003"], "whole number"),
+        (["run", "paper", "--set", "controllers.dual.gains.kd=-5"], "controllers[0] (dual).gains: kd"),
+        (["run", "paper", "--set", "controllers.dual.gains.kd=[1, 2, 3]"], "kd (feedback gain K_D) as a vector must have length 2"),
+        (["run", "paper", "--set", "controllers.ctc.gains.gamma=3"], "['gamma'] not used by kind 'ctc'"),
+        (["run", "paper", "--set", "robot.params.beta=10"], "robot.params: TwoLinkArm parameters give an inertia matrix that is not positive definite"),
+        (["run", "paper", "--set", "robot.mass=3"], "robot.mass: unknown key (got 3)"),
+        (["run", "paper", "--set", "t_final=fast"], "t_final: Input should be a valid number (got 'fast')"),
+        (["run", "paper", "--set", "initial.q=[0.1]"], "initial.q: needs one value or 2"),
+        (["run", "paper", "--set", "controllers.pid.gains.kd=1"], "no controller 'pid'"),
+        (["run", "paper", "--set", "friction.static=0.3"], "['static'] not used by model 'viscous_coulomb'"),
+        (["run", "paper", "--set", "reference.kind=spline"], "reference.kind: Input should be 'sinusoid', 'sum_of_sines' or 'quintic'"),
+        (["run", "paper", "--set", "kd"], "expected KEY=VALUE"),
+        (["show", "paper", "--set", "robot.coriolis_form=skew"], "robot.coriolis_form: Input should be 'christoffel' or 'printed'"),
+        (["validate", "missing.toml"], "neither a built-in scenario"),
         (["bench", "--repeat", "0"], "repeat"),
     ],
 )
 def test_bad_input_exits_2_naming_it(tmp_path, args, match):
     r = invoke(*args, *(["--out", str(tmp_path / "x")] if args[0] == "run" else []))
-    assert r.exit_code == 2
+    assert r.exit_code == 2, r.output
     assert match in r.output
     assert not (tmp_path / "x").exists()
+
+
+def test_show_output_reruns_to_identical_metrics(tmp_path):
+    r = invoke("show", "paper", "--set", "t_final=3", "--set", "controllers.dual.gains.gamma=1.5")
+    assert r.exit_code == 0
+    path = tmp_path / "s.toml"
+    path.write_text(r.output)
+    assert invoke("validate", str(path)).exit_code == 0
+    # show of the file is the file: the resolved document is a fixed point
+    assert invoke("show", str(path)).output == r.output
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert invoke("run", "paper", "--set", "t_final=3", "--set", "controllers.dual.gains.gamma=1.5",
+                  "--out", str(a), "-q", "--no-figures").exit_code == 0
+    assert invoke("run", str(path), "--out", str(b), "-q", "--no-figures").exit_code == 0
+    ma, mb = (json.loads((d / "metrics.json").read_text())["controllers"] for d in (a, b))
+    assert ma == mb
+    assert ma["dual"]["joints"][0]["rms_error"] != json.loads(  # the --set really changed something
+        (a / "metrics.json").read_text())["controllers"]["slotine_li"]["joints"][0]["rms_error"]
+    # and the scenario.toml written with the run re-runs to the same numbers too
+    c = tmp_path / "c"
+    assert invoke("run", str(a / "scenario.toml"), "--out", str(c), "-q", "--no-figures").exit_code == 0
+    assert json.loads((c / "metrics.json").read_text())["controllers"] == ma
+
+
+def test_paper_document_is_the_library_scenario():
+    from dualadapt.config import load_scenario
+
+    sc, _ = load_scenario("paper", ["t_final=2"])
+    lib = da.paper_scenario(t_final=2.0)
+    for name in ("dual", "ctc"):
+        assert da.compute_metrics(sc.simulate(name)).joints == da.compute_metrics(lib.simulate(name)).joints
+
+
+def test_diverged_run_exits_1_and_says_which_and_when(tmp_path):
+    out = tmp_path / "div"
+    r = invoke("run", "paper", "--controllers", "slotine_li,ctc", "--no-figures", "--out", str(out),
+               "--set", "dt=0.01", "--set", "t_final=5", "--set", "controllers.slotine_li.gains.gamma=1e6",
+               "--set", "controllers.slotine_li.gains.lam=50", "--set", "controllers.slotine_li.gains.kd=1e4",
+               "--set", "initial.q=[1.5, -1.5]")
+    assert r.exit_code == 1
+    assert "error: slotine_li: diverged" in r.output and "at t = " in r.output
+    doc = json.loads((out / "metrics.json").read_text())["controllers"]
+    assert doc["slotine_li"]["status"].startswith("diverged") and doc["slotine_li"]["diverged_at"] > 0
+    assert all(v is None for j in doc["slotine_li"]["joints"] for v in j.values())
+    assert doc["ctc"]["status"] == "ok"
 
 
 def test_interrupted_write_leaves_nothing(tmp_path, monkeypatch):

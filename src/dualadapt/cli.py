@@ -13,7 +13,6 @@ from pathlib import Path
 import click
 
 from . import __version__
-from .scenario import SCENARIOS
 
 EXIT_OK, EXIT_DIVERGED, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -29,11 +28,48 @@ def main():
     benchmark the simulator."""
 
 
+def _load(source, sets):
+    from .config import ScenarioError, load_scenario
+
+    try:
+        return load_scenario(source, sets)
+    except ScenarioError as exc:
+        _bad_input(str(exc))
+
+
+_SET_HELP = ("Change one value of the scenario, KEY=VALUE with a dotted key and a TOML value, e.g. "
+             "t_final=5, controllers.dual.gains.kd=80, robot.params.beta=3.2 (repeatable).")
+
+
 @main.command("scenarios")
 def scenarios_cmd():
     """List the built-in scenarios."""
+    from .config import SCENARIOS
+
     for name, (summary, _) in SCENARIOS.items():
         click.echo(f"{name:<10} {summary}")
+
+
+@main.command("show")
+@click.argument("scenario")
+@click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", help=_SET_HELP)
+def show_cmd(scenario, sets):
+    """Print SCENARIO (a built-in name or a TOML file) fully resolved, as a file `run` accepts."""
+    from .config import dumps
+
+    _, doc = _load(scenario, sets)
+    click.echo(dumps(doc), nl=False)
+
+
+@main.command("validate")
+@click.argument("file")
+@click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", help=_SET_HELP)
+def validate_cmd(file, sets):
+    """Check a scenario FILE (or built-in name) without running it."""
+    sc, _ = _load(file, sets)
+    click.echo(f"{file}: valid scenario {sc.name!r}: {sc.plant.n_joints} joints, "
+               f"{len(sc.controllers)} controllers ({', '.join(c.name for c in sc.controllers)}), "
+               f"T = {sc.t_final:g} s, dt = {sc.dt:g} s")
 
 
 @main.command("run")
@@ -42,37 +78,34 @@ def scenarios_cmd():
               help="Folder to write (default results/<scenario>-<timestamp>/); must not exist.")
 @click.option("--controllers", default=None, metavar="NAMES",
               help="Comma-separated subset of the scenario's controllers (default: all).")
-@click.option("--t-final", type=float, default=None, help="Simulated time in seconds (default: the scenario's).")
-@click.option("--overwrite", is_flag=True, help="Replace an existing output folder.")
+@click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", help=_SET_HELP)
+@click.option("--overwrite", is_flag=True, help="Replace an existing output folder (once the new one is complete).")
 @click.option("--no-figures", is_flag=True, help="Skip figures and report.html (faster).")
 @click.option("--quiet", "-q", is_flag=True, help="Print nothing but errors.")
-def run_cmd(scenario, out, controllers, t_final, overwrite, no_figures, quiet):
-    """Run SCENARIO (see `dualadapt scenarios`) and write its results.
+def run_cmd(scenario, out, controllers, sets, overwrite, no_figures, quiet):
+    """Run SCENARIO (a built-in name, see `dualadapt scenarios`, or a TOML scenario file).
 
-    Writes metrics.json, metrics.csv, one time-series CSV per controller, scenario.txt, the
-    figures (PNG and SVG, in figures/) and report.html into the output folder, which appears
-    only once complete.  Prints the metrics table and the report's path.
+    Writes report.html, the figures (PNG and SVG, in figures/), metrics.json, metrics.csv, one
+    time-series CSV per controller, and scenario.toml (the resolved scenario: `dualadapt run
+    scenario.toml` re-runs it to the same numbers) into the output folder, which appears only
+    once complete.  Prints the metrics table and the report's path.
+
+    Exit status: 0 done, 2 bad input (nothing run), 1 a simulation diverged.
     """
+    from .config import dumps
     from .output import write_run
 
-    if scenario not in SCENARIOS:
-        _bad_input(f"unknown scenario {scenario!r}; built-in: {', '.join(SCENARIOS)}")
-    kwargs = {}
-    if t_final is not None:
-        kwargs["t_final"] = t_final
-    try:
-        sc = SCENARIOS[scenario][1](**kwargs)
-    except ValueError as exc:
-        _bad_input(str(exc))
+    sc, doc = _load(scenario, sets)
     names = [c.name for c in sc.controllers]
     if controllers is not None:
         chosen = [c.strip() for c in controllers.split(",") if c.strip()]
         unknown = [c for c in chosen if c not in names]
         if unknown or not chosen:
-            _bad_input(f"--controllers: unknown {unknown or chosen!r}; scenario {scenario!r} has {', '.join(names)}")
+            _bad_input(f"--controllers: unknown {unknown or chosen!r}; scenario {sc.name!r} has {', '.join(names)}")
         names = chosen
+        doc = dict(doc, controllers=[c for c in doc["controllers"] if c["name"] in chosen])
     if out is None:
-        out = Path("results") / f"{scenario}-{time.strftime('%Y%m%d-%H%M%S')}"
+        out = Path("results") / f"{sc.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     if out.exists() and not overwrite:
         _bad_input(f"--out {out} exists; choose another folder or pass --overwrite")
 
@@ -86,7 +119,13 @@ def run_cmd(scenario, out, controllers, t_final, overwrite, no_figures, quiet):
             results[name] = sc.simulate(name)
     elapsed = time.perf_counter() - t0
     writers, skipped = _figure_writers(elapsed, no_figures)
-    summary = write_run(out, sc, results, elapsed=elapsed, overwrite=overwrite, extra_writers=writers)
+    if writers and not quiet:
+        click.echo("drawing figures and the report ...", err=True)
+
+    def write_toml(tmp, *_):
+        (tmp / "scenario.toml").write_text(dumps(doc))
+
+    summary = write_run(out, sc, results, elapsed=elapsed, overwrite=overwrite, extra_writers=[write_toml, *writers])
     echo("")
     echo(summary.table)
     echo(f"\nwrote {out}  ({elapsed:.2f} s of simulation)")

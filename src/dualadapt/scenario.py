@@ -29,7 +29,7 @@ from .simulate import Plant, simulate
 from .trajectories import Sinusoid, Trajectory
 from ._validate import as_positive, as_vector
 
-__all__ = ["Scenario", "paper_scenario", "PAPER_ESTIMATE_SCALE", "SCENARIOS"]
+__all__ = ["Scenario", "paper_scenario", "PAPER_ESTIMATE_SCALE"]
 
 #: a_hat(0) = PAPER_ESTIMATE_SCALE * a_true in the paper scenario.
 PAPER_ESTIMATE_SCALE = 0.7
@@ -48,6 +48,7 @@ class Scenario:
     t_final: float = 20.0
     dt: float = 1e-3
     notes: tuple[str, ...] = field(default=())
+    divergence_bound: float = 1e6
 
     def __post_init__(self):
         t_final = as_positive("t_final", self.t_final)
@@ -72,7 +73,7 @@ class Scenario:
         """Simulate one controller (a name of this scenario or a Controller)."""
         if isinstance(controller, str):
             controller = self.controller(controller)
-        kw = dict(t_final=self.t_final, dt=self.dt, q0=self.q0, dq0=self.dq0)
+        kw = dict(t_final=self.t_final, dt=self.dt, q0=self.q0, dq0=self.dq0, divergence_bound=self.divergence_bound)
         kw.update(overrides)
         return simulate(self.plant, controller, self.reference, **kw)
 
@@ -142,11 +143,3 @@ def paper_scenario(
         ),
     )
 
-
-#: Built-in scenarios by name: a one-line summary and the factory (keyword overrides allowed).
-SCENARIOS = {
-    "paper": (
-        "the paper's two-link arm, sin t tracking, 20 s: dual adaptive vs Slotine-Li, fuzzy-only and computed torque",
-        paper_scenario,
-    ),
-}

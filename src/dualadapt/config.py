@@ -1,0 +1,480 @@
+"""Scenario files: TOML, validated against a schema, turned into a :class:`Scenario`.
+
+A scenario file states everything a run needs; :func:`resolve` fills every default, so the
+resolved document (``dualadapt show``) re-runs to the same numbers.  Layout (every key below is
+allowed, no other)::
+
+    name = "paper"
+    t_final = 20.0                 # s
+    dt = 0.001                     # s, RK4 step; t_final / dt a whole number
+    divergence_bound = 1e6         # |state| above this stops a run as diverged
+
+    [robot]                        # the true arm (the plant)
+    model = "two_link"
+    coriolis_form = "christoffel"  # or "printed" (the paper's non-skew matrix, reproduction only)
+    params = {alpha = 6.7333, beta = 3.4, eps = 3.0, eta = 0.0}   # or [robot.physical]
+    e1 = -0.58333                  # known gravity constant
+    e2 = 9.81                      # g
+    # [robot.physical]: m1, l1, lc1, I1, me, lce, Ie, delta_e, g (instead of params, e1, e2)
+
+    [friction]                     # in the plant only; scalars apply to every joint
+    model = "viscous_coulomb"      # or "stribeck", "none"
+    viscous = 0.5
+    coulomb = 0.2
+    # static, stribeck_velocity    (stribeck)
+
+    [reference]
+    kind = "sinusoid"              # amplitude, frequency, phase, offset (scalar or per joint)
+    # kind = "sum_of_sines"        # amplitudes, frequencies, phases: one list per joint; offset
+    # kind = "quintic"             # q0, q1, t0, t1
+
+    [initial]
+    q = [0.5, 0.5]
+    dq = [0.0, 0.0]
+
+    [[controllers]]
+    name = "dual"
+    kind = "dual"                  # dual, slotine_li, fuzzy, ctc
+    model_scale = 0.7              # the controller's model: model_scale * the true params,
+    # model_params = {...}         # or stated outright
+    gains = {lam = 5.0, kd = 50.0, gamma = 2.0, fuzzy_rate = 20.0, w = 0.5, phi = 0.05, kp = 25.0, kv = 10.0}
+    fuzzy = {centres = [-0.5236, -0.2618, 0.0, 0.2618, 0.5236], width = 0.1309}
+
+Gains are a scalar (``k I``), one value per joint or a full matrix (``gamma``: per parameter).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+from typing import Annotated, Any, Literal, Union
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from .controllers import CONTROLLERS, Gains
+from .friction import NoFriction, Stribeck, ViscousCoulomb
+from .fuzzy import PAPER_CENTRES, PAPER_WIDTH, FuzzyBasis
+from .models import TwoLinkArm
+from .scenario import Scenario
+from .simulate import Plant
+from .trajectories import Quintic, Sinusoid, SumOfSines
+
+__all__ = ["ScenarioError", "SCENARIOS", "load_scenario", "load_document", "validate", "resolve", "build", "dumps",
+           "apply_set", "PAPER_DOCUMENT"]
+
+
+class ScenarioError(ValueError):
+    """A scenario file or an override is invalid; the message names each key and what is allowed."""
+
+
+Number = float
+Gain = Union[float, list[float], list[list[float]]]
+PerJoint = Union[float, list[float]]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+
+
+def _finite(v):
+    arr = np.asarray(v, dtype=float)
+    if not np.all(np.isfinite(arr)):
+        raise ValueError("must be finite")
+    return v
+
+
+class Physical(_Strict):
+    m1: float
+    l1: float
+    lc1: float
+    I1: float
+    me: float
+    lce: float
+    Ie: float
+    delta_e: float = 0.0
+    g: float = 9.81
+
+
+class Params(_Strict):
+    alpha: float
+    beta: float
+    eps: float
+    eta: float = 0.0
+
+
+class Robot(_Strict):
+    model: Literal["two_link"] = "two_link"
+    coriolis_form: Literal["christoffel", "printed"] = "christoffel"
+    params: Params | None = None
+    physical: Physical | None = None
+    e1: float | None = None
+    e2: float | None = None
+
+
+class FrictionSpec(_Strict):
+    model: Literal["viscous_coulomb", "stribeck", "none"] = "viscous_coulomb"
+    viscous: PerJoint | None = None
+    coulomb: PerJoint | None = None
+    static: PerJoint | None = None
+    stribeck_velocity: PerJoint | None = None
+
+
+class Reference(_Strict):
+    kind: Literal["sinusoid", "sum_of_sines", "quintic"] = "sinusoid"
+    amplitude: PerJoint | None = None
+    frequency: PerJoint | None = None
+    phase: PerJoint | None = None
+    offset: PerJoint | None = None
+    amplitudes: list[list[float]] | None = None
+    frequencies: list[list[float]] | None = None
+    phases: list[list[float]] | None = None
+    q0: list[float] | None = None
+    q1: list[float] | None = None
+    t0: float | None = None
+    t1: float | None = None
+
+
+class Initial(_Strict):
+    q: list[float]
+    dq: list[float] | None = None
+
+
+class GainsSpec(_Strict):
+    lam: Gain = 5.0
+    kd: Gain = 50.0
+    gamma: Gain = 2.0
+    fuzzy_rate: PerJoint = 20.0
+    w: Gain = 0.5
+    phi: PerJoint = 0.05
+    kp: Gain = 25.0
+    kv: Gain = 10.0
+
+
+#: The gains each controller kind uses (others are rejected, and left out of resolved documents).
+GAINS_USED = {
+    "dual": ("lam", "kd", "gamma", "fuzzy_rate", "w", "phi"),
+    "slotine_li": ("lam", "kd", "gamma"),
+    "fuzzy": ("lam", "kd", "fuzzy_rate", "w", "phi"),
+    "ctc": ("kp", "kv"),
+}
+
+
+class FuzzySpec(_Strict):
+    centres: list[float] = Field(default_factory=lambda: list(PAPER_CENTRES))
+    width: PerJoint = PAPER_WIDTH
+
+
+class ControllerSpec(_Strict):
+    name: str
+    kind: Literal["dual", "slotine_li", "fuzzy", "ctc"]
+    model_scale: float | None = None
+    model_params: Params | None = None
+    gains: GainsSpec = Field(default_factory=GainsSpec)
+    fuzzy: FuzzySpec | None = None
+
+
+class ScenarioSpec(_Strict):
+    name: str = "custom"
+    t_final: Annotated[float, Field(gt=0)] = 20.0
+    dt: Annotated[float, Field(gt=0)] = 1e-3
+    divergence_bound: Annotated[float, Field(gt=0)] = 1e6
+    robot: Robot
+    friction: FrictionSpec = Field(default_factory=FrictionSpec)
+    reference: Reference = Field(default_factory=Reference)
+    initial: Initial
+    controllers: list[ControllerSpec] = Field(min_length=1)
+
+    @field_validator("t_final", "dt", "divergence_bound")
+    @classmethod
+    def _is_finite(cls, v):
+        if not math.isfinite(v):
+            raise ValueError("must be finite")
+        return v
+
+
+# -- the paper, as a document ------------------------------------------------------------------
+def _paper_controller(name):
+    return {"name": name, "kind": name, "model_scale": 0.7}
+
+
+_PAPER_ARM = TwoLinkArm.paper()
+
+PAPER_DOCUMENT: dict = {
+    "name": "paper",
+    "t_final": 20.0,
+    "dt": 1e-3,
+    "robot": {"model": "two_link",
+              "params": {k: float(v) for k, v in zip(_PAPER_ARM.param_names, _PAPER_ARM.params)},
+              "e1": _PAPER_ARM.e1, "e2": _PAPER_ARM.e2},
+    "friction": {"model": "viscous_coulomb", "viscous": 0.5, "coulomb": 0.2},
+    "reference": {"kind": "sinusoid", "amplitude": 1.0, "frequency": 1.0, "phase": 0.0, "offset": 0.0},
+    "initial": {"q": [0.5, 0.5], "dq": [0.0, 0.0]},
+    "controllers": [_paper_controller(n) for n in ("dual", "slotine_li", "fuzzy", "ctc")],
+}
+
+
+# -- validation ----------------------------------------------------------------------------------
+def _loc(loc) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        else:
+            out += ("." if out else "") + str(part)
+    return out
+
+
+def _schema_error(exc: ValidationError, source: str) -> ScenarioError:
+    lines = []
+    for err in exc.errors():
+        loc = tuple(p for p in err["loc"] if not (isinstance(p, str) and ("[" in p or p in (
+            "float", "list[float]", "list[list[float]]", "function-after[_is_finite(), float]"))))
+        key = _loc(loc) or "(top level)"
+        if err["type"] == "extra_forbidden":
+            msg = "unknown key"
+        elif err["type"] == "missing":
+            msg = "missing (required)"
+        else:
+            msg = err["msg"]
+        given = err.get("input")
+        shown = "" if err["type"] == "missing" or isinstance(given, dict) else f" (got {given!r})"
+        lines.append(f"{key}: {msg}{shown}")
+    # several union branches report the same key: keep the first message per key
+    seen, unique = set(), []
+    for line in lines:
+        k = line.split(":", 1)[0]
+        if k not in seen:
+            seen.add(k)
+            unique.append(line)
+    return ScenarioError(f"{source}: invalid scenario\n  " + "\n  ".join(unique))
+
+
+def validate(doc: dict, source: str = "scenario") -> ScenarioSpec:
+    """The document checked against the schema (raises :class:`ScenarioError`)."""
+    if not isinstance(doc, dict):
+        raise ScenarioError(f"{source}: a scenario is a table of keys, got {type(doc).__name__}")
+    try:
+        return ScenarioSpec.model_validate(doc)
+    except ValidationError as exc:
+        raise _schema_error(exc, source) from None
+
+
+def _wrap(key: str, fn, *args, **kwargs):
+    try:
+        return fn(*args, **kwargs)
+    except ScenarioError:
+        raise
+    except (ValueError, TypeError) as exc:
+        raise ScenarioError(f"{key}: {exc}") from None
+
+
+def _per_joint(key, v, n, default=None):
+    if v is None:
+        v = default
+    arr = np.asarray(v, dtype=float)
+    if arr.ndim == 0:
+        return np.full(n, float(arr))
+    if arr.shape != (n,):
+        raise ScenarioError(f"{key}: needs one value or {n} (one per joint), got {arr.tolist()}")
+    return arr
+
+
+def _robot(spec: Robot) -> TwoLinkArm:
+    if (spec.params is None) == (spec.physical is None):
+        raise ScenarioError("robot: give exactly one of robot.params or robot.physical")
+    if spec.physical is not None:
+        if spec.e1 is not None or spec.e2 is not None:
+            raise ScenarioError("robot: e1 and e2 follow from robot.physical; remove them")
+        return _wrap("robot.physical", TwoLinkArm.from_physical, **spec.physical.model_dump(),
+                     coriolis_form=spec.coriolis_form)
+    kw = spec.params.model_dump()
+    if spec.e1 is not None:
+        kw["e1"] = spec.e1
+    if spec.e2 is not None:
+        kw["e2"] = spec.e2
+    return _wrap("robot.params", TwoLinkArm, **kw, coriolis_form=spec.coriolis_form)
+
+
+def _friction(spec: FrictionSpec, n: int):
+    used = {k for k, v in spec.model_dump().items() if v is not None and k != "model"}
+    allowed = {"none": set(), "viscous_coulomb": {"viscous", "coulomb"},
+               "stribeck": {"viscous", "coulomb", "static", "stribeck_velocity"}}[spec.model]
+    if used - allowed:
+        raise ScenarioError(f"friction: {sorted(used - allowed)} not used by model {spec.model!r}; "
+                            f"it takes {sorted(allowed) or 'no coefficients'}")
+    if spec.model == "none":
+        return NoFriction(n)
+    get = lambda k, d: _per_joint(f"friction.{k}", getattr(spec, k), n, d)  # noqa: E731
+    if spec.model == "viscous_coulomb":
+        return _wrap("friction", ViscousCoulomb, viscous=get("viscous", 0.0), coulomb=get("coulomb", 0.0), n=n)
+    missing = [k for k in ("static", "stribeck_velocity") if getattr(spec, k) is None]
+    if missing:
+        raise ScenarioError(f"friction: model 'stribeck' needs {missing}")
+    return _wrap("friction", Stribeck, coulomb=get("coulomb", 0.0), static=get("static", 0.0),
+                 stribeck_velocity=get("stribeck_velocity", 1.0), viscous=get("viscous", 0.0))
+
+
+def _reference(spec: Reference, n: int):
+    fields = {k for k, v in spec.model_dump().items() if v is not None and k != "kind"}
+    allowed = {"sinusoid": {"amplitude", "frequency", "phase", "offset"},
+               "sum_of_sines": {"amplitudes", "frequencies", "phases", "offset"},
+               "quintic": {"q0", "q1", "t0", "t1"}}[spec.kind]
+    if fields - allowed:
+        raise ScenarioError(f"reference: {sorted(fields - allowed)} not used by kind {spec.kind!r}; "
+                            f"it takes {sorted(allowed)}")
+    if spec.kind == "sinusoid":
+        return _wrap("reference", Sinusoid, n, amplitude=_per_joint("reference.amplitude", spec.amplitude, n, 1.0),
+                     frequency=_per_joint("reference.frequency", spec.frequency, n, 1.0),
+                     phase=_per_joint("reference.phase", spec.phase, n, 0.0),
+                     offset=_per_joint("reference.offset", spec.offset, n, 0.0))
+    if spec.kind == "sum_of_sines":
+        if spec.amplitudes is None or spec.frequencies is None:
+            raise ScenarioError("reference: kind 'sum_of_sines' needs amplitudes and frequencies (one list per joint)")
+        return _wrap("reference", SumOfSines, spec.amplitudes, spec.frequencies, spec.phases,
+                     None if spec.offset is None else _per_joint("reference.offset", spec.offset, n))
+    if spec.q0 is None or spec.q1 is None or spec.t1 is None:
+        raise ScenarioError("reference: kind 'quintic' needs q0, q1 and t1")
+    return _wrap("reference", Quintic, spec.q0, spec.q1, spec.t1, 0.0 if spec.t0 is None else spec.t0)
+
+
+def _controller(spec: ControllerSpec, arm: TwoLinkArm, index: int):
+    key = f"controllers[{index}] ({spec.name})"
+    if spec.model_scale is not None and spec.model_params is not None:
+        raise ScenarioError(f"{key}: give model_scale or model_params, not both")
+    if spec.model_params is not None:
+        nominal = _wrap(f"{key}.model_params", arm.with_params,
+                        [getattr(spec.model_params, k) for k in arm.param_names])
+    else:
+        scale = 1.0 if spec.model_scale is None else spec.model_scale
+        if not (math.isfinite(scale) and scale > 0):
+            raise ScenarioError(f"{key}.model_scale: must be a finite number > 0 (got {scale!r})")
+        nominal = _wrap(f"{key}.model_scale", arm.with_params, scale * arm.params)
+    given = set(spec.gains.model_fields_set)
+    unused = given - set(GAINS_USED[spec.kind])
+    if unused:
+        raise ScenarioError(f"{key}.gains: {sorted(unused)} not used by kind {spec.kind!r}; "
+                            f"it takes {list(GAINS_USED[spec.kind])}")
+    gains = Gains(**spec.gains.model_dump())
+    kwargs = {}
+    if spec.kind in ("dual", "fuzzy"):
+        f = spec.fuzzy or FuzzySpec()
+        kwargs["basis"] = _wrap(f"{key}.fuzzy", FuzzyBasis.uniform, arm.n_joints, f.centres, f.width)
+    elif spec.fuzzy is not None:
+        raise ScenarioError(f"{key}.fuzzy: controller kind {spec.kind!r} has no fuzzy term")
+    return _wrap(f"{key}.gains", CONTROLLERS[spec.kind], nominal, gains, name=spec.name, **kwargs)
+
+
+def build(spec: ScenarioSpec) -> Scenario:
+    """The :class:`Scenario` a validated document describes (raises :class:`ScenarioError`)."""
+    arm = _robot(spec.robot)
+    n = arm.n_joints
+    plant = Plant(arm, _friction(spec.friction, n))
+    ref = _reference(spec.reference, n)
+    if ref.n_joints != n:
+        raise ScenarioError(f"reference: has {ref.n_joints} joints, the robot {n}")
+    q0 = _per_joint("initial.q", spec.initial.q, n)
+    dq0 = _per_joint("initial.dq", spec.initial.dq, n, 0.0)
+    names = [c.name for c in spec.controllers]
+    dup = sorted({x for x in names if names.count(x) > 1})
+    if dup:
+        raise ScenarioError(f"controllers: names must be unique, repeated {dup}")
+    controllers = tuple(_controller(c, arm, i) for i, c in enumerate(spec.controllers))
+    return _wrap("scenario", Scenario, name=spec.name, plant=plant, reference=ref, controllers=controllers,
+                 q0=q0, dq0=dq0, t_final=spec.t_final, dt=spec.dt,
+                 notes=(f"divergence bound {spec.divergence_bound:g}",), divergence_bound=spec.divergence_bound)
+
+
+def resolve(spec: ScenarioSpec) -> dict:
+    """The document with every default filled in (what ``dualadapt show`` prints)."""
+    doc = spec.model_dump(exclude_none=True)
+    for c, cs in zip(doc["controllers"], spec.controllers):
+        c["gains"] = {k: v for k, v in c["gains"].items() if k in GAINS_USED[cs.kind]}
+        if cs.kind in ("dual", "fuzzy") and "fuzzy" not in c:
+            c["fuzzy"] = FuzzySpec().model_dump()
+        if cs.model_scale is None and cs.model_params is None:
+            c["model_scale"] = 1.0
+    return doc
+
+
+def dumps(doc: dict) -> str:
+    """TOML text of a document."""
+    import tomli_w
+
+    return tomli_w.dumps(doc)
+
+
+def _parse_value(text: str):
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text  # a bare word: a string
+
+
+def apply_set(doc: dict, assignment: str) -> dict:
+    """``doc`` with ``key=value`` applied; ``key`` is dotted, and a controller is addressed by
+    name (``controllers.dual.gains.kd=80``) or index (``controllers.0.gains.kd=80``).  ``value``
+    is a TOML value (``5``, ``[1, 2]``, ``"printed"``; a bare word is a string)."""
+    import copy
+
+    if "=" not in assignment:
+        raise ScenarioError(f"--set {assignment!r}: expected KEY=VALUE, e.g. controllers.dual.gains.kd=80")
+    key, text = assignment.split("=", 1)
+    key = key.strip()
+    parts = [p for p in key.split(".") if p]
+    if not parts:
+        raise ScenarioError(f"--set {assignment!r}: empty key")
+    out = copy.deepcopy(doc)
+    node: Any = out
+    for i, part in enumerate(parts[:-1]):
+        if isinstance(node, list):
+            idx = next((j for j, c in enumerate(node) if isinstance(c, dict) and c.get("name") == part), None)
+            if idx is None and part.isdigit() and int(part) < len(node):
+                idx = int(part)
+            if idx is None:
+                names = [c.get("name") for c in node if isinstance(c, dict)]
+                raise ScenarioError(f"--set {key}: no controller {part!r}; the scenario has {names}")
+            node = node[idx]
+        else:
+            if not isinstance(node, dict):
+                raise ScenarioError(f"--set {key}: {'.'.join(parts[:i])} is a value, not a table")
+            node = node.setdefault(part, {})
+    if not isinstance(node, dict):
+        raise ScenarioError(f"--set {key}: {'.'.join(parts[:-1])} is not a table")
+    node[parts[-1]] = _parse_value(text.strip())
+    return out
+
+
+#: Built-in scenarios: name -> (one-line summary, document).
+SCENARIOS: dict[str, tuple[str, dict]] = {
+    "paper": ("the paper's two-link arm, sin t tracking, 20 s: dual adaptive vs Slotine-Li, "
+              "fuzzy-only and computed torque, all from a 0.7-scaled model", PAPER_DOCUMENT),
+}
+
+
+def load_document(source: str) -> tuple[dict, str]:
+    """A built-in scenario's document by name, or a TOML file's; returns (document, label)."""
+    import copy
+
+    if source in SCENARIOS:
+        return copy.deepcopy(SCENARIOS[source][1]), source
+    path = Path(source)
+    if not path.exists():
+        raise ScenarioError(f"{source}: neither a built-in scenario ({', '.join(SCENARIOS)}) nor a file")
+    try:
+        return tomllib.loads(path.read_text()), str(path)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+    except UnicodeDecodeError:
+        raise ScenarioError(f"{path}: not a text file") from None
+
+
+def load_scenario(source: str, sets=()) -> tuple[Scenario, dict]:
+    """(Scenario, resolved document) from a built-in name or a TOML file, with ``--set``
+    assignments applied before validation."""
+    doc, label = load_document(source)
+    for s in sets:
+        doc = apply_set(doc, s)
+    spec = validate(doc, label)
+    return build(spec), resolve(spec)

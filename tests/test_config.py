@@ -1,0 +1,86 @@
+"""Scenario files: the loader rejects every malformed document with a ScenarioError (never a
+crash), and every valid mutation builds a scenario."""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from dualadapt.config import PAPER_DOCUMENT, ScenarioError, apply_set, build, dumps, resolve, validate
+
+values = st.recursive(
+    st.none() | st.booleans() | st.integers(-10**6, 10**6) | st.floats(allow_nan=True, allow_infinity=True)
+    | st.text(max_size=8),
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=6), inner, max_size=3),
+    max_leaves=8,
+)
+
+
+def _paths(doc, prefix=()):
+    if isinstance(doc, dict):
+        for k, v in doc.items():
+            yield prefix + (k,)
+            yield from _paths(v, prefix + (k,))
+    elif isinstance(doc, list):
+        for i, v in enumerate(doc):
+            yield prefix + (i,)
+            yield from _paths(v, prefix + (i,))
+
+
+PATHS = list(_paths(PAPER_DOCUMENT))
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.tuples(st.sampled_from(PATHS), values, st.booleans()), min_size=1, max_size=3))
+def test_mutated_documents_only_raise_scenario_errors(mutations):
+    doc = copy.deepcopy(PAPER_DOCUMENT)
+    for path, value, delete in mutations:
+        node = doc
+        try:
+            for p in path[:-1]:
+                node = node[p]
+            if delete and isinstance(node, dict):
+                node.pop(path[-1], None)
+            else:
+                node[path[-1]] = value
+        except (KeyError, IndexError, TypeError):
+            continue
+    try:
+        sc = build(validate(doc))
+    except ScenarioError as exc:
+        assert str(exc)  # a message, naming what is wrong
+        return
+    assert math.isfinite(sc.t_final) and sc.t_final > 0
+
+
+def test_resolved_document_round_trips_through_toml():
+    import tomllib
+
+    doc = resolve(validate(PAPER_DOCUMENT))
+    again = resolve(validate(tomllib.loads(dumps(doc))))
+    assert again == doc
+
+
+def test_physical_parameters_are_accepted_and_impossible_ones_rejected():
+    doc = copy.deepcopy(PAPER_DOCUMENT)
+    doc["robot"] = {"physical": {"m1": 1.0, "l1": 1.0, "lc1": 0.5, "I1": 1 / 12, "me": 3.0, "lce": 1.0, "Ie": 0.4}}
+    sc = build(validate(doc))
+    assert sc.plant.model.params == pytest.approx([6.7333333, 3.4, 3.0, 0.0])
+    doc["robot"]["physical"]["Ie"] = -5.0
+    with pytest.raises(ScenarioError, match="robot.physical"):
+        build(validate(doc))
+    doc["robot"]["params"] = {"alpha": 1.0, "beta": 1.0, "eps": 0.0}
+    with pytest.raises(ScenarioError, match="exactly one of robot.params or robot.physical"):
+        build(validate(doc))
+
+
+def test_set_addresses_controllers_by_name_and_index():
+    a = apply_set(PAPER_DOCUMENT, "controllers.ctc.gains.kp=36")
+    b = apply_set(PAPER_DOCUMENT, "controllers.3.gains.kp=36")
+    assert a == b and a["controllers"][3]["gains"]["kp"] == 36
+    assert "gains" not in PAPER_DOCUMENT["controllers"][3]  # the original is untouched
+    assert apply_set(PAPER_DOCUMENT, "robot.coriolis_form=printed")["robot"]["coriolis_form"] == "printed"
