@@ -37,6 +37,8 @@ from .metrics import JointMetrics, Metrics, compute_metrics
 from .models import RobotModel, TwoLinkArm
 from .result import DivergedError, SimulationResult, Status
 from .scenario import Scenario, paper_scenario
+from .plant_parts import Actuator, PlantEvent
+from .sensors import Sensor
 from .simulate import Plant, simulate
 from .trajectories import Quintic, Sinusoid, SumOfSines, Trajectory
 
@@ -56,6 +58,6 @@ __all__ = [
     "Gains", "DEFAULT_GAINS", "CONTROLLERS",
     "dual_adaptive", "slotine_li", "adaptive_fuzzy", "computed_torque",
     "Plant", "simulate", "SimulationResult", "Status", "DivergedError",
-    "Metrics", "JointMetrics", "compute_metrics",
+    "Metrics", "JointMetrics", "compute_metrics", "Actuator", "PlantEvent", "Sensor",
     "Scenario", "paper_scenario",
 ]

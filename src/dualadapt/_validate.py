@@ -47,6 +47,17 @@ def as_positive(name: str, value) -> float:
     return x
 
 
+def as_nonnegative(name: str, value) -> float:
+    """A finite scalar >= 0."""
+    try:
+        x = float(value)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be a number >= 0, got {value!r}") from exc
+    if not (np.isfinite(x) and x >= 0):
+        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+    return x
+
+
 def as_gain_matrix(name: str, value, n: int, *, allow_zero: bool = False) -> np.ndarray:
     """A symmetric positive definite ``(n, n)`` gain.
 

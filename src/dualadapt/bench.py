@@ -107,11 +107,11 @@ def _solve_ivp(scenario, name: str):
     n, p, m = c.n_joints, c.n_params, c.n_sets
     f = instantiate(closed_loop_rhs, loop_bindings(plant, c, ref), True)
     work, pwork = LawWork.allocate(n, p, m), PlantWork.allocate(n)
-    pa, pc, pf = plant.model.params, plant.model.constants, plant.friction_table
+    pdata = plant.data()
 
     def rhs(t, x):
         dx = np.empty_like(x)
-        f(t, True, np.ascontiguousarray(x), dx, pa, pc, pf, ref.data, c.law, work, pwork, n, p, m)
+        f(t, True, np.ascontiguousarray(x), dx, pdata, ref.data, c.law, work, pwork, n, p, m)
         return dx
 
     st = c.initial_state()

@@ -16,7 +16,7 @@ import numpy as np
 from .._jit import instantiate, jit_enabled
 from .._validate import as_gain_matrix, as_vector
 from ..models.base import RobotModel
-from .law import LawData, LawWork, control_law
+from .law import F_ANTI_WINDUP, N_FLAGS, LawData, LawWork, control_law
 from .terms import FuzzyFriction, Term, format_gain
 
 __all__ = ["Controller", "ControllerState", "ControlOutput"]
@@ -53,12 +53,16 @@ class Controller:
         :math:`\\Lambda` of :math:`s = \\dot e + \\Lambda e` (symmetric positive definite).
     name : str
         Short name used in results and reports.
+    anti_windup : bool
+        Freeze both adaptive laws while the actuator clips any joint's torque (a plant with an
+        :class:`~dualadapt.Actuator`, or the real-time step API's ``torque_limit``).
     """
 
     model: RobotModel
     terms: tuple[Term, ...]
     lam: Any = 5.0
     name: str = "controller"
+    anti_windup: bool = False
     law: LawData = field(init=False, repr=False, compare=False)
     _described: tuple[str, ...] = field(init=False, repr=False, compare=False)
 
@@ -77,16 +81,18 @@ class Controller:
         fuzzy = next((t for t in terms if isinstance(t, FuzzyFriction)), None)
         m = fuzzy.resolved_basis(n).n_sets if fuzzy else 0
         data: dict[str, Any] = dict(
-            flags=np.zeros(7, dtype=np.int64),
+            flags=np.zeros(N_FLAGS, dtype=np.int64),
             lam=as_gain_matrix("lam (sliding gain Lambda)", self.lam, n),
             kd=np.zeros((n, n)), kp=np.zeros((n, n)), kv=np.zeros((n, n)), gamma=np.zeros((p, p)),
             centres=np.zeros((n, m)), widths=np.ones((n, m)), grid=np.zeros((n, 4)), grid_step=np.zeros((n, m)),
             rate=np.zeros(n),
             w=np.zeros(n), phi=np.ones(n), friction=np.zeros((n, 4)) + [0.0, 0.0, 1.0, 0.0],
             constants=np.ascontiguousarray(self.model.constants, dtype=np.float64),
+            a_lo=np.full(p, -np.inf), a_hi=np.full(p, np.inf), leak=np.zeros(2), dead_zone=np.zeros(2),
         )
         for t in terms:
             t.lower(n, p, data)
+        data["flags"][F_ANTI_WINDUP] = int(bool(self.anti_windup))
         lines = [f"Lambda = {format_gain(data['lam'])}"] + [t.describe(data) for t in terms]
         object.__setattr__(self, "terms", terms)
         object.__setattr__(self, "law", LawData(**{k: np.ascontiguousarray(v) for k, v in data.items()}))

@@ -14,6 +14,12 @@ With :math:`e = q - q_d`, :math:`\dot q_r = \dot q_d - \Lambda e`,
     \dot{\hat a} = -\Gamma Y^T s \quad\text{(eq. 12)},\qquad
     \dot\Theta_i = -\lambda_i^{-1} s_i\, \xi(\dot q_i) \quad\text{(eq. 5)}.
 
+Opt-in safeguards (the paper's plain laws are the default), see ``docs/safeguards.md``:
+sigma-modification :math:`\dot{\hat a} = -\Gamma(Y^T s + \sigma_a \hat a)`,
+:math:`\dot\Theta_i = -\lambda_i^{-1}(s_i \xi + \sigma_\Theta \Theta_i)`; a dead zone (no
+adaptation while :math:`\max_i |s_i| < \delta`); projection of :math:`\hat a` onto a box
+(no component of :math:`\dot{\hat a}` pointing out of it at its faces).
+
 Each term is switched on by the controller that uses it (see :mod:`dualadapt.controllers.terms`).
 Computed torque replaces the model term by
 :math:`\hat D(\ddot q_d - K_v\dot e - K_p e) + \hat C\dot q + \hat G = Y(q, \dot q, \dot q, \ddot q_d - K_v\dot e - K_p e)\hat a + y_0`
@@ -28,7 +34,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .._jit import higher_order, unbound
+from .._jit import helper, higher_order, unbound
 from .._linalg import matvec_add
 from ..friction import stribeck_friction
 from ..fuzzy import evaluate_basis
@@ -36,20 +42,22 @@ from ..fuzzy import evaluate_basis
 #: bound by instantiate(): the controller model's regressor kernel
 REGRESSOR = unbound("REGRESSOR")
 
-__all__ = ["LawData", "LawWork", "control_law", "MODEL_NONE", "MODEL_SLIDING", "MODEL_COMPUTED_TORQUE"]
+__all__ = ["LawData", "LawWork", "control_law", "controller_step", "saturate", "project",
+           "MODEL_NONE", "MODEL_SLIDING", "MODEL_COMPUTED_TORQUE"]
 
 MODEL_NONE = 0
 MODEL_SLIDING = 1
 MODEL_COMPUTED_TORQUE = 2
 
 # indices into LawData.flags
-F_MODEL, F_ADAPT_A, F_FUZZY, F_ADAPT_THETA, F_FRICTION, F_FEEDBACK, F_ROBUST = range(7)
+F_MODEL, F_ADAPT_A, F_FUZZY, F_ADAPT_THETA, F_FRICTION, F_FEEDBACK, F_ROBUST, F_ANTI_WINDUP = range(8)
+N_FLAGS = 8
 
 
 class LawData(NamedTuple):
     """Everything the law needs besides the state: flags, gains and known constants."""
 
-    flags: np.ndarray  # int64 (7,)
+    flags: np.ndarray  # int64 (N_FLAGS,)
     lam: np.ndarray  # (n, n)
     kd: np.ndarray  # (n, n)
     kp: np.ndarray  # (n, n)
@@ -64,6 +72,10 @@ class LawData(NamedTuple):
     phi: np.ndarray  # (n,)
     friction: np.ndarray  # (n, 4) known friction fed forward
     constants: np.ndarray  # the controller model's known constants c
+    a_lo: np.ndarray  # (p,) projection bounds of a^ (-inf / +inf: none)
+    a_hi: np.ndarray  # (p,)
+    leak: np.ndarray  # (2,) sigma-modification of the a^ law and of the Theta law (0: none)
+    dead_zone: np.ndarray  # (2,) no adaptation of a^ / Theta while max_i |s_i| < this (0: none)
 
 
 class LawWork(NamedTuple):
@@ -107,8 +119,11 @@ def control_law(q, dq, a_hat, theta, q_d, dq_d, ddq_d, L, W, tau, da, dtheta, s,
         fhat[i] = 0.0
     matvec_add(lam, e, -1.0, dq_r)
     matvec_add(lam, de, -1.0, ddq_r)
+    s_max = 0.0
     for i in range(n):
         s[i] = dq[i] - dq_r[i]
+        if abs(s[i]) > s_max:
+            s_max = abs(s[i])
     for j in range(p):
         da[j] = 0.0
     for k in range(n * m):
@@ -129,20 +144,26 @@ def control_law(q, dq, a_hat, theta, q_d, dq_d, ddq_d, L, W, tau, da, dtheta, s,
         for i in range(n):
             tau[i] += y0[i]
         matvec_add(Y, a_hat, 1.0, tau)
-        if fl[F_ADAPT_A] != 0:
-            # da = -Gamma Y^T s
+        if fl[F_ADAPT_A] != 0 and s_max >= L.dead_zone[0]:
+            # da = -Gamma (Y^T s + sigma a^)
+            sigma = L.leak[0]
             for j in range(p):
-                acc = 0.0
+                acc = sigma * a_hat[j]
                 for i in range(n):
                     acc += Y[i, j] * s[i]
                 for k in range(p):
                     da[k] -= gamma[k, j] * acc
+            # projection: no motion out of the box [a_lo, a_hi]
+            for j in range(p):
+                if (a_hat[j] >= L.a_hi[j] and da[j] > 0.0) or (a_hat[j] <= L.a_lo[j] and da[j] < 0.0):
+                    da[j] = 0.0
 
     # adaptive fuzzy friction compensation
     if fl[F_FUZZY] != 0:
         xi, rate = W.xi, L.rate
         centres, widths, grid, step = L.centres, L.widths, L.grid, L.grid_step
-        adapt = fl[F_ADAPT_THETA] != 0
+        adapt = fl[F_ADAPT_THETA] != 0 and s_max >= L.dead_zone[1]
+        sigma_t = L.leak[1]
         for i in range(n):
             evaluate_basis(dq[i], i, centres, widths, grid, step, xi)
             acc = 0.0
@@ -151,8 +172,9 @@ def control_law(q, dq, a_hat, theta, q_d, dq_d, ddq_d, L, W, tau, da, dtheta, s,
             fhat[i] += acc
             if adapt:
                 g = -rate[i] * s[i]
+                gs = -rate[i] * sigma_t
                 for k in range(m):
-                    dtheta[i * m + k] = g * xi[k]
+                    dtheta[i * m + k] = g * xi[k] + gs * theta[i * m + k]
 
     # known friction fed forward
     if fl[F_FRICTION] != 0:
@@ -169,3 +191,46 @@ def control_law(q, dq, a_hat, theta, q_d, dq_d, ddq_d, L, W, tau, da, dtheta, s,
         w, phi = L.w, L.phi
         for i in range(n):
             tau[i] -= w[i] * math.tanh(s[i] / phi[i])
+
+
+@helper
+def saturate(tau, limit):
+    """Clip ``tau`` to ``[-limit, limit]`` in place; True if any joint was clipped."""
+    hit = False
+    for i in range(tau.shape[0]):
+        if tau[i] > limit[i]:
+            tau[i] = limit[i]
+            hit = True
+        elif tau[i] < -limit[i]:
+            tau[i] = -limit[i]
+            hit = True
+    return hit
+
+
+@helper
+def project(a, lo, hi):
+    """Clamp ``a`` into the box ``[lo, hi]`` in place (NaN stays NaN, to be reported)."""
+    for j in range(a.shape[0]):
+        if a[j] < lo[j]:
+            a[j] = lo[j]
+        elif a[j] > hi[j]:
+            a[j] = hi[j]
+
+
+@higher_order
+def controller_step(q, dq, z, q_d, dq_d, ddq_d, L, W, period, limit, tau, z_next, s, fhat, dz):
+    """One sample of the digital controller (sampled-data mode and the real-time step API).
+
+    ``z = [a^, vec Theta]`` is the controller state at this sample.  Fills the torque ``tau``
+    (clipped to ``limit``), and ``z_next = z + period * dz/dt`` (forward Euler of eqs. 5 and 12;
+    frozen while saturated when the controller has anti-windup; ``a^`` projected onto its box).
+    Returns True if the torque was clipped.
+    """
+    p = L.a_lo.shape[0]
+    control_law(q, dq, z[:p], z[p:], q_d, dq_d, ddq_d, L, W, tau, dz[:p], dz[p:], s, fhat)
+    hit = saturate(tau, limit)
+    freeze = hit and L.flags[F_ANTI_WINDUP] != 0
+    for j in range(z.shape[0]):
+        z_next[j] = z[j] if freeze else z[j] + period * dz[j]
+    project(z_next[:p], L.a_lo, L.a_hi)
+    return hit

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from .._validate import as_gain_matrix, as_positive_vector
+from .._validate import as_gain_matrix, as_nonnegative, as_positive_vector
 from ..friction import Friction
 from ..fuzzy import FuzzyBasis
 from .law import F_ADAPT_A, F_ADAPT_THETA, F_FEEDBACK, F_FRICTION, F_FUZZY, F_MODEL, F_ROBUST
@@ -72,9 +72,20 @@ class ModelCompensation(Term):
     gamma : float, vector or (p, p) matrix, optional
         Adaptation gain :math:`\\Gamma` (symmetric positive definite).  ``None``: the estimate
         stays at the controller model's parameters (a fixed nominal model).
+    sigma : float
+        Sigma-modification (leakage) :math:`\\dot{\\hat a} = -\\Gamma(Y^T s + \\sigma \\hat a)`;
+        0 (default) is the paper's plain law.
+    dead_zone : float
+        No adaptation while :math:`\\max_i |s_i| <` ``dead_zone`` (0: none).
+    bounds : (lower, upper), optional
+        Projection of :math:`\\hat a` onto the box ``lower <= a^ <= upper`` (arrays of length p;
+        ``-inf``/``inf`` leave a component free).  The estimate never leaves the box.
     """
 
     gamma: Any = None
+    sigma: float = 0.0
+    dead_zone: float = 0.0
+    bounds: Any = None
     slot = "model"
 
     def lower(self, n, p, data):
@@ -82,10 +93,31 @@ class ModelCompensation(Term):
         if self.gamma is not None:
             data["gamma"] = as_gain_matrix("gamma (adaptation gain Gamma)", self.gamma, p)
             data["flags"][F_ADAPT_A] = 1
+        elif self.sigma or self.dead_zone or self.bounds is not None:
+            raise ValueError("ModelCompensation: sigma, dead_zone and bounds need an adaptation gain gamma")
+        data["leak"][0] = as_nonnegative("sigma (leakage of the a^ law)", self.sigma)
+        data["dead_zone"][0] = as_nonnegative("dead_zone (of the a^ law)", self.dead_zone)
+        if self.bounds is not None:
+            try:
+                lo, hi = self.bounds
+            except (TypeError, ValueError):
+                raise ValueError(f"bounds must be a pair (lower, upper) of length-{p} arrays, got {self.bounds!r}") from None
+            lo = np.broadcast_to(np.asarray(lo, dtype=np.float64), (p,)).copy()
+            hi = np.broadcast_to(np.asarray(hi, dtype=np.float64), (p,)).copy()
+            if np.any(np.isnan(lo)) or np.any(np.isnan(hi)) or np.any(lo > hi):
+                raise ValueError(f"bounds need lower <= upper in every component, got {lo.tolist()}, {hi.tolist()}")
+            data["a_lo"], data["a_hi"] = lo, hi
 
     def describe(self, data):
         g = "fixed nominal model" if self.gamma is None else f"Gamma = {format_gain(data['gamma'])}"
-        return f"model compensation Y a^ + y0 ({g})"
+        extra = []
+        if self.sigma:
+            extra.append(f"sigma = {self.sigma:g}")
+        if self.dead_zone:
+            extra.append(f"dead zone |s| < {self.dead_zone:g}")
+        if self.bounds is not None:
+            extra.append("projection onto [" + ", ".join(f"{lo:g}..{hi:g}" for lo, hi in zip(data["a_lo"], data["a_hi"])) + "]")
+        return f"model compensation Y a^ + y0 ({g}{''.join('; ' + e for e in extra)})"
 
 
 @dataclass(frozen=True)
@@ -119,11 +151,17 @@ class FuzzyFriction(Term):
         Learning rate :math:`1/\\lambda_i` per joint (> 0).  ``None``: :math:`\\Theta` stays fixed.
     theta0 : array_like (n, m), optional
         Initial weights :math:`\\Theta(0)` (default zeros).
+    sigma : float
+        Sigma-modification :math:`\\dot\\Theta_i = -\\lambda_i^{-1}(s_i\\xi + \\sigma\\Theta_i)` (0: none).
+    dead_zone : float
+        No adaptation while :math:`\\max_i |s_i| <` ``dead_zone`` (0: none).
     """
 
     basis: FuzzyBasis | None = None
     rate: Any = None
     theta0: Any = None
+    sigma: float = 0.0
+    dead_zone: float = 0.0
     slot = "fuzzy"
 
     def resolved_basis(self, n: int) -> FuzzyBasis:
@@ -151,9 +189,17 @@ class FuzzyFriction(Term):
         if self.rate is not None:
             data["rate"] = as_positive_vector("rate (fuzzy learning rate 1/lambda_i)", self.rate, n)
             data["flags"][F_ADAPT_THETA] = 1
+        elif self.sigma or self.dead_zone:
+            raise ValueError("FuzzyFriction: sigma and dead_zone need a learning rate")
+        data["leak"][1] = as_nonnegative("sigma (leakage of the Theta law)", self.sigma)
+        data["dead_zone"][1] = as_nonnegative("dead_zone (of the Theta law)", self.dead_zone)
 
     def describe(self, data):
         r = "fixed" if self.rate is None else f"1/lambda = {format_gain(data['rate'])}"
+        if self.sigma:
+            r += f"; sigma = {self.sigma:g}"
+        if self.dead_zone:
+            r += f"; dead zone |s| < {self.dead_zone:g}"
         c = data["centres"][0]
         return f"fuzzy friction, {c.shape[0]} Gaussian sets per joint on [{c.min():.3g}, {c.max():.3g}] rad/s ({r})"
 
