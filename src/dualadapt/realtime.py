@@ -1,0 +1,172 @@
+"""A real-time step API: one sample of the digital controller, for a user's own control loop.
+
+>>> rt = RealTimeController(da.dual_adaptive(nominal), control_period=1e-3,
+...                         reference=da.Sinusoid(2), torque_limit=100.0)   # doctest: +SKIP
+>>> state = rt.initial_state()                                            # doctest: +SKIP
+>>> while running:                                                        # doctest: +SKIP
+...     out = rt.step(t, q_measured, dq_measured, state)
+...     send_torque(out.tau)
+...     state = out.state
+
+Each step evaluates the law at the measured ``(q, dq)`` and returns the torque (clipped to
+``torque_limit``) and the next controller state ``z + T dz/dt`` (forward Euler of eqs. 5 and 12,
+with the controller's safeguards and anti-windup): the very function the sampled-data simulator
+runs (:func:`dualadapt.controllers.law.controller_step`), so ``simulate(..., control_period=T)``
+and a loop of ``step`` give the same trajectory.  The state is passed in and returned, never
+stored; a bad measurement raises :class:`MeasurementError` and returns nothing.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from ._jit import helper, higher_order, instantiate, jit_enabled
+from ._validate import as_positive
+from .controllers.controller import Controller, ControllerState
+from .controllers.law import LawWork, controller_step
+from .plant_parts import Actuator
+from .trajectories import Trajectory
+
+__all__ = ["RealTimeController", "StepOutput", "MeasurementError"]
+
+
+@helper
+def all_finite(a):
+    for i in range(a.shape[0]):
+        if not math.isfinite(a[i]):
+            return False
+    return True
+
+
+class MeasurementError(ValueError):
+    """A measurement or reference given to :meth:`RealTimeController.step` has the wrong shape or
+    is not finite; the step did nothing."""
+
+
+class StepOutput(NamedTuple):
+    tau: np.ndarray  # torque to apply, clipped to the limit
+    state: ControllerState  # the controller state for the next sample
+    s: np.ndarray  # sliding variable
+    friction_estimate: np.ndarray
+    saturated: bool
+
+
+class RealTimeController:
+    """One controller sampled every ``control_period`` seconds.
+
+    Parameters
+    ----------
+    controller : Controller
+    control_period : float
+        Sample time ``T`` in seconds (> 0).
+    reference : Trajectory, optional
+        If given, :meth:`step` evaluates it at ``t``; otherwise pass ``q_d, dq_d, ddq_d``.
+    torque_limit : float or array, optional
+        Per-joint torque limit (default none); anti-windup follows ``controller.anti_windup``.
+    """
+
+    def __init__(self, controller: Controller, control_period: float, *, reference: Trajectory | None = None,
+                 torque_limit=None):
+        if not isinstance(controller, Controller):
+            raise TypeError(f"controller must be a Controller, got {type(controller).__name__}")
+        self.controller = controller
+        self.control_period = as_positive("control_period", control_period)
+        n, p, m = controller.n_joints, controller.n_params, controller.n_sets
+        if reference is not None and reference.n_joints != n:
+            raise ValueError(f"reference has {reference.n_joints} joints, the controller {n}")
+        self.reference = reference
+        self.torque_limit = Actuator(math.inf if torque_limit is None else torque_limit).limits(n)
+        self._n, self._p, self._m = n, p, m
+        compiled = controller.model.compiled and jit_enabled()
+        self._step = instantiate(realtime_step, (("REGRESSOR", controller.model.kernels.regressor),), compiled)
+        self._work = LawWork.allocate(n, p, m)
+        self._z = np.empty(p + n * m)
+        self._dz = np.empty(p + n * m)
+
+    def initial_state(self) -> ControllerState:
+        return self.controller.initial_state()
+
+    @staticmethod
+    def _vector(name, v, size):
+        # one compiled signature: C-contiguous, writeable float64 (read-only input is copied)
+        if not (type(v) is np.ndarray and v.dtype == np.float64 and v.flags.c_contiguous and v.flags.writeable):
+            try:
+                v = np.array(v, dtype=np.float64, order="C")
+            except (TypeError, ValueError):
+                raise MeasurementError(f"{name} must be {size} numbers, got {v!r}") from None
+        if v.shape != (size,):
+            raise MeasurementError(f"{name} must have shape ({size},), got {v.shape}")
+        return v
+
+    def step(self, t: float, q, dq, state: ControllerState, q_d=None, dq_d=None, ddq_d=None) -> StepOutput:
+        """One sample at time ``t`` from the measured ``q, dq`` and the current ``state``."""
+        n, p, m = self._n, self._p, self._m
+        if not (isinstance(t, (int, float, np.floating)) and math.isfinite(t)):
+            raise MeasurementError(f"t must be a finite time, got {t!r}")
+        if not isinstance(state, ControllerState):
+            raise MeasurementError(f"state must be a ControllerState, got {type(state).__name__}")
+        vec = self._vector
+        args = [vec("q", q, n), vec("dq", dq, n), vec("state.a_hat", state.a_hat, p)]
+        theta = state.theta
+        if not (type(theta) is np.ndarray and theta.dtype == np.float64 and theta.flags.c_contiguous
+                and theta.flags.writeable):
+            try:
+                theta = np.array(theta, dtype=np.float64, order="C")
+            except (TypeError, ValueError):
+                raise MeasurementError(f"state.theta must be an ({n}, {m}) array, got {theta!r}") from None
+        if theta.shape != (n, m):
+            raise MeasurementError(f"state.theta must have shape {(n, m)}, got {theta.shape}")
+        args.append(theta.reshape(-1))
+        if self.reference is not None:
+            if q_d is not None or dq_d is not None or ddq_d is not None:
+                raise MeasurementError("this controller follows its own reference: do not pass q_d, dq_d, ddq_d")
+            args += self.reference(float(t))
+        else:
+            if q_d is None or dq_d is None or ddq_d is None:
+                raise MeasurementError("pass q_d, dq_d and ddq_d (or give the RealTimeController a reference)")
+            args += [vec("q_d", q_d, n), vec("dq_d", dq_d, n), vec("ddq_d", ddq_d, n)]
+        buf = np.empty(3 * n + p + n * m)
+        code = self._step(*args, self.controller.law, self._work, self.control_period, self.torque_limit,
+                          buf, self._z, self._dz)
+        if code < 0:
+            name = _INPUTS[-code - 1]
+            bad = args[-code - 1]
+            raise MeasurementError(f"{name} must be finite, got {bad.tolist()}")
+        z_next = buf[3 * n:]
+        new = ControllerState(z_next[:p], z_next[p:].reshape(n, m))
+        return StepOutput(buf[:n], new, buf[n:2 * n], buf[2 * n:3 * n], code == 1)
+
+
+_INPUTS = ("q", "dq", "state.a_hat", "state.theta", "q_d", "dq_d", "ddq_d")
+
+
+@higher_order
+def realtime_step(q, dq, a_hat, theta, q_d, dq_d, ddq_d, L, W, period, limit, buf, z, dz):
+    """Check every input is finite (returns -(index + 1) of the first that is not), then one
+    :func:`controller_step`; ``buf = [tau, s, fhat, z_next]``.  Returns 1 if saturated, else 0."""
+    if not all_finite(q):
+        return -1
+    if not all_finite(dq):
+        return -2
+    if not all_finite(a_hat):
+        return -3
+    if not all_finite(theta):
+        return -4
+    if not all_finite(q_d):
+        return -5
+    if not all_finite(dq_d):
+        return -6
+    if not all_finite(ddq_d):
+        return -7
+    n = q.shape[0]
+    p = a_hat.shape[0]
+    for j in range(p):
+        z[j] = a_hat[j]
+    for j in range(theta.shape[0]):
+        z[p + j] = theta[j]
+    hit = controller_step(q, dq, z, q_d, dq_d, ddq_d, L, W, period, limit,
+                          buf[:n], buf[3 * n:], buf[n:2 * n], buf[2 * n:3 * n], dz)
+    return 1 if hit else 0
