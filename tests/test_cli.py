@@ -177,3 +177,15 @@ def test_interrupted_write_leaves_nothing(tmp_path, monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         output.write_run(tmp_path / "run", sc, results, extra_writers=[boom])
     assert list(tmp_path.iterdir()) == []
+
+
+def test_realistic_scenario_runs_from_the_cli(tmp_path):
+    out = tmp_path / "real"
+    r = invoke("run", "paper-realistic", "--set", "t_final=2", "--out", str(out), "-q", "--no-figures")
+    assert r.exit_code == 0, r.output
+    doc = json.loads((out / "metrics.json").read_text())["controllers"]
+    assert list(doc) == ["dual", "dual_no_aw", "slotine_li", "fuzzy", "ctc"]
+    ts = np.genfromtxt(out / "timeseries" / "dual.csv", delimiter=",", names=True)
+    assert len(ts["t"]) == 2001  # one row per 1 ms control sample
+    assert np.abs(ts["tau_1"]).max() <= 100.0
+    assert "sampled every 0.001 s" in (out / "scenario.txt").read_text()

@@ -6,6 +6,7 @@ from __future__ import annotations
 import copy
 import math
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -31,14 +32,20 @@ def _paths(doc, prefix=()):
             yield from _paths(v, prefix + (i,))
 
 
-PATHS = list(_paths(PAPER_DOCUMENT))
+from dualadapt.config import SCENARIOS  # noqa: E402
+
+REALISTIC = SCENARIOS["paper-realistic"][1]
+PATHS = [("paper", p) for p in _paths(PAPER_DOCUMENT)] + [("realistic", p) for p in _paths(REALISTIC)]
 
 
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.lists(st.tuples(st.sampled_from(PATHS), values, st.booleans()), min_size=1, max_size=3))
 def test_mutated_documents_only_raise_scenario_errors(mutations):
-    doc = copy.deepcopy(PAPER_DOCUMENT)
-    for path, value, delete in mutations:
+    docs = {"paper": copy.deepcopy(PAPER_DOCUMENT), "realistic": copy.deepcopy(REALISTIC)}
+    doc = docs[mutations[0][0][0]]
+    for (which, path), value, delete in mutations:
+        if which != mutations[0][0][0]:
+            continue
         node = doc
         try:
             for p in path[:-1]:
@@ -84,3 +91,49 @@ def test_set_addresses_controllers_by_name_and_index():
     assert a == b and a["controllers"][3]["gains"]["kp"] == 36
     assert "gains" not in PAPER_DOCUMENT["controllers"][3]  # the original is untouched
     assert apply_set(PAPER_DOCUMENT, "robot.coriolis_form=printed")["robot"]["coriolis_form"] == "printed"
+
+
+def test_realistic_scenario_builds_every_part():
+    from dualadapt.config import SCENARIOS
+
+    sc = build(validate(SCENARIOS["paper-realistic"][1]))
+    assert sc.control_period == 1e-3 and sc.sensor.seed == 0
+    assert sc.plant.actuator.limits(2).tolist() == [100.0, 100.0]
+    (ev,) = sc.plant.events
+    assert ev.t == 10.0 and ev.params[0] > sc.plant.model.params[0]
+    assert sc.controller("dual").anti_windup and not sc.controller("dual_no_aw").anti_windup
+    text = sc.describe()
+    assert "sampled every 0.001 s" in text and "event at t = 10 s" in text and "anti-windup" in text
+
+
+@pytest.mark.parametrize(
+    "sets, match",
+    [
+        (["sensor.q_noise=0.1"], "sensor: needs a sampled-data loop"),
+        (["control.period=0.0015"], "control.period: must be a whole number of dt"),
+        (["control.period=0.003", "t_final=1"], "whole number of periods"),
+        (["actuator.limit=-3"], "actuator.limit"),
+        (["controllers.ctc.safeguards.sigma=0.1"], "computed torque does not adapt"),
+        (["controllers.fuzzy.safeguards.sigma=0.1"], "fuzzy keeps a fixed model"),
+        (["controllers.dual.safeguards.sigma=-1"], "controllers[0].safeguards.sigma"),
+        (["controllers.dual.safeguards.lower.alpha=9", "controllers.dual.safeguards.upper.alpha=8"], "lower <= upper"),
+        (["controllers.dual.safeguards.lower.mass=9"], "controllers[0].safeguards.lower.mass: unknown key"),
+    ],
+)
+def test_sampled_data_sections_are_validated(sets, match):
+    from dualadapt.config import load_scenario
+
+    base = ["control.period=0.001"] if not sets[0].startswith(("sensor", "control")) else []
+    with pytest.raises(ScenarioError, match=match.replace("[", r"\[").replace("]", r"\]")):
+        load_scenario("paper", base + sets)
+
+
+def test_safeguards_reach_the_controller():
+    from dualadapt.config import load_scenario
+
+    sc, doc = load_scenario("paper", ["controllers.dual.safeguards.sigma=0.05", "controllers.dual.safeguards.upper.beta=4",
+                                      "controllers.dual.anti_windup=true"])
+    law = sc.controller("dual").law
+    assert law.leak[0] == 0.05 and law.a_hi[1] == 4.0 and np.isinf(law.a_hi[0])
+    assert sc.controller("dual").anti_windup
+    assert doc["controllers"][0]["safeguards"]["sigma"] == 0.05

@@ -22,6 +22,7 @@ from .controllers import (
     FrictionFeedforward,
     FuzzyFriction,
     Gains,
+    Safeguards,
     ModelCompensation,
     RobustTanh,
     SlidingFeedback,
@@ -36,6 +37,7 @@ from .fuzzy import FuzzyBasis
 from .metrics import JointMetrics, Metrics, compute_metrics
 from .models import RobotModel, TwoLinkArm
 from .result import DivergedError, SimulationResult, Status
+from .realtime import MeasurementError, RealTimeController
 from .scenario import Scenario, paper_scenario
 from .plant_parts import Actuator, PlantEvent
 from .sensors import Sensor
@@ -55,9 +57,9 @@ __all__ = [
     "Trajectory", "SumOfSines", "Sinusoid", "Quintic",
     "Controller", "ControllerState", "ControlOutput", "Term",
     "ModelCompensation", "ComputedTorque", "FuzzyFriction", "FrictionFeedforward", "SlidingFeedback", "RobustTanh",
-    "Gains", "DEFAULT_GAINS", "CONTROLLERS",
+    "Gains", "DEFAULT_GAINS", "Safeguards", "CONTROLLERS",
     "dual_adaptive", "slotine_li", "adaptive_fuzzy", "computed_torque",
     "Plant", "simulate", "SimulationResult", "Status", "DivergedError",
     "Metrics", "JointMetrics", "compute_metrics", "Actuator", "PlantEvent", "Sensor",
-    "Scenario", "paper_scenario",
+    "Scenario", "paper_scenario", "RealTimeController", "MeasurementError",
 ]

@@ -53,11 +53,13 @@ from typing import Annotated, Any, Literal, Union
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from .controllers import CONTROLLERS, Gains
+from .controllers import CONTROLLERS, Gains, Safeguards
 from .friction import NoFriction, Stribeck, ViscousCoulomb
 from .fuzzy import PAPER_CENTRES, PAPER_WIDTH, FuzzyBasis
 from .models import TwoLinkArm
 from .scenario import Scenario
+from .plant_parts import Actuator, PlantEvent
+from .sensors import Sensor
 from .simulate import Plant
 from .trajectories import Quintic, Sinusoid, SumOfSines
 
@@ -166,6 +168,29 @@ class FuzzySpec(_Strict):
     width: PerJoint = PAPER_WIDTH
 
 
+class Bounds(_Strict):
+    alpha: float = -math.inf
+    beta: float = -math.inf
+    eps: float = -math.inf
+    eta: float = -math.inf
+
+
+class UpperBounds(_Strict):
+    alpha: float = math.inf
+    beta: float = math.inf
+    eps: float = math.inf
+    eta: float = math.inf
+
+
+class SafeguardSpec(_Strict):
+    sigma: Annotated[float, Field(ge=0)] = 0.0
+    dead_zone: Annotated[float, Field(ge=0)] = 0.0
+    lower: Bounds | None = None
+    upper: UpperBounds | None = None
+    fuzzy_sigma: Annotated[float, Field(ge=0)] = 0.0
+    fuzzy_dead_zone: Annotated[float, Field(ge=0)] = 0.0
+
+
 class ControllerSpec(_Strict):
     name: str
     kind: Literal["dual", "slotine_li", "fuzzy", "ctc"]
@@ -173,6 +198,33 @@ class ControllerSpec(_Strict):
     model_params: Params | None = None
     gains: GainsSpec = Field(default_factory=GainsSpec)
     fuzzy: FuzzySpec | None = None
+    anti_windup: bool = False
+    safeguards: SafeguardSpec | None = None
+
+
+class ControlSpec(_Strict):
+    period: Annotated[float, Field(gt=0)]
+    delay: bool = False
+
+
+class SensorSpec(_Strict):
+    q_noise: PerJoint = 0.0
+    dq_noise: PerJoint = 0.0
+    seed: Annotated[int, Field(ge=0)] = 0
+    velocity: Literal["measured", "filtered_difference"] = "measured"
+    filter_time_constant: Annotated[float, Field(ge=0)] = 0.005
+
+
+class ActuatorSpec(_Strict):
+    limit: PerJoint
+
+
+class EventSpec(_Strict):
+    t: Annotated[float, Field(ge=0)]
+    label: str = ""
+    params: Params | None = None
+    physical: Physical | None = None
+    friction: FrictionSpec | None = None
 
 
 class ScenarioSpec(_Strict):
@@ -184,6 +236,10 @@ class ScenarioSpec(_Strict):
     friction: FrictionSpec = Field(default_factory=FrictionSpec)
     reference: Reference = Field(default_factory=Reference)
     initial: Initial
+    control: ControlSpec | None = None
+    sensor: SensorSpec | None = None
+    actuator: ActuatorSpec | None = None
+    events: list[EventSpec] = Field(default_factory=list)
     controllers: list[ControllerSpec] = Field(min_length=1)
 
     @field_validator("t_final", "dt", "divergence_bound")
@@ -358,6 +414,16 @@ def _controller(spec: ControllerSpec, arm: TwoLinkArm, index: int):
                             f"it takes {list(GAINS_USED[spec.kind])}")
     gains = Gains(**spec.gains.model_dump())
     kwargs = {}
+    sg = spec.safeguards
+    if sg is not None or spec.anti_windup:
+        sg = sg or SafeguardSpec()
+        bounds = None
+        if sg.lower is not None or sg.upper is not None:
+            lo, hi = sg.lower or Bounds(), sg.upper or UpperBounds()
+            bounds = ([getattr(lo, k) for k in arm.param_names], [getattr(hi, k) for k in arm.param_names])
+        kwargs["safeguards"] = Safeguards(sigma=sg.sigma, dead_zone=sg.dead_zone, bounds=bounds,
+                                          fuzzy_sigma=sg.fuzzy_sigma, fuzzy_dead_zone=sg.fuzzy_dead_zone,
+                                          anti_windup=spec.anti_windup)
     if spec.kind in ("dual", "fuzzy"):
         f = spec.fuzzy or FuzzySpec()
         kwargs["basis"] = _wrap(f"{key}.fuzzy", FuzzyBasis.uniform, arm.n_joints, f.centres, f.width)
@@ -370,7 +436,39 @@ def build(spec: ScenarioSpec) -> Scenario:
     """The :class:`Scenario` a validated document describes (raises :class:`ScenarioError`)."""
     arm = _robot(spec.robot)
     n = arm.n_joints
-    plant = Plant(arm, _friction(spec.friction, n))
+    friction = _friction(spec.friction, n)
+    actuator = None
+    if spec.actuator is not None:
+        actuator = Actuator(_per_joint("actuator.limit", spec.actuator.limit, n))
+        _wrap("actuator.limit", actuator.limits, n)
+    events = []
+    for i, ev in enumerate(spec.events):
+        key = f"events[{i}]"
+        if ev.params is not None and ev.physical is not None:
+            raise ScenarioError(f"{key}: give params or physical, not both")
+        params = None
+        if ev.params is not None:
+            params = [getattr(ev.params, k) for k in arm.param_names]
+        elif ev.physical is not None:
+            params = _wrap(f"{key}.physical", TwoLinkArm.from_physical, **ev.physical.model_dump()).params
+        fr = None if ev.friction is None else _friction(ev.friction, n)
+        events.append(_wrap(key, PlantEvent, t=ev.t, params=params, friction=fr, label=ev.label))
+    plant = _wrap("events", Plant, arm, friction, actuator, tuple(events))
+    sensor = None
+    if spec.sensor is not None:
+        if spec.control is None:
+            raise ScenarioError("sensor: needs a sampled-data loop ([control] period)")
+        sensor = _wrap("sensor", Sensor, q_noise=_per_joint("sensor.q_noise", spec.sensor.q_noise, n),
+                       dq_noise=_per_joint("sensor.dq_noise", spec.sensor.dq_noise, n), seed=spec.sensor.seed,
+                       velocity=spec.sensor.velocity, filter_time_constant=spec.sensor.filter_time_constant)
+    if spec.control is not None:
+        steps = spec.control.period / spec.dt
+        samples = spec.t_final / spec.control.period
+        if abs(steps - round(steps)) > 1e-9 * steps or round(steps) < 1:
+            raise ScenarioError(f"control.period: must be a whole number of dt = {spec.dt:g} (got {spec.control.period!r})")
+        if abs(samples - round(samples)) > 1e-9 * samples:
+            raise ScenarioError(f"control.period: t_final = {spec.t_final:g} must be a whole number of periods "
+                                f"(got {spec.control.period!r})")
     ref = _reference(spec.reference, n)
     if ref.n_joints != n:
         raise ScenarioError(f"reference: has {ref.n_joints} joints, the robot {n}")
@@ -383,7 +481,9 @@ def build(spec: ScenarioSpec) -> Scenario:
     controllers = tuple(_controller(c, arm, i) for i, c in enumerate(spec.controllers))
     return _wrap("scenario", Scenario, name=spec.name, plant=plant, reference=ref, controllers=controllers,
                  q0=q0, dq0=dq0, t_final=spec.t_final, dt=spec.dt,
-                 notes=(f"divergence bound {spec.divergence_bound:g}",), divergence_bound=spec.divergence_bound)
+                 notes=(f"divergence bound {spec.divergence_bound:g}",), divergence_bound=spec.divergence_bound,
+                 control_period=None if spec.control is None else spec.control.period,
+                 delay=False if spec.control is None else spec.control.delay, sensor=sensor)
 
 
 def resolve(spec: ScenarioSpec) -> dict:
@@ -446,10 +546,36 @@ def apply_set(doc: dict, assignment: str) -> dict:
     return out
 
 
+def _realistic_document() -> dict:
+    import copy
+
+    doc = copy.deepcopy(PAPER_DOCUMENT)
+    doc["name"] = "paper-realistic"
+    doc["dt"] = 5e-4
+    doc["control"] = {"period": 1e-3, "delay": False}
+    doc["sensor"] = {"q_noise": 1e-4, "dq_noise": 1e-3, "seed": 0, "velocity": "measured"}
+    doc["actuator"] = {"limit": 100.0}
+    # link 2 (the end body) picks up a payload: its mass 3 -> 4.5 kg (+50 %), inertia 0.4 -> 0.6
+    doc["events"] = [{"t": 10.0, "label": "payload: link 2 mass +50 %",
+                      "physical": {"m1": 1.0, "l1": 1.0, "lc1": 0.5, "I1": 1.0 / 12.0, "me": 4.5, "lce": 1.0,
+                                   "Ie": 0.6, "delta_e": 0.0, "g": 9.81}}]
+    doc["controllers"] = [
+        {"name": "dual", "kind": "dual", "model_scale": 0.7, "anti_windup": True},
+        {"name": "dual_no_aw", "kind": "dual", "model_scale": 0.7},
+        {"name": "slotine_li", "kind": "slotine_li", "model_scale": 0.7, "anti_windup": True},
+        {"name": "fuzzy", "kind": "fuzzy", "model_scale": 0.7, "anti_windup": True},
+        {"name": "ctc", "kind": "ctc", "model_scale": 0.7},
+    ]
+    return doc
+
+
 #: Built-in scenarios: name -> (one-line summary, document).
 SCENARIOS: dict[str, tuple[str, dict]] = {
     "paper": ("the paper's two-link arm, sin t tracking, 20 s: dual adaptive vs Slotine-Li, "
               "fuzzy-only and computed torque, all from a 0.7-scaled model", PAPER_DOCUMENT),
+    "paper-realistic": ("the paper's study with a 1 kHz digital controller, sensor noise, 100 N m torque limits "
+                        "and a +50 % payload on link 2 at t = 10 s; anti-windup on, and off for dual_no_aw",
+                        _realistic_document()),
 }
 
 

@@ -33,6 +33,12 @@ __all__ = ["write_figures", "FORMATS"]
 
 FORMATS = ("png", "svg")
 _COLORS = {"dual": "C0", "slotine_li": "C2", "fuzzy": "C4", "ctc": "C3"}
+_SPARE = ("C1", "C5", "C6", "C8", "C9", "C7")
+
+
+def _colors(names) -> dict:
+    spare = iter(_SPARE * 4)
+    return {n: _COLORS.get(n) or next(spare) for n in names}
 
 
 #: at most this many samples are drawn per curve (every k-th sample; 20 s at 1 ms is 20 001)
@@ -54,6 +60,12 @@ def _joint_axes(n: int, title: str):
     fig, axes = plt.subplots(n, 1, figsize=(7.0, 1.9 + 1.6 * n), sharex=True, squeeze=False)
     fig.suptitle(title)
     return fig, axes[:, 0]
+
+
+def _mark_events(ax, r: SimulationResult):
+    for t, label in r.events:
+        ax.axvline(t, color="0.4", ls="-.", lw=0.9)
+        ax.text(t, ax.get_ylim()[0], f" {label}", va="bottom", fontsize=7, color="0.3")
 
 
 def _mark_divergence(ax, r: SimulationResult):
@@ -82,6 +94,7 @@ def _per_controller(folder, name, r: SimulationResult, written):
             ax.set_ylabel(f"joint {i + 1} [{unit}]")
             ax.grid(alpha=0.3)
             ax.legend(loc="upper right", fontsize=8)
+            _mark_events(ax, r)
             _mark_divergence(ax, r)
         axes[-1].set_xlabel("t [s]")
         fig.tight_layout()
@@ -107,12 +120,14 @@ def _memberships(folder, basis: FuzzyBasis, v_span: float, written):
 def _errors(folder, results, written):
     n = next(iter(results.values())).n_joints
     fig, axes = _joint_axes(n, "tracking error |e| of every controller")
+    colors = _colors(results)
     for i, ax in enumerate(axes):
         for name, r in results.items():
             k = _every(len(r.t))
-            ax.semilogy(r.t[k], np.maximum(np.abs(r.e[k, i]), 1e-12), lw=0.9, color=_COLORS.get(name),
+            ax.semilogy(r.t[k], np.maximum(np.abs(r.e[k, i]), 1e-12), lw=0.9, color=colors[name],
                         label=name + ("" if r.ok else " (diverged)"))
         ax.set_ylabel(f"joint {i + 1} [rad]")
+        _mark_events(ax, next(iter(results.values())))
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=8, loc="upper right")
     axes[-1].set_xlabel("t [s]")
@@ -127,8 +142,11 @@ def _estimates(folder, name, r: SimulationResult, written):
     for j, ax in enumerate(axes[:, 0]):
         k = _every(len(r.t))
         ax.plot(r.t[k], r.a_hat[k, j], lw=1.1, label=f"{r.param_names[j]}^")
-        if r.a_true is not None:
-            ax.axhline(r.a_true[j], color="k", ls="--", lw=0.9, label="true")
+        if r.a_true_history:
+            ts = [t for t, _ in r.a_true_history] + [float(r.t[-1])]
+            vs = [a[j] for _, a in r.a_true_history]
+            ax.step(ts, vs + vs[-1:], where="post", color="k", ls="--", lw=0.9, label="true")
+        _mark_events(ax, r)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, loc="upper right")
     axes[-1, 0].set_xlabel("t [s]")

@@ -79,6 +79,11 @@ class SimulationResult:
     a_true: np.ndarray | None
     diverged_at: float | None = None
     message: str = ""
+    #: ``(t, label)`` of every plant event (payload, friction change) within the run
+    events: tuple[tuple[float, str], ...] = ()
+    #: ``(t, a)``: the plant's true parameters from each time on (one entry without events);
+    #: ``a_true`` is the last, in force at the end of the run
+    a_true_history: tuple = ()
 
     def __post_init__(self):
         for name in ("t", "q", "dq", "q_d", "dq_d", "ddq_d", "tau", "s", "a_hat", "theta",
@@ -100,8 +105,14 @@ class SimulationResult:
         x = rec.x[:keep]
         t = np.arange(keep) * dt
         a_true = None
+        history = ()
         if plant.model.param_names == controller.model.param_names:
-            a_true = plant.model.params
+            history = [(0.0, np.asarray(plant.model.params))]
+            for ev in plant.events:
+                if ev.params is not None and ev.t <= nsteps * dt:
+                    history.append((float(ev.t), np.asarray(ev.params)))
+            a_true = history[-1][1]
+            history = tuple(history)
         diverged_at = None
         message = "completed"
         if status.diverged:
@@ -123,6 +134,8 @@ class SimulationResult:
             status=status, dt=dt, t_final=nsteps * dt, controller_name=controller.name,
             param_names=tuple(controller.model.param_names), a_true=a_true,
             diverged_at=diverged_at, message=message,
+            events=tuple((ev.t, ev.label or "plant change") for ev in plant.events if ev.t <= nsteps * dt),
+            a_true_history=history,
         )
 
     # -- derived --------------------------------------------------------------------------

@@ -25,6 +25,7 @@ from .friction import ViscousCoulomb
 from .fuzzy import FuzzyBasis
 from .models import TwoLinkArm
 from .result import SimulationResult
+from .sensors import Sensor
 from .simulate import Plant, simulate
 from .trajectories import Sinusoid, Trajectory
 from ._validate import as_positive, as_vector
@@ -49,6 +50,10 @@ class Scenario:
     dt: float = 1e-3
     notes: tuple[str, ...] = field(default=())
     divergence_bound: float = 1e6
+    #: ``None``: the paper's continuous-time loop; else the digital controller's sample time
+    control_period: float | None = None
+    delay: bool = False
+    sensor: Sensor | None = None
 
     def __post_init__(self):
         t_final = as_positive("t_final", self.t_final)
@@ -74,6 +79,8 @@ class Scenario:
         if isinstance(controller, str):
             controller = self.controller(controller)
         kw = dict(t_final=self.t_final, dt=self.dt, q0=self.q0, dq0=self.dq0, divergence_bound=self.divergence_bound)
+        if self.control_period is not None:
+            kw.update(control_period=self.control_period, delay=self.delay, sensor=self.sensor)
         kw.update(overrides)
         return simulate(self.plant, controller, self.reference, **kw)
 
@@ -97,7 +104,27 @@ class Scenario:
             )
         lines.append(f"  reference: {self.reference.describe()}")
         lines.append(f"  initial state: q0 = {self.q0.tolist()}, dq0 = {self.dq0.tolist()}")
+        if self.plant.actuator is not None:
+            lines.append(f"  torque limits: {self.plant.actuator.limits(self.plant.n_joints).tolist()} N m")
+        for ev in self.plant.events:
+            what = []
+            if ev.params is not None:
+                what.append("params " + ", ".join(f"{k}={v:.6g}" for k, v in zip(m.param_names, ev.params)))
+            if ev.friction is not None:
+                what.append("friction " + "; ".join(f"Fv={fv:g} Fc={fc:g}" for fc, _, _, fv in ev.friction.table))
+            lines.append(f"  event at t = {ev.t:g} s{f' ({ev.label})' if ev.label else ''}: " + "; ".join(what))
         lines.append(f"  T = {self.t_final:g} s, RK4, dt = {self.dt:g} s")
+        if self.control_period is None:
+            lines.append("  control: continuous time (the law at every RK4 stage, as in the paper)")
+        else:
+            sn = self.sensor
+            lines.append(f"  control: sampled every {self.control_period:g} s, zero-order hold"
+                         + (", one-sample delay" if self.delay else ""))
+            if sn is not None:
+                lines.append(f"  sensor: q noise {np.asarray(sn.q_noise).tolist()} rad, dq noise "
+                             f"{np.asarray(sn.dq_noise).tolist()} rad/s (seed {sn.seed}), "
+                             f"velocity {sn.velocity}"
+                             + (f" (filter {sn.filter_time_constant:g} s)" if sn.velocity != "measured" else ""))
         for c in self.controllers:
             lines.append("  " + c.describe())
             lines.append("    model a_hat(0): " + ", ".join(f"{k}={v:.6g}" for k, v in zip(c.model.param_names, c.model.params)))

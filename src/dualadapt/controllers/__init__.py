@@ -1,7 +1,16 @@
 """Controllers: a nominal model, Lambda and a sum of terms."""
 
 from .controller import Controller, ControllerState, ControlOutput
-from .presets import CONTROLLERS, DEFAULT_GAINS, Gains, adaptive_fuzzy, computed_torque, dual_adaptive, slotine_li
+from .presets import (
+    CONTROLLERS,
+    DEFAULT_GAINS,
+    Gains,
+    Safeguards,
+    adaptive_fuzzy,
+    computed_torque,
+    dual_adaptive,
+    slotine_li,
+)
 from .terms import (
     ComputedTorque,
     FrictionFeedforward,
@@ -25,6 +34,7 @@ __all__ = [
     "RobustTanh",
     "Gains",
     "DEFAULT_GAINS",
+    "Safeguards",
     "dual_adaptive",
     "slotine_li",
     "adaptive_fuzzy",

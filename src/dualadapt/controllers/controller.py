@@ -127,7 +127,7 @@ class Controller:
 
     def describe(self) -> str:
         """The controller and its gains, one term per line."""
-        return f"{self.name}: " + "; ".join(self._described)
+        return f"{self.name}: " + "; ".join(self._described) + ("; anti-windup" if self.anti_windup else "")
 
     # -- evaluation ---------------------------------------------------------------------------
     def output(self, q, dq, state: ControllerState, q_d, dq_d, ddq_d) -> ControlOutput:

@@ -30,6 +30,7 @@ from .terms import ComputedTorque, FrictionFeedforward, FuzzyFriction, ModelComp
 __all__ = [
     "Gains",
     "DEFAULT_GAINS",
+    "Safeguards",
     "dual_adaptive",
     "slotine_li",
     "adaptive_fuzzy",
@@ -61,50 +62,89 @@ class Gains:
 DEFAULT_GAINS = Gains()
 
 
+@dataclass(frozen=True)
+class Safeguards:
+    """Opt-in protections of the adaptive laws (docs/safeguards.md); the defaults are the
+    paper's plain laws.
+
+    ``sigma``, ``dead_zone``, ``bounds``: of the a^ law (see :class:`ModelCompensation`);
+    ``fuzzy_sigma``, ``fuzzy_dead_zone``: of the Theta law (see :class:`FuzzyFriction`);
+    ``anti_windup``: freeze both while the actuator saturates.
+    """
+
+    sigma: float = 0.0
+    dead_zone: float = 0.0
+    bounds: Any = None
+    fuzzy_sigma: float = 0.0
+    fuzzy_dead_zone: float = 0.0
+    anti_windup: bool = False
+
+
+NO_SAFEGUARDS = Safeguards()
+
+
+def _model_term(gains: Gains, sg: Safeguards) -> ModelCompensation:
+    return ModelCompensation(gamma=gains.gamma, sigma=sg.sigma, dead_zone=sg.dead_zone, bounds=sg.bounds)
+
+
+def _fuzzy_term(gains: Gains, sg: Safeguards, basis, theta0) -> FuzzyFriction:
+    return FuzzyFriction(basis=basis, rate=gains.fuzzy_rate, theta0=theta0, sigma=sg.fuzzy_sigma,
+                         dead_zone=sg.fuzzy_dead_zone)
+
+
 def dual_adaptive(model: RobotModel, gains: Gains = DEFAULT_GAINS, *, basis: FuzzyBasis | None = None,
-                  theta0=None, name: str = "dual") -> Controller:
+                  theta0=None, safeguards: Safeguards = NO_SAFEGUARDS, name: str = "dual") -> Controller:
     """The paper's dual adaptive controller (section V, final law):
     ``tau = Y a^ + y0 + F^(dq | Theta) - K_D s - W tanh(s/phi)`` with eqs. 5 and 12."""
     return Controller(
         model,
         (
-            ModelCompensation(gamma=gains.gamma),
-            FuzzyFriction(basis=basis, rate=gains.fuzzy_rate, theta0=theta0),
+            _model_term(gains, safeguards),
+            _fuzzy_term(gains, safeguards, basis, theta0),
             SlidingFeedback(kd=gains.kd),
             RobustTanh(w=gains.w, phi=gains.phi),
         ),
         lam=gains.lam,
         name=name,
+        anti_windup=safeguards.anti_windup,
     )
 
 
-def slotine_li(model: RobotModel, gains: Gains = DEFAULT_GAINS, *, name: str = "slotine_li") -> Controller:
+def slotine_li(model: RobotModel, gains: Gains = DEFAULT_GAINS, *, safeguards: Safeguards = NO_SAFEGUARDS,
+               name: str = "slotine_li") -> Controller:
     """Slotine-Li adaptive control: ``tau = Y a^ + y0 - K_D s``, ``da^/dt = -Gamma Y^T s``."""
-    return Controller(model, (ModelCompensation(gamma=gains.gamma), SlidingFeedback(kd=gains.kd)),
-                      lam=gains.lam, name=name)
+    if safeguards.fuzzy_sigma or safeguards.fuzzy_dead_zone:
+        raise ValueError("slotine_li has no fuzzy term: fuzzy_sigma and fuzzy_dead_zone do not apply")
+    return Controller(model, (_model_term(gains, safeguards), SlidingFeedback(kd=gains.kd)),
+                      lam=gains.lam, name=name, anti_windup=safeguards.anti_windup)
 
 
 def adaptive_fuzzy(model: RobotModel, gains: Gains = DEFAULT_GAINS, *, basis: FuzzyBasis | None = None,
-                   theta0=None, name: str = "fuzzy") -> Controller:
+                   theta0=None, safeguards: Safeguards = NO_SAFEGUARDS, name: str = "fuzzy") -> Controller:
     """Adaptive fuzzy control on a fixed nominal model:
     ``tau = Y a_nom + y0 + F^(dq | Theta) - K_D s - W tanh(s/phi)``, eq. 5 only."""
+    if safeguards.sigma or safeguards.dead_zone or safeguards.bounds is not None:
+        raise ValueError("fuzzy keeps a fixed model: sigma, dead_zone and bounds (of the a^ law) do not apply")
     return Controller(
         model,
         (
             ModelCompensation(gamma=None),
-            FuzzyFriction(basis=basis, rate=gains.fuzzy_rate, theta0=theta0),
+            _fuzzy_term(gains, safeguards, basis, theta0),
             SlidingFeedback(kd=gains.kd),
             RobustTanh(w=gains.w, phi=gains.phi),
         ),
         lam=gains.lam,
         name=name,
+        anti_windup=safeguards.anti_windup,
     )
 
 
 def computed_torque(model: RobotModel, gains: Gains = DEFAULT_GAINS, *, friction: Friction | None = None,
-                    name: str = "ctc") -> Controller:
+                    safeguards: Safeguards = NO_SAFEGUARDS, name: str = "ctc") -> Controller:
     """Computed torque ``tau = D^(ddq_d - Kv de - Kp e) + C^ dq + G^`` with the fixed nominal
     model; ``friction`` adds a known friction feedforward (none in the paper's baseline)."""
+    if safeguards != NO_SAFEGUARDS and safeguards != Safeguards(anti_windup=safeguards.anti_windup):
+        raise ValueError("computed torque does not adapt: adaptation safeguards do not apply")
     terms = (ComputedTorque(kp=gains.kp, kv=gains.kv),)
     if friction is not None:
         terms += (FrictionFeedforward(friction),)
