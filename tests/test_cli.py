@@ -22,7 +22,7 @@ def invoke(*args):
     return CliRunner().invoke(main, list(args), catch_exceptions=False)
 
 
-@pytest.mark.parametrize("command", [[], ["run"], ["scenarios"], ["bench"], ["show"], ["validate"]])
+@pytest.mark.parametrize("command", [[], ["run"], ["scenarios"], ["bench"], ["show"], ["validate"], ["study"], ["study", "drift"]])
 def test_help_of_every_command(command):
     r = invoke(*command, "--help")
     assert r.exit_code == 0 and "Usage:" in r.output
@@ -189,3 +189,21 @@ def test_realistic_scenario_runs_from_the_cli(tmp_path):
     assert len(ts["t"]) == 2001  # one row per 1 ms control sample
     assert np.abs(ts["tau_1"]).max() <= 100.0
     assert "sampled every 0.001 s" in (out / "scenario.txt").read_text()
+
+
+def test_drift_study_writes_its_table_and_figures(tmp_path):
+    out = tmp_path / "drift"
+    r = invoke("study", "drift", "--t-final", "10", "--out", str(out))
+    assert r.exit_code == 0, r.output
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        ["drift.csv", "drift.md"] + [f"drift-noise{i}.{e}" for i in (1, 2, 3) for e in ("png", "svg")])
+    rows = list(csv.DictReader(open(out / "drift.csv")))
+    assert len(rows) == 15 and {r["variant"] for r in rows} == {"plain", "sigma", "dead zone", "projection", "all"}
+    assert all(r["status"] == "ok" for r in rows)
+    # projection keeps every estimate inside its box [0.5 a - 0.5, 1.5 a + 0.5]
+    a = da.TwoLinkArm.paper().params
+    for row in rows:
+        if row["variant"] == "projection":
+            est = np.array([float(row[f"a_hat_{k}"]) for k in ("alpha", "beta", "eps", "eta")])
+            assert np.all(est >= 0.5 * a - 0.5 - 1e-12) and np.all(est <= 1.5 * a + 0.5 + 1e-12)
+    assert invoke("study", "drift", "--t-final", "10", "--out", str(out)).exit_code == 2  # not overwritten

@@ -178,8 +178,9 @@ def test_projection_keeps_estimates_in_their_box(sampled):
 
 
 def test_sigma_modification_keeps_estimates_bounded_under_noise():
-    """Under sensor noise the plain laws' estimates drift (growing with the noise); leakage holds
-    them (docs/safeguards.md: over 300 s, |a^| reaches 13.5 plain against 2.6 with sigma)."""
+    """The plain laws' estimates wander far from the truth (sin t does not excite all four
+    parameters) and noise pushes them further; leakage holds them near the origin
+    (docs/safeguards.md: over 300 s at the higher noise, max |a^| 13.6 plain against 3.0)."""
     plant = da.Plant(ARM, FRICTION, actuator=da.Actuator(200.0))
     kw = dict(t_final=120.0, q0=[0.5, 0.5], control_period=1e-3, sensor=da.Sensor(q_noise=3e-3, dq_noise=3e-2, seed=3))
     plain = da.simulate(plant, da.dual_adaptive(NOMINAL), REF, **kw)

@@ -9,6 +9,8 @@ dt = 1 ms, RK4, four closed-loop evaluations a step):
   (``Controller.output`` and ``RobotModel.forward_dynamics``), the way one would write it first;
 * ``solve_ivp``: SciPy's adaptive RK45 (rtol 1e-8, atol 1e-10) on the same compiled closed-loop
   right-hand side, called from Python;
+* ``sampled``: the dual controller as a 1 kHz digital controller (plant RK4 at 0.5 ms);
+* ``step API``: the cost of one :meth:`RealTimeController.step` (validation included);
 * ``cold``: a fresh process with an empty compilation cache (import plus compilation plus one
   run) and a second fresh process that finds the cache.
 
@@ -34,6 +36,7 @@ import numpy as np
 from .controllers.controller import ControllerState
 from .metrics import compute_metrics
 from .scenario import paper_scenario
+from .simulate import simulate
 
 __all__ = ["run_benchmarks", "format_report", "main"]
 
@@ -136,6 +139,24 @@ print(t1 - t0, t2 - t0)
 """
 
 
+def _step_cost(sc, c, steps: int = 20000) -> dict:
+    """Median cost of RealTimeController.step, and of the compiled law alone, in microseconds."""
+    from .realtime import RealTimeController
+
+    rt = RealTimeController(c, 1e-3, reference=sc.reference, torque_limit=200.0)
+    state = rt.initial_state()
+    q, dq = np.array([0.5, 0.5]), np.zeros(2)
+    rt.step(0.0, q, dq, state)
+    per = []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        for k in range(steps):
+            out = rt.step(k * 1e-3, q, dq, state)
+        per.append((time.perf_counter() - t0) / steps * 1e6)
+    assert np.all(np.isfinite(out.tau))
+    return {"two_link_dual": statistics.median(per)}
+
+
 def _cold(cache_dir: str) -> tuple[float, float, float]:
     """(import, first call incl. import, process wall) of a fresh interpreter using ``cache_dir``."""
     env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir)
@@ -182,6 +203,17 @@ def run_benchmarks(*, repeat: int = 7, numpy_seconds: float = 2.0, cold: bool = 
     rows.append(Row("solve_ivp", "dual", statistics.median(times), _second_half_rms(t_eval, e),
                     note=f"RK45 rtol 1e-8, {sol.nfev} evaluations"))
 
+    # the sampled-data loop (1 kHz controller, plant at 0.5 ms) and the real-time step API
+    c = sc.controller("dual")
+    sampled = lambda: simulate(sc.plant, c, sc.reference, t_final=sc.t_final, dt=5e-4, q0=sc.q0,  # noqa: E731
+                               control_period=1e-3)
+    sampled()
+    times, res = _timed(sampled, repeat)
+    rows.append(Row("sampled", "dual", statistics.median(times),
+                    [j.rms_error_second_half for j in compute_metrics(res).joints],
+                    note="1 kHz control, plant RK4 at 0.5 ms"))
+    step_us = _step_cost(sc, c)
+
     cold_info = None
     if cold:
         with tempfile.TemporaryDirectory(prefix="dualadapt-bench-cache-") as d:
@@ -200,7 +232,8 @@ def run_benchmarks(*, repeat: int = 7, numpy_seconds: float = 2.0, cold: bool = 
             {**r.__dict__, "ratio_to_baseline": r.seconds / base} for r in rows
         ],
         "cold": cold_info,
-        "targets": {"warm_dual_s": 0.020, "cold_first_call_s": 3.0},
+        "step_api_us": step_us,
+        "targets": {"warm_dual_s": 0.020, "cold_first_call_s": 3.0, "step_api_us": 20.0},
     }
 
 
@@ -220,6 +253,10 @@ def format_report(data: dict) -> str:
         for key, label in (("empty_cache", "empty cache"), ("warm_cache", "second process")):
             v = c[key]
             lines.append(f"  {label:<15} import {v['import_s']:.2f} s, first result at {v['first_call_s']:.2f} s")
+    if data.get("step_api_us"):
+        lines += ["", f"real-time step API (RealTimeController.step, two-link dual): "
+                  f"{data['step_api_us']['two_link_dual']:.1f} us per step "
+                  f"(target {data['targets']['step_api_us']:.0f} us)"]
     t = data["targets"]
     lines += ["", f"targets: warm dual <= {t['warm_dual_s'] * 1e3:.0f} ms "
               f"(now {data['baseline_s'] * 1e3:.1f} ms); cold first call < {t['cold_first_call_s']:.0f} s"

@@ -167,6 +167,37 @@ class _Null:
         return False
 
 
+@main.group("study")
+def study_group():
+    """Long studies (minutes), written to a folder like `run`."""
+
+
+@study_group.command("drift")
+@click.option("--out", type=click.Path(path_type=Path), default=None,
+              help="Folder to write (default results/drift-<timestamp>/); must not exist.")
+@click.option("--t-final", type=click.FloatRange(min=10.0), default=300.0, show_default=True,
+              help="Simulated time of each run, s.")
+@click.option("--seed", type=click.IntRange(min=0), default=3, show_default=True, help="Sensor noise seed.")
+@click.option("--overwrite", is_flag=True, help="Replace an existing output folder.")
+def drift_cmd(out, t_final, seed, overwrite):
+    """Estimate drift under sensor noise: the plain adaptive laws against sigma-modification, a dead
+    zone, projection and all three, on the paper's arm at 1 kHz for a long horizon."""
+    try:
+        from .studies import run_drift_study
+    except ImportError:
+        _bad_input("the study draws figures: pip install 'dualadapt[plot]'")
+    if out is None:
+        out = Path("results") / f"drift-{time.strftime('%Y%m%d-%H%M%S')}"
+    if out.exists() and not overwrite:
+        _bad_input(f"--out {out} exists; choose another folder or pass --overwrite")
+    rows = run_drift_study(out, t_final=t_final, seed=seed, overwrite=overwrite,
+                           progress=lambda msg: click.echo(msg, err=True))
+    from .studies import format_table
+
+    click.echo(format_table(rows, t_final))
+    click.echo(f"wrote {out}")
+
+
 @main.command("bench")
 @click.option("--repeat", type=click.IntRange(1, 1000), default=7, show_default=True,
               help="Timed runs per controller.")
