@@ -137,3 +137,21 @@ def test_safeguards_reach_the_controller():
     assert law.leak[0] == 0.05 and law.a_hi[1] == 4.0 and np.isinf(law.a_hi[0])
     assert sc.controller("dual").anti_windup
     assert doc["controllers"][0]["safeguards"]["sigma"] == 0.05
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 10**6), st.binary(min_size=0, max_size=3)), min_size=1, max_size=4))
+def test_mutated_scenario_files_only_raise_scenario_errors(tmp_path_factory, edits):
+    """Random byte edits of a real scenario file: the loader parses or rejects, never crashes."""
+    from dualadapt.config import load_scenario
+
+    text = bytearray(dumps(resolve(validate(REALISTIC))).encode())
+    for pos, data in edits:
+        i = pos % (len(text) + 1)
+        text[i:i + len(data)] = data
+    path = tmp_path_factory.mktemp("mut") / "s.toml"
+    path.write_bytes(bytes(text))
+    try:
+        load_scenario(str(path))
+    except ScenarioError as exc:
+        assert str(path) in str(exc) or ":" in str(exc)

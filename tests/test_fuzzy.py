@@ -91,3 +91,18 @@ def test_evaluate_is_weights_times_basis():
 def test_bad_basis_is_rejected(centres, widths, match):
     with pytest.raises(ValueError, match=match):
         da.FuzzyBasis(centres, widths)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    centres=st.lists(st.floats(-100, 100), min_size=1, max_size=9, unique=True),
+    width=st.floats(1e-6, 1e3),
+    x=st.floats(-1.7e308, 1.7e308, allow_nan=False, allow_infinity=False),
+)
+def test_any_sets_give_a_finite_normalised_basis(centres, width, x):
+    """For any centres and widths (grid or not) and any finite velocity: finite, in [0, 1], sums to 1."""
+    for c in (sorted(centres), np.linspace(min(centres), min(centres) + 1.0, len(centres))):
+        b = da.FuzzyBasis.uniform(1, c, width)
+        xi = b(0, x)
+        assert np.all(np.isfinite(xi)) and np.all(xi >= 0) and np.all(xi <= 1)
+        assert abs(xi.sum() - 1.0) < 1e-12
