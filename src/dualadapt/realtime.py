@@ -23,7 +23,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._jit import helper, higher_order, instantiate, jit_enabled
+from ._jit import helper, higher_order, instantiate, jit_enabled, kernel, unbound
 from ._validate import as_positive
 from .controllers.controller import Controller, ControllerState
 from .controllers.law import LawWork, controller_step
@@ -81,7 +81,12 @@ class RealTimeController:
         self.torque_limit = Actuator(math.inf if torque_limit is None else torque_limit).limits(n)
         self._n, self._p, self._m = n, p, m
         compiled = controller.model.compiled and jit_enabled()
-        self._step = instantiate(realtime_step, (("REGRESSOR", controller.model.kernels.regressor),), compiled)
+        ref_kernel = _no_reference if reference is None else reference.kernel
+        self._ref_data = np.zeros(1) if reference is None else reference.data
+        self._step = instantiate(realtime_step, (("REGRESSOR", controller.model.kernels.regressor),
+                                                 ("REFERENCE", ref_kernel)), compiled)
+        self._law = controller.law
+        self._refs = [np.zeros(n), np.zeros(n), np.zeros(n)]
         self._work = LawWork.allocate(n, p, m)
         self._z = np.empty(p + n * m)
         self._dz = np.empty(p + n * m)
@@ -120,17 +125,18 @@ class RealTimeController:
         if theta.shape != (n, m):
             raise MeasurementError(f"state.theta must have shape {(n, m)}, got {theta.shape}")
         args.append(theta.reshape(-1))
-        if self.reference is not None:
+        own = self.reference is not None
+        if own:
             if q_d is not None or dq_d is not None or ddq_d is not None:
                 raise MeasurementError("this controller follows its own reference: do not pass q_d, dq_d, ddq_d")
-            args += self.reference(float(t))
+            args += self._refs  # filled by the compiled step
         else:
             if q_d is None or dq_d is None or ddq_d is None:
                 raise MeasurementError("pass q_d, dq_d and ddq_d (or give the RealTimeController a reference)")
             args += [vec("q_d", q_d, n), vec("dq_d", dq_d, n), vec("ddq_d", ddq_d, n)]
         buf = np.empty(3 * n + p + n * m)
-        code = self._step(*args, self.controller.law, self._work, self.control_period, self.torque_limit,
-                          buf, self._z, self._dz)
+        code = self._step(float(t), own, self._ref_data, *args, self._law, self._work, self.control_period,
+                          self.torque_limit, buf, self._z, self._dz)
         if code < 0:
             name = _INPUTS[-code - 1]
             bad = args[-code - 1]
@@ -142,11 +148,23 @@ class RealTimeController:
 
 _INPUTS = ("q", "dq", "state.a_hat", "state.theta", "q_d", "dq_d", "ddq_d")
 
+#: bound by instantiate(): the reference's kernel (or _no_reference)
+REFERENCE = unbound("REFERENCE")
+
+
+@kernel
+def _no_reference(t, r, q_d, dq_d, ddq_d):
+    """Placeholder kernel: the caller passes the reference."""
+    return None
+
 
 @higher_order
-def realtime_step(q, dq, a_hat, theta, q_d, dq_d, ddq_d, L, W, period, limit, buf, z, dz):
-    """Check every input is finite (returns -(index + 1) of the first that is not), then one
+def realtime_step(t, own_reference, r, q, dq, a_hat, theta, q_d, dq_d, ddq_d, L, W, period, limit, buf, z, dz):
+    """Evaluate the bound reference at ``t`` into ``q_d, dq_d, ddq_d`` if ``own_reference``; check
+    every input is finite (returns -(index + 1) of the first that is not); then one
     :func:`controller_step`; ``buf = [tau, s, fhat, z_next]``.  Returns 1 if saturated, else 0."""
+    if own_reference:
+        REFERENCE(t, r, q_d, dq_d, ddq_d)
     if not all_finite(q):
         return -1
     if not all_finite(dq):
