@@ -57,6 +57,7 @@ from .controllers import CONTROLLERS, Gains, Safeguards
 from .friction import NoFriction, Stribeck, ViscousCoulomb
 from .fuzzy import PAPER_CENTRES, PAPER_WIDTH, FuzzyBasis
 from .models import TwoLinkArm
+from .models.two_link import PAPER_PHYSICAL
 from .scenario import Scenario
 from .plant_parts import Actuator, PlantEvent
 from .sensors import Sensor
@@ -227,6 +228,11 @@ class EventSpec(_Strict):
     friction: FrictionSpec | None = None
 
 
+class MonteCarloSpec(_Strict):
+    #: perturbations ``KEY=DIST:SPREAD[:rel|abs]`` used by `dualadapt montecarlo` (see montecarlo.py)
+    perturb: list[str] = Field(default_factory=list)
+
+
 class ScenarioSpec(_Strict):
     name: str = "custom"
     t_final: Annotated[float, Field(gt=0)] = 20.0
@@ -241,6 +247,7 @@ class ScenarioSpec(_Strict):
     actuator: ActuatorSpec | None = None
     events: list[EventSpec] = Field(default_factory=list)
     controllers: list[ControllerSpec] = Field(min_length=1)
+    montecarlo: MonteCarloSpec | None = None
 
     @field_validator("t_final", "dt", "divergence_bound")
     @classmethod
@@ -255,19 +262,24 @@ def _paper_controller(name):
     return {"name": name, "kind": name, "model_scale": 0.7}
 
 
-_PAPER_ARM = TwoLinkArm.paper()
-
 PAPER_DOCUMENT: dict = {
     "name": "paper",
     "t_final": 20.0,
     "dt": 1e-3,
-    "robot": {"model": "two_link",
-              "params": {k: float(v) for k, v in zip(_PAPER_ARM.param_names, _PAPER_ARM.params)},
-              "e1": _PAPER_ARM.e1, "e2": _PAPER_ARM.e2},
+    # the physical values of section VI (TwoLinkArm.paper() builds from the same numbers)
+    "robot": {"model": "two_link", "physical": dict(PAPER_PHYSICAL)},
     "friction": {"model": "viscous_coulomb", "viscous": 0.5, "coulomb": 0.2},
     "reference": {"kind": "sinusoid", "amplitude": 1.0, "frequency": 1.0, "phase": 0.0, "offset": 0.0},
     "initial": {"q": [0.5, 0.5], "dq": [0.0, 0.0]},
     "controllers": [_paper_controller(n) for n in ("dual", "slotine_li", "fuzzy", "ctc")],
+    # `dualadapt montecarlo paper`: the end body's mass and inertia +-20 % and its centre of mass
+    # +-5 % (normal: a payload), link 1's inertia +-10 %, friction +-30 % (uniform), the start
+    # +-0.1 rad; every controller keeps the 0.7 model of the nominal arm
+    "montecarlo": {"perturb": [
+        "robot.physical.me=normal:0.2:rel", "robot.physical.Ie=normal:0.2:rel", "robot.physical.lce=normal:0.05:rel",
+        "robot.physical.I1=normal:0.1:rel", "friction.viscous=uniform:0.3:rel", "friction.coulomb=uniform:0.3:rel",
+        "initial.q=uniform:0.1:abs",
+    ]},
 }
 
 

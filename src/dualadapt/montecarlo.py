@@ -1,0 +1,495 @@
+"""Monte-Carlo studies and parameter sweeps of a scenario, on a process pool or a Dask cluster.
+
+A **perturbation** ``KEY=DIST:SPREAD[:rel|abs]`` changes one value of the scenario document for
+every sample (``KEY`` dotted as in ``--set``; a list value is perturbed element by element):
+
+* ``normal:0.1:rel`` multiplies by ``1 + N(0, 0.1^2)``; ``normal:0.05:abs`` adds ``N(0, 0.05^2)``;
+* ``uniform:0.2:rel`` multiplies by ``1 + U(-0.2, 0.2)``; ``uniform:0.1:abs`` adds ``U(-0.1, 0.1)``.
+
+(``rel`` is the default.)  Sample ``i`` draws from ``numpy.random.default_rng([seed, i])``, so a
+sample's values depend on the seed and its index only: the table is the same whatever the number
+of workers or the order in which runs finish.  The perturbations apply to the true arm (plant,
+friction, start); each controller keeps the model it had in the unperturbed scenario
+(``model_scale`` is turned into explicit ``model_params`` first).
+
+A **sweep** ``KEY=V1,V2,...`` (one or more keys) runs the grid of their values.
+
+Rows (one per sample and controller) stream to ``runs.csv`` as runs finish; running the same
+command again skips the samples already there.  At the end ``table.csv`` holds the rows sorted by
+sample and controller, ``summary.csv`` the median, 5th and 95th percentiles of every metric per
+controller and joint with the count of diverged runs, and ``study.json`` the study's definition.
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import hashlib
+import itertools
+import json
+import math
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Iterable
+
+import numpy as np
+
+from .config import ScenarioError, _parse_value, apply_set, build, resolve, validate
+from .metrics import METRIC_NAMES, compute_metrics
+
+__all__ = ["Perturbation", "parse_perturbation", "parse_sweep", "StudySpec", "run_study", "summarize",
+           "StudyError"]
+
+
+class StudyError(ValueError):
+    """A bad perturbation or sweep specification, or an output folder that holds another study."""
+
+
+@dataclass(frozen=True)
+class Perturbation:
+    key: str
+    dist: str  # "normal" or "uniform"
+    spread: float
+    mode: str  # "rel" or "abs"
+
+    def text(self) -> str:
+        return f"{self.key}={self.dist}:{self.spread:g}:{self.mode}"
+
+
+def parse_perturbation(text: str) -> Perturbation:
+    """``KEY=DIST:SPREAD[:rel|abs]`` (see the module docstring)."""
+    if "=" not in text:
+        raise StudyError(f"perturbation {text!r}: expected KEY=DIST:SPREAD[:rel|abs], e.g. robot.params.alpha=normal:0.1:rel")
+    key, spec = (p.strip() for p in text.split("=", 1))
+    parts = spec.split(":")
+    if not key or len(parts) not in (2, 3):
+        raise StudyError(f"perturbation {text!r}: expected KEY=DIST:SPREAD[:rel|abs], e.g. robot.params.alpha=normal:0.1:rel")
+    dist, spread = parts[0].strip(), parts[1].strip()
+    mode = parts[2].strip() if len(parts) == 3 else "rel"
+    if dist not in ("normal", "uniform"):
+        raise StudyError(f"perturbation {text!r}: distribution {dist!r} unknown; allowed: normal, uniform")
+    if mode not in ("rel", "abs"):
+        raise StudyError(f"perturbation {text!r}: mode {mode!r} unknown; allowed: rel, abs")
+    try:
+        value = float(spread)
+    except ValueError:
+        raise StudyError(f"perturbation {text!r}: spread {spread!r} is not a number") from None
+    if not (math.isfinite(value) and value > 0):
+        raise StudyError(f"perturbation {text!r}: spread must be a finite number > 0, got {spread}")
+    return Perturbation(key, dist, value, mode)
+
+
+def parse_sweep(text: str) -> tuple[str, list]:
+    """``KEY=V1,V2,...``: the key and its values (TOML values; at least one)."""
+    if "=" not in text:
+        raise StudyError(f"--vary {text!r}: expected KEY=V1,V2,..., e.g. controllers.dual.gains.kd=20,50,100")
+    key, values = (p.strip() for p in text.split("=", 1))
+    if values.startswith("["):
+        raise StudyError(f"--vary {text!r}: give the values separated by commas, not as a list")
+    vals = [_parse_value(v.strip()) for v in values.split(",") if v.strip()]
+    if not key or not vals:
+        raise StudyError(f"--vary {text!r}: expected KEY=V1,V2,...")
+    return key, vals
+
+
+def _get(doc: dict, key: str):
+    node = doc
+    for part in key.split("."):
+        if isinstance(node, list):
+            hit = [c for c in node if isinstance(c, dict) and c.get("name") == part]
+            if hit:
+                node = hit[0]
+            elif part.isdigit() and int(part) < len(node):
+                node = node[int(part)]
+            else:
+                raise KeyError(part)
+        elif isinstance(node, dict) and part in node:
+            node = node[part]
+        else:
+            raise KeyError(part)
+    return node
+
+
+def _pin_controller_models(doc: dict) -> dict:
+    """Controllers keep the unperturbed scenario's model: model_scale -> explicit model_params."""
+    doc = copy.deepcopy(doc)
+    params = doc["robot"].get("params")
+    if params is None:  # physical parameters: build once to get them
+        sc = build(validate(doc))
+        params = dict(zip(sc.plant.model.param_names, map(float, sc.plant.model.params)))
+    for c in doc["controllers"]:
+        scale = c.pop("model_scale", None)
+        if scale is not None and "model_params" not in c:
+            c["model_params"] = {k: float(scale) * float(v) for k, v in params.items()}
+    return doc
+
+
+@dataclass(frozen=True)
+class StudySpec:
+    """What one study runs: a resolved scenario document and either perturbations or a grid."""
+
+    document: dict
+    seed: int = 0
+    n: int = 0
+    perturbations: tuple[Perturbation, ...] = ()
+    grid: tuple[tuple[str, tuple], ...] = ()
+
+    @property
+    def n_samples(self) -> int:
+        if self.grid:
+            return int(np.prod([len(v) for _, v in self.grid]))
+        return self.n
+
+    @property
+    def columns(self) -> list[str]:
+        return [p.key for p in self.perturbations] + [k for k, _ in self.grid]
+
+    def fingerprint(self) -> str:
+        return hashlib.sha1(json.dumps(self.definition(), sort_keys=True).encode()).hexdigest()[:16]
+
+    def definition(self) -> dict:
+        return {
+            "document": self.document, "seed": self.seed, "n": self.n_samples,
+            "perturbations": [p.text() for p in self.perturbations],
+            "grid": [[k, list(v)] for k, v in self.grid],
+        }
+
+    def sample_document(self, index: int) -> tuple[dict, dict]:
+        """The document of sample ``index`` and the values it was given, by key."""
+        doc = copy.deepcopy(self.document)
+        values = {}
+        if self.grid:
+            combo = list(itertools.product(*[v for _, v in self.grid]))[index]
+            for (key, _), v in zip(self.grid, combo):
+                doc = apply_set(doc, f"{key}={json.dumps(v)}")
+                values[key] = v
+            return doc, values
+        rng = np.random.default_rng([self.seed, index])
+        for p in self.perturbations:
+            base = np.asarray(_get(doc, p.key), dtype=float)
+            draw = rng.standard_normal(base.shape) * p.spread if p.dist == "normal" else \
+                rng.uniform(-p.spread, p.spread, base.shape)
+            new = base * (1.0 + draw) if p.mode == "rel" else base + draw
+            value = new.tolist()
+            doc = apply_set(doc, f"{p.key}={json.dumps(value)}")
+            values[p.key] = value
+        return doc, values
+
+
+def make_spec(document: dict, *, seed: int = 0, n: int = 0, perturb: Iterable[str] = (), vary: Iterable[str] = ()) -> StudySpec:
+    """Check the perturbations / sweep against the document; raises :class:`StudyError`."""
+    doc = _pin_controller_models(document)
+    perts = tuple(parse_perturbation(t) for t in perturb)
+    grid = tuple((k, tuple(v)) for k, v in (parse_sweep(t) for t in vary))
+    if perts and grid:
+        raise StudyError("give perturbations (montecarlo) or --vary (sweep), not both")
+    keys = [p.key for p in perts] + [k for k, _ in grid]
+    dup = sorted({k for k in keys if keys.count(k) > 1})
+    if dup:
+        raise StudyError(f"keys given twice: {dup}")
+    for p in perts:
+        if p.key.startswith("controllers") or p.key in ("t_final", "dt", "name"):
+            raise StudyError(f"perturbation {p.text()}: perturb the true arm (robot, friction, initial, events), "
+                             f"not {p.key!r}; use a sweep (--vary) for gains and settings")
+        try:
+            value = _get(doc, p.key)
+        except KeyError:
+            raise StudyError(f"perturbation {p.text()}: the scenario has no value at {p.key!r} "
+                             f"(see `dualadapt show`)") from None
+        arr = np.asarray(value, dtype=object)
+        if isinstance(value, (bool, str, dict)) or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                                           for v in arr.reshape(-1)):
+            raise StudyError(f"perturbation {p.text()}: {p.key} is {value!r}, not a number or a list of numbers")
+    spec = StudySpec(doc, seed=int(seed), n=int(n), perturbations=perts, grid=grid)
+    if not grid and n < 1:
+        raise StudyError(f"--n must be >= 1, got {n}")
+    # every sample must be a valid scenario: check the first (and, for a grid, every point)
+    for i in range(spec.n_samples if grid else 1):
+        d, _ = spec.sample_document(i)
+        try:
+            build(validate(d, "sample"))
+        except ScenarioError as exc:
+            raise StudyError(f"sample {i} is not a valid scenario: {exc}") from None
+    return spec
+
+
+def run_sample(spec_json: str, index: int) -> list[dict]:
+    """Simulate every controller of sample ``index``; one row per controller (runs in a worker)."""
+    spec = _spec_from_json(spec_json)
+    doc, values = spec.sample_document(index)
+    row_base = {"sample": index}
+    for k in spec.columns:
+        row_base[k] = json.dumps(values[k])
+    try:
+        sc = build(validate(doc, f"sample {index}"))
+    except ScenarioError as exc:  # a perturbation made the arm impossible (inertia not PD, say)
+        return [dict(row_base, controller=c["name"], status=f"invalid sample: {exc}".replace("\n", " "),
+                     diverged_at="") for c in doc["controllers"]]
+    rows = []
+    for c in sc.controllers:
+        m = compute_metrics(sc.simulate(c.name))
+        row = dict(row_base, controller=c.name, status=m.status,
+                   diverged_at="" if m.diverged_at is None else repr(m.diverged_at))
+        for j, jm in enumerate(m.joints):
+            for k in METRIC_NAMES:
+                v = getattr(jm, k)
+                row[f"{k}_{j + 1}"] = "" if v is None else repr(v)
+        rows.append(row)
+    return rows
+
+
+_SPEC_CACHE: dict[str, StudySpec] = {}
+
+
+def _spec_from_json(text: str) -> StudySpec:
+    spec = _SPEC_CACHE.get(text)
+    if spec is None:
+        d = json.loads(text)
+        spec = StudySpec(d["document"], d["seed"], d["n"], tuple(parse_perturbation(p) for p in d["perturbations"]),
+                         tuple((k, tuple(v)) for k, v in d["grid"]))
+        _SPEC_CACHE.clear()
+        _SPEC_CACHE[text] = spec
+    return spec
+
+
+def _spec_json(spec: StudySpec) -> str:
+    d = spec.definition()
+    d["n"] = spec.n
+    return json.dumps(d, sort_keys=True)
+
+
+def _fieldnames(spec: StudySpec, n_joints: int) -> list[str]:
+    cols = ["sample", "controller", *spec.columns, "status", "diverged_at"]
+    cols += [f"{k}_{j + 1}" for j in range(n_joints) for k in METRIC_NAMES]
+    return cols
+
+
+def _read_done(path: Path, fields: list[str]) -> dict[int, list[dict]]:
+    """Complete rows already in ``runs.csv`` by sample (a torn last line is dropped)."""
+    done: dict[int, list[dict]] = {}
+    if not path.exists():
+        return done
+    text = path.read_text()
+    if text and not text.endswith("\n"):
+        text = text[: text.rfind("\n") + 1]
+        path.write_text(text)
+    lines = text.splitlines()
+    if not lines:
+        return done
+    reader = csv.DictReader(lines)
+    if reader.fieldnames != fields:
+        raise StudyError(f"{path} has other columns than this study; use another --out")
+    for row in reader:
+        done.setdefault(int(row["sample"]), []).append(row)
+    return done
+
+
+class LocalPool:
+    """The default executor: a process pool of ``workers`` (compiled code inherited by fork)."""
+
+    def __init__(self, workers: int):
+        import concurrent.futures as cf
+        import multiprocessing as mp
+
+        self._cf = cf
+        ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
+        self._ex = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) if workers > 1 else None
+
+    def submit(self, fn, *args):
+        if self._ex is None:
+            fut = self._cf.Future()
+            try:
+                fut.set_result(fn(*args))
+            except BaseException as exc:  # noqa: BLE001 - handed to the caller through the future
+                fut.set_exception(exc)
+            return fut
+        return self._ex.submit(fn, *args)
+
+    def as_completed(self, futures):
+        return self._cf.as_completed(futures)
+
+    def close(self):
+        if self._ex is not None:
+            self._ex.shutdown(cancel_futures=True)
+
+
+class DaskPool:
+    """A Dask cluster: ``address`` of a running scheduler, or a local cluster of ``n`` workers."""
+
+    def __init__(self, address: str | None = None, local_workers: int | None = None):
+        try:
+            from distributed import Client, LocalCluster
+        except ImportError:
+            raise StudyError("Dask is not installed: pip install 'dualadapt[dask]'") from None
+        from distributed import as_completed
+
+        self._as_completed = as_completed
+        self._cluster = None
+        if address:
+            self._client = Client(address)
+        else:
+            self._cluster = LocalCluster(n_workers=local_workers or 2, threads_per_worker=1, processes=True,
+                                         dashboard_address=None)
+            self._client = Client(self._cluster)
+
+    def submit(self, fn, *args):
+        return self._client.submit(fn, *args, pure=False)
+
+    def as_completed(self, futures):
+        return self._as_completed(futures)
+
+    def close(self):
+        self._client.close()
+        if self._cluster is not None:
+            self._cluster.close()
+
+
+def run_study(spec: StudySpec, out, *, pool=None, workers: int | None = None,
+              progress: Callable[[int, int], None] | None = None, max_new: int | None = None) -> list[dict]:
+    """Run (or resume) ``spec`` into folder ``out``; returns the sorted table rows.
+
+    ``pool``: an executor with ``submit``/``as_completed``/``close`` (default :class:`LocalPool`
+    of ``workers``, all cores).  ``max_new`` stops after that many new samples (for tests of
+    interruption); ``progress(done, total)`` is called as samples finish.
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    definition = out / "study.json"
+    if definition.exists():
+        old = json.loads(definition.read_text())
+        if old.get("fingerprint") != spec.fingerprint():
+            raise StudyError(f"{out} holds another study (different scenario, perturbations, seed or n); "
+                             f"use another --out")
+    else:
+        tmp = out / ".study.json.part"
+        tmp.write_text(json.dumps({"fingerprint": spec.fingerprint(), **spec.definition()}, indent=2))
+        tmp.replace(definition)
+    n_joints = build(validate(spec.document)).plant.n_joints
+    fields = _fieldnames(spec, n_joints)
+    runs = out / "runs.csv"
+    done = _read_done(runs, fields)
+    n_ctrl = len(spec.document["controllers"])
+    complete = {i for i, rows in done.items() if len(rows) == n_ctrl}
+    todo = [i for i in range(spec.n_samples) if i not in complete]
+    if max_new is not None:
+        todo = todo[:max_new]
+    total = spec.n_samples
+    count = len(complete)
+    if progress:
+        progress(count, total)
+    if todo:
+        if pool is None:
+            _warm_up(spec)  # compile (or load) the loops here, so forked workers inherit them
+        own_pool = pool is None
+        pool = pool or LocalPool(workers or os.cpu_count() or 1)
+        sj = _spec_json(spec)
+        try:
+            new_file = not runs.exists() or runs.stat().st_size == 0
+            with open(runs, "a", newline="") as fh:
+                w = csv.DictWriter(fh, fieldnames=fields)
+                if new_file:
+                    w.writeheader()
+                    fh.flush()
+                futures = [pool.submit(run_sample, sj, i) for i in todo]
+                for fut in pool.as_completed(futures):
+                    rows = fut.result()
+                    # one write per sample: a kill leaves at most a torn last line
+                    buf = _rows_text(rows, fields)
+                    fh.write(buf)
+                    fh.flush()
+                    os.fsync(fh.fileno())
+                    done[int(rows[0]["sample"])] = rows
+                    count += 1
+                    if progress:
+                        progress(count, total)
+        finally:
+            if own_pool:
+                pool.close()
+    table = _sorted_rows(done, fields)
+    if all(len(done.get(i, ())) == n_ctrl for i in range(spec.n_samples)):
+        _write_csv(out / "table.csv", fields, table)
+        summary = summarize(table, n_joints)
+        _write_csv(out / "summary.csv", list(summary[0]) if summary else ["controller"], summary)
+    return table
+
+
+def _warm_up(spec: StudySpec) -> None:
+    sc = build(validate(spec.document))
+    step = sc.dt if sc.control_period is None else sc.control_period
+    for c in sc.controllers:
+        sc.simulate(c.name, t_final=step)
+
+
+def _rows_text(rows, fields) -> str:
+    import io
+
+    s = io.StringIO()
+    w = csv.DictWriter(s, fieldnames=fields)
+    for r in rows:
+        w.writerow({k: r.get(k, "") for k in fields})
+    return s.getvalue()
+
+
+def _sorted_rows(done: dict[int, list[dict]], fields) -> list[dict]:
+    rows = []
+    for i in sorted(done):
+        order = {r["controller"]: r for r in done[i]}
+        rows.extend({k: str(order[c].get(k, "")) for k in fields} for c in sorted(order, key=lambda c: _ctrl_key(done[i], c)))
+    return rows
+
+
+def _ctrl_key(rows, name):
+    names = [r["controller"] for r in rows]
+    return names.index(name)
+
+
+def _write_csv(path: Path, fields, rows):
+    tmp = path.with_name(f".{path.name}.part")
+    with open(tmp, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=fields)
+        w.writeheader()
+        w.writerows(rows)
+    tmp.replace(path)
+
+
+def summarize(table: list[dict], n_joints: int) -> list[dict]:
+    """Median, 5th and 95th percentile of every metric, per controller and joint; diverged count."""
+    out = []
+    names = list(dict.fromkeys(r["controller"] for r in table))
+    for name in names:
+        rows = [r for r in table if r["controller"] == name]
+        ok = [r for r in rows if r["status"] == "ok"]
+        entry = {"controller": name, "runs": len(rows), "diverged": len(rows) - len(ok)}
+        for j in range(n_joints):
+            for k in METRIC_NAMES:
+                vals = np.array([float(r[f"{k}_{j + 1}"]) for r in ok if r[f"{k}_{j + 1}"] != ""])
+                for q, label in ((50, "median"), (5, "p5"), (95, "p95")):
+                    entry[f"{k}_{j + 1}_{label}"] = "" if vals.size == 0 else repr(float(np.percentile(vals, q)))
+                entry[f"{k}_{j + 1}_count"] = int(vals.size)
+        out.append(entry)
+    return out
+
+
+def format_summary(summary: list[dict], n_joints: int,
+                   metrics=("rms_error_second_half", "max_error_after_5s", "peak_torque")) -> str:
+    head = f"{'controller':<12} {'runs':>5} {'diverged':>8}  " + "  ".join(
+        f"{m + f'_{j + 1}':>34}" for j in range(n_joints) for m in metrics)
+    lines = [head, f"{'':<12} {'':>5} {'':>8}  " + "  ".join(f"{'median [p5, p95]':>34}" for _ in range(n_joints * len(metrics)))]
+    for e in summary:
+        cells = []
+        for j in range(n_joints):
+            for m in metrics:
+                md, lo, hi = (e[f"{m}_{j + 1}_{s}"] for s in ("median", "p5", "p95"))
+                cells.append(f"{'-':>34}" if md == "" else f"{float(md):.3e} [{float(lo):.2e}, {float(hi):.2e}]".rjust(34))
+        lines.append(f"{e['controller']:<12} {e['runs']:>5} {e['diverged']:>8}  " + "  ".join(cells))
+    return "\n".join(lines)
+
+
+def wall_clock_estimate(start: float, done: int, new_done: int, total: int) -> float | None:
+    """Seconds left, from the rate of the samples run in this invocation."""
+    if new_done <= 0:
+        return None
+    rate = (time.perf_counter() - start) / new_done
+    return rate * (total - done)
