@@ -11,6 +11,8 @@ dt = 1 ms, RK4, four closed-loop evaluations a step):
   right-hand side, called from Python;
 * ``sampled``: the dual controller as a 1 kHz digital controller (plant RK4 at 0.5 ms);
 * ``step API``: the cost of one :meth:`RealTimeController.step` (validation included);
+* ``montecarlo``: ``--montecarlo N`` samples of the paper's Monte-Carlo study (dual and computed
+  torque) on one and on two worker processes, and the time that projects to 1000 samples;
 * ``cold``: a fresh process with an empty compilation cache (import plus compilation plus one
   run) and a second fresh process that finds the cache.
 
@@ -167,7 +169,26 @@ def _cold(cache_dir: str) -> tuple[float, float, float]:
     return imp, first, wall
 
 
-def run_benchmarks(*, repeat: int = 7, numpy_seconds: float = 2.0, cold: bool = True) -> dict:
+def _montecarlo(samples: int) -> dict:
+    """``samples`` Monte-Carlo samples of the paper (dual and ctc) on 1 and on 2 workers."""
+    from . import montecarlo as mc
+    from .config import load_scenario
+
+    _, doc = load_scenario("paper")
+    doc["controllers"] = [c for c in doc["controllers"] if c["name"] in ("dual", "ctc")]
+    spec = mc.make_spec(doc, seed=0, n=samples, perturb=doc["montecarlo"]["perturb"])
+    out = {}
+    for workers in (1, 2):
+        with tempfile.TemporaryDirectory(prefix="dualadapt-bench-mc-") as d:
+            t0 = time.perf_counter()
+            mc.run_study(spec, Path(d) / "study", workers=workers)
+            out[workers] = time.perf_counter() - t0
+    return {"samples": samples, "simulations": 2 * samples, "seconds": out,
+            "projected_1000_samples_s": {w: t * 1000 / samples for w, t in out.items()},
+            "speedup_2_workers": out[1] / out[2]}
+
+
+def run_benchmarks(*, repeat: int = 7, numpy_seconds: float = 2.0, cold: bool = True, mc_samples: int = 0) -> dict:
     """Run every benchmark; returns a JSON-ready dict (see :func:`format_report`)."""
     sc = paper_scenario()
     rows: list[Row] = []
@@ -214,6 +235,8 @@ def run_benchmarks(*, repeat: int = 7, numpy_seconds: float = 2.0, cold: bool = 
                     note="1 kHz control, plant RK4 at 0.5 ms"))
     step_us = _step_cost(sc, c)
 
+    mc_info = _montecarlo(mc_samples) if mc_samples else None
+
     cold_info = None
     if cold:
         with tempfile.TemporaryDirectory(prefix="dualadapt-bench-cache-") as d:
@@ -233,7 +256,9 @@ def run_benchmarks(*, repeat: int = 7, numpy_seconds: float = 2.0, cold: bool = 
         ],
         "cold": cold_info,
         "step_api_us": step_us,
-        "targets": {"warm_dual_s": 0.020, "cold_first_call_s": 3.0, "step_api_us": 20.0},
+        "montecarlo": mc_info,
+        "targets": {"warm_dual_s": 0.020, "cold_first_call_s": 3.0, "step_api_us": 20.0,
+                    "montecarlo_1000_samples_2_workers_s": 30.0},
     }
 
 
@@ -257,6 +282,15 @@ def format_report(data: dict) -> str:
         lines += ["", f"real-time step API (RealTimeController.step, two-link dual): "
                   f"{data['step_api_us']['two_link_dual']:.1f} us per step "
                   f"(target {data['targets']['step_api_us']:.0f} us)"]
+    m = data.get("montecarlo")
+    if m:
+        lines += ["", f"Monte-Carlo, paper, dual + ctc, {m['samples']} samples ({m['simulations']} simulations of 20 s):"]
+        for w in (1, 2):
+            w_key = w if w in m["seconds"] else str(w)
+            lines.append(f"  {w} worker{'s' if w > 1 else ' '}: {m['seconds'][w_key]:.1f} s "
+                         f"(1000 samples: {m['projected_1000_samples_s'][w_key]:.0f} s)")
+        lines.append(f"  speed-up with 2 workers: {m['speedup_2_workers']:.2f}x "
+                     f"(target: 1000 samples in {data['targets']['montecarlo_1000_samples_2_workers_s']:.0f} s)")
     t = data["targets"]
     lines += ["", f"targets: warm dual <= {t['warm_dual_s'] * 1e3:.0f} ms "
               f"(now {data['baseline_s'] * 1e3:.1f} ms); cold first call < {t['cold_first_call_s']:.0f} s"
@@ -271,8 +305,9 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=7, help="timed runs per controller (default 7)")
     ap.add_argument("--json", type=Path, help="also write the figures as JSON to this file")
     ap.add_argument("--no-cold", action="store_true", help="skip the fresh-process measurements")
+    ap.add_argument("--montecarlo", type=int, default=200, help="Monte-Carlo samples timed on 1 and 2 workers (0: skip)")
     args = ap.parse_args(argv)
-    data = run_benchmarks(repeat=args.repeat, cold=not args.no_cold)
+    data = run_benchmarks(repeat=args.repeat, cold=not args.no_cold, mc_samples=args.montecarlo)
     print(format_report(data))
     if args.json:
         args.json.write_text(json.dumps(data, indent=2))

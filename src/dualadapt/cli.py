@@ -167,6 +167,128 @@ class _Null:
         return False
 
 
+def _study_options(fn):
+    for opt in reversed([
+        click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", help=_SET_HELP),
+        click.option("--controllers", default=None, metavar="NAMES",
+                     help="Comma-separated subset of the scenario's controllers (default: all)."),
+        click.option("--out", type=click.Path(path_type=Path), default=None,
+                     help="Folder (default results/<kind>-<scenario>-...); the same command resumes there."),
+        click.option("--workers", type=click.IntRange(min=1), default=None,
+                     help="Local worker processes (default: all cores)."),
+        click.option("--scheduler", default=None, metavar="ADDRESS",
+                     help="Run on this Dask scheduler (tcp://host:8786) instead of local processes."),
+        click.option("--dask-local", type=click.IntRange(min=1), default=None, metavar="N",
+                     help="Start a local Dask cluster of N workers and run on it."),
+        click.option("--no-figures", is_flag=True, help="Skip figures and report.html."),
+        click.option("--quiet", "-q", is_flag=True, help="Print nothing but errors."),
+    ]):
+        fn = opt(fn)
+    return fn
+
+
+def _run_study(kind, scenario, sets, controllers, out, workers, scheduler, dask_local, no_figures, quiet, make):
+    from . import montecarlo as mc
+
+    sc, doc = _load(scenario, sets)
+    if controllers is not None:
+        chosen = [c.strip() for c in controllers.split(",") if c.strip()]
+        names = [c["name"] for c in doc["controllers"]]
+        unknown = [c for c in chosen if c not in names]
+        if unknown or not chosen:
+            _bad_input(f"--controllers: unknown {unknown or chosen!r}; scenario {sc.name!r} has {', '.join(names)}")
+        doc = dict(doc, controllers=[c for c in doc["controllers"] if c["name"] in chosen])
+    if scheduler and dask_local:
+        _bad_input("give --scheduler or --dask-local, not both")
+    try:
+        spec = make(mc, doc)
+    except mc.StudyError as exc:
+        _bad_input(str(exc))
+    if out is None:
+        out = Path("results") / f"{kind}-{sc.name}-{spec.fingerprint()}"
+    pool = None
+    try:
+        if scheduler or dask_local:
+            pool = mc.DaskPool(scheduler, dask_local)
+    except mc.StudyError as exc:
+        _bad_input(str(exc))
+    t0 = time.perf_counter()
+    bar = None
+    state = {"start": None}
+
+    def progress(done, total):
+        nonlocal bar
+        if quiet:
+            return
+        if bar is None:
+            bar = click.progressbar(length=total, label=f"{kind} {sc.name}", show_eta=True, show_pos=True,
+                                    file=sys.stderr)
+            bar.__enter__()
+            state["start"] = done
+            bar.update(done)
+        else:
+            bar.update(done - bar.pos)
+
+    try:
+        table = mc.run_study(spec, out, pool=pool, workers=workers, progress=progress)
+    except mc.StudyError as exc:
+        _bad_input(str(exc))
+    finally:
+        if bar is not None:
+            bar.__exit__(None, None, None)
+        if pool is not None:
+            pool.close()
+    elapsed = time.perf_counter() - t0
+    n_joints = sc.plant.n_joints
+    summary = mc.summarize(table, n_joints)
+    if not no_figures:
+        try:
+            figs = mc.write_study_figures(out, table, spec, n_joints)
+            mc.write_study_report(out, spec, summary, figs, n_joints, elapsed)
+        except ImportError:
+            click.echo("figures and report.html skipped: they need matplotlib (pip install 'dualadapt[plot]')", err=True)
+    if not quiet:
+        click.echo(mc.format_summary(summary, n_joints))
+        click.echo(f"\n{spec.n_samples} samples x {len(doc['controllers'])} controllers in {out}  ({elapsed:.1f} s)")
+
+
+@main.command("montecarlo")
+@click.argument("scenario")
+@click.option("--n", "n", type=click.IntRange(min=1), required=True, help="Number of samples.")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Seed of the draws.")
+@click.option("--perturb", multiple=True, metavar="KEY=DIST:SPREAD[:rel|abs]",
+              help="Perturb one value of the true arm, e.g. robot.physical.me=normal:0.2:rel or "
+                   "initial.q=uniform:0.1:abs (repeatable; default: the scenario's [montecarlo] perturb list).")
+@_study_options
+def montecarlo_cmd(scenario, n, seed, perturb, sets, controllers, out, workers, scheduler, dask_local, no_figures, quiet):
+    """Run every controller of SCENARIO on N perturbed arms; stream a table, resume, summarise.
+
+    Writes runs.csv (as runs finish), table.csv, summary.csv, study.json, figures/ and report.html.
+    Running the same command again resumes: finished samples are skipped.
+    """
+    def make(mc, doc):
+        pert = list(perturb) or list((doc.get("montecarlo") or {}).get("perturb", []))
+        if not pert:
+            raise mc.StudyError("no perturbation: give --perturb KEY=DIST:SPREAD or a [montecarlo] perturb list")
+        return mc.make_spec(doc, seed=seed, n=n, perturb=pert)
+
+    _run_study("montecarlo", scenario, sets, controllers, out, workers, scheduler, dask_local, no_figures, quiet, make)
+
+
+@main.command("sweep")
+@click.argument("scenario")
+@click.option("--vary", multiple=True, required=True, metavar="KEY=V1,V2,...",
+              help="Values of one key, e.g. controllers.dual.gains.kd=20,50,100 (repeat for a grid).")
+@_study_options
+def sweep_cmd(scenario, vary, sets, controllers, out, workers, scheduler, dask_local, no_figures, quiet):
+    """Run every controller of SCENARIO over the grid of the --vary values.
+
+    Same outputs and resuming as montecarlo.
+    """
+    _run_study("sweep", scenario, sets, controllers, out, workers, scheduler, dask_local, no_figures, quiet,
+               lambda mc, doc: mc.make_spec(doc, vary=vary))
+
+
 @main.group("study")
 def study_group():
     """Long studies (minutes), written to a folder like `run`."""
@@ -204,13 +326,15 @@ def drift_cmd(out, t_final, seed, overwrite):
 @click.option("--json", "json_path", type=click.Path(path_type=Path), default=None,
               help="Also write the figures as JSON to this file.")
 @click.option("--no-cold", is_flag=True, help="Skip the fresh-process (cold start) measurements.")
-def bench_cmd(repeat, json_path, no_cold):
+@click.option("--montecarlo", "mc_samples", type=click.IntRange(min=0), default=200, show_default=True,
+              help="Monte-Carlo samples of the paper (dual + ctc) timed on 1 and 2 workers; 0 skips.")
+def bench_cmd(repeat, json_path, no_cold, mc_samples):
     """Time the simulator against a NumPy loop and solve_ivp, measured in the same run."""
     import json
 
     from .bench import format_report, run_benchmarks
 
-    data = run_benchmarks(repeat=repeat, cold=not no_cold)
+    data = run_benchmarks(repeat=repeat, cold=not no_cold, mc_samples=mc_samples)
     click.echo(format_report(data))
     if json_path:
         json_path.write_text(json.dumps(data, indent=2))

@@ -493,3 +493,101 @@ def wall_clock_estimate(start: float, done: int, new_done: int, total: int) -> f
         return None
     rate = (time.perf_counter() - start) / new_done
     return rate * (total - done)
+
+
+def write_study_figures(out, table: list[dict], spec: StudySpec, n_joints: int) -> dict[str, Path]:
+    """Distributions of the main metrics per controller, and each metric against each perturbed
+    (or swept) quantity; PNG and SVG in ``out/figures``.  Needs matplotlib."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    folder = Path(out) / "figures"
+    folder.mkdir(parents=True, exist_ok=True)
+    names = list(dict.fromkeys(r["controller"] for r in table))
+    ok = [r for r in table if r["status"] == "ok"]
+    written = {}
+
+    def save(fig, name):
+        fig.tight_layout()
+        for ext in ("png", "svg"):
+            fig.savefig(folder / f"{name}.{ext}", dpi=100)
+        plt.close(fig)
+        written[name] = folder / f"{name}.png"
+
+    metrics = ("rms_error_second_half", "max_error_after_5s", "peak_torque", "torque_variation_per_s")
+    for k in metrics:
+        fig, axes = plt.subplots(1, n_joints, figsize=(4.0 * n_joints, 3.6), squeeze=False)
+        for j, ax in enumerate(axes[0]):
+            data = [[float(r[f"{k}_{j + 1}"]) for r in ok if r["controller"] == c and r[f"{k}_{j + 1}"] != ""]
+                    for c in names]
+            ax.boxplot([d if d else [np.nan] for d in data], tick_labels=names, whis=(5, 95), showfliers=True)
+            if k != "torque_variation_per_s" and all(d for d in data) and min(min(d) for d in data) > 0:
+                ax.set_yscale("log")
+            ax.set_title(f"{k}, joint {j + 1}", fontsize=9)
+            ax.grid(alpha=0.3)
+            ax.tick_params(axis="x", labelsize=8, rotation=20)
+        fig.suptitle(f"{k} over {spec.n_samples} samples (whiskers 5-95 %)", fontsize=10)
+        save(fig, f"distribution-{k}")
+    for key in spec.columns:
+        fig, axes = plt.subplots(1, n_joints, figsize=(4.0 * n_joints, 3.6), squeeze=False)
+        for j, ax in enumerate(axes[0]):
+            for ci, c in enumerate(names):
+                xs, ys = [], []
+                for r in ok:
+                    if r["controller"] == c and r[f"rms_error_second_half_{j + 1}"] != "":
+                        v = json.loads(r[key])
+                        xs.append(float(np.mean(v)) if isinstance(v, list) else float(v))
+                        ys.append(float(r[f"rms_error_second_half_{j + 1}"]))
+                ax.semilogy(xs, ys, "o", ms=3, alpha=0.6, color=f"C{ci}", label=c)
+            ax.set_xlabel(key + (" (mean over joints)" if isinstance(json.loads(ok[0][key]), list) else "") if ok else key,
+                          fontsize=8)
+            ax.set_ylabel(f"RMS e, 2nd half, joint {j + 1} [rad]", fontsize=8)
+            ax.grid(alpha=0.3)
+        axes[0][0].legend(fontsize=7)
+        save(fig, f"against-{key}")
+    return written
+
+
+def write_study_report(out, spec: StudySpec, summary: list[dict], figures: dict[str, Path], n_joints: int,
+                       elapsed: float | None) -> Path:
+    """``report.html``: the study's definition, its summary table and figures, self-contained."""
+    import base64
+    import html
+
+    from . import __version__
+    from .report import _CSS
+
+    rows = []
+    for e in summary:
+        cells = []
+        for j in range(n_joints):
+            for m in ("rms_error_second_half", "max_error_after_5s", "peak_torque"):
+                md, lo, hi = (e[f"{m}_{j + 1}_{s}"] for s in ("median", "p5", "p95"))
+                cells.append("<td>-</td>" if md == "" else f"<td>{float(md):.3g} [{float(lo):.3g}, {float(hi):.3g}]</td>")
+        rows.append(f"<tr><td class='name'>{html.escape(e['controller'])}</td><td>{e['runs']}</td>"
+                    f"<td>{e['diverged']}</td>{''.join(cells)}</tr>")
+    head = "".join(f"<th>{m}, joint {j + 1}<br>median [p5, p95]</th>" for j in range(n_joints)
+                   for m in ("RMS e 2nd half [rad]", "max |e| t&gt;5 s [rad]", "peak |tau| [N m]"))
+    figs = "".join(
+        f"<figure><img alt='{html.escape(k)}' src='data:image/png;base64,{base64.b64encode(p.read_bytes()).decode()}'>"
+        f"<figcaption>{html.escape(k)}</figcaption></figure>" for k, p in figures.items())
+    kind = f"sweep over {', '.join(k for k, _ in spec.grid)}" if spec.grid else f"Monte-Carlo, seed {spec.seed}"
+    what = "\n".join([p.text() for p in spec.perturbations] + [f"{k} = {list(v)}" for k, v in spec.grid])
+    page = f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>dualadapt study: {html.escape(spec.document.get('name', ''))}</title>
+<style>{_CSS}</style></head><body>
+<h1>dualadapt study: <code>{html.escape(spec.document.get('name', ''))}</code>, {spec.n_samples} samples ({html.escape(kind)})</h1>
+<p>dualadapt {__version__}{'' if elapsed is None else f', this invocation took {elapsed:.1f} s'}.</p>
+<h2>What varies</h2><pre>{html.escape(what)}</pre>
+<h2>Summary</h2><table><tr><th>controller</th><th>runs</th><th>diverged</th>{head}</tr>{''.join(rows)}</table>
+<h2>Figures</h2>{figs}
+<h2>Scenario (every controller keeps this model)</h2><pre>{html.escape(json.dumps(spec.document, indent=1))}</pre>
+</body></html>
+"""
+    path = Path(out) / "report.html"
+    tmp = path.with_name(".report.html.part")
+    tmp.write_text(page, encoding="utf-8")
+    tmp.replace(path)
+    return path

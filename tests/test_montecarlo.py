@@ -1,0 +1,164 @@
+"""Monte-Carlo and sweeps: reproducible tables whatever the workers, resuming after a kill, the
+Dask path, and bad specifications."""
+
+from __future__ import annotations
+
+import csv
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from dualadapt import montecarlo as mc
+from dualadapt.cli import main
+from dualadapt.config import load_scenario
+
+SHORT = ["t_final=2"]
+PERTURB = ["robot.physical.me=normal:0.2:rel", "friction.viscous=uniform:0.3:rel", "initial.q=uniform:0.1:abs"]
+
+
+def spec(n=6, seed=11, controllers=("dual", "ctc"), sets=SHORT):
+    _, doc = load_scenario("paper", sets)
+    doc["controllers"] = [c for c in doc["controllers"] if c["name"] in controllers]
+    return mc.make_spec(doc, seed=seed, n=n, perturb=PERTURB)
+
+
+def table_text(folder):
+    return (folder / "table.csv").read_text()
+
+
+def test_same_seed_same_table_with_one_and_two_workers(tmp_path):
+    s = spec()
+    a = mc.run_study(s, tmp_path / "w1", workers=1)
+    b = mc.run_study(s, tmp_path / "w2", workers=2)
+    assert a == b
+    assert table_text(tmp_path / "w1") == table_text(tmp_path / "w2")
+    assert len(a) == 12 and [r["controller"] for r in a[:2]] == ["dual", "ctc"]
+    # the draws depend on (seed, sample) only: a longer study starts with the same samples
+    longer = mc.run_study(spec(n=8), tmp_path / "n8", workers=2)
+    assert longer[:12] == a
+    # and another seed differs
+    other = mc.run_study(spec(seed=12), tmp_path / "s12", workers=1)
+    assert other[0]["robot.physical.me"] != a[0]["robot.physical.me"]
+
+
+def test_perturbations_are_applied_and_controller_models_stay_put(tmp_path):
+    s = spec(n=40)
+    docs = [s.sample_document(i)[0] for i in range(40)]
+    me = np.array([d["robot"]["physical"]["me"] for d in docs])
+    assert abs(me.mean() / 3.0 - 1) < 0.1 and 0.1 < me.std() / 3.0 < 0.3
+    q0 = np.array([d["initial"]["q"] for d in docs])
+    assert np.all(np.abs(q0 - 0.5) <= 0.1) and q0.std() > 0.03
+    # every sample's controllers use the nominal arm's 0.7 model, not the perturbed arm's
+    models = {json.dumps(d["controllers"][0]["model_params"], sort_keys=True) for d in docs}
+    assert len(models) == 1
+    assert json.loads(models.pop())["alpha"] == pytest.approx(0.7 * 6.733333333333333)
+
+
+def test_interrupted_study_resumes_to_the_same_table(tmp_path):
+    """Kill a running study (SIGKILL, mid-write if it happens), run the same command again:
+    the final table is the one of an uninterrupted run."""
+    ref_dir = tmp_path / "ref"
+    mc.run_study(spec(n=30, sets=["t_final=20"]), ref_dir, workers=2)
+    out = tmp_path / "killed"
+    args = [sys.executable, "-m", "dualadapt", "montecarlo", "paper", "--n", "30", "--seed", "11", "--workers", "1",
+            "--controllers", "dual,ctc", "--no-figures", "-q", "--out", str(out)]
+    for p in PERTURB:
+        args += ["--perturb", p]
+    args += ["--set", "t_final=20"]
+    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    runs = out / "runs.csv"
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        if runs.exists() and runs.read_text().count("\n") >= 5:  # header + at least 2 samples
+            break
+        if proc.poll() is not None:
+            pytest.fail(f"study ended before it could be killed: {proc.stderr.read().decode()}")
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not (out / "table.csv").exists()
+    done_before = runs.read_text().count("\n")
+    with open(runs, "a") as fh:  # and a torn last line, as a kill mid-write leaves
+        fh.write("7,dual,[3.1")
+    r = subprocess.run(args, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert table_text(out) == table_text(ref_dir)
+    assert runs.read_text().count("\n") == 61 and done_before < 61
+
+
+def test_dask_local_cluster_gives_the_process_pool_table(tmp_path):
+    pytest.importorskip("distributed")
+    s = spec(n=4)
+    mc.run_study(s, tmp_path / "pool", workers=2)
+    pool = mc.DaskPool(local_workers=2)
+    try:
+        mc.run_study(s, tmp_path / "dask", pool=pool)
+    finally:
+        pool.close()
+    assert table_text(tmp_path / "dask") == table_text(tmp_path / "pool")
+
+
+def test_sweep_runs_the_grid(tmp_path):
+    _, doc = load_scenario("paper", SHORT)
+    doc["controllers"] = [c for c in doc["controllers"] if c["name"] == "dual"]
+    s = mc.make_spec(doc, vary=["controllers.dual.gains.kd=20,80", "controllers.dual.gains.gamma=0.5,2"])
+    assert s.n_samples == 4
+    rows = mc.run_study(s, tmp_path / "sweep", workers=2)
+    combos = [(json.loads(r["controllers.dual.gains.kd"]), json.loads(r["controllers.dual.gains.gamma"])) for r in rows]
+    assert combos == [(20, 0.5), (20, 2), (80, 0.5), (80, 2)]
+    errs = {c: float(r["rms_error_second_half_1"]) for c, r in zip(combos, rows)}
+    assert errs[(80, 2)] < errs[(20, 2)]  # more feedback, less error
+    summary = list(csv.DictReader(open(tmp_path / "sweep" / "summary.csv")))
+    assert summary[0]["controller"] == "dual" and int(summary[0]["runs"]) == 4
+
+
+@pytest.mark.parametrize(
+    "perturb, match",
+    [
+        (["robot.physical.me"], "expected KEY=DIST:SPREAD"),
+        (["robot.physical.me=gauss:0.1"], "distribution 'gauss' unknown; allowed: normal, uniform"),
+        (["robot.physical.me=normal:-0.1"], "spread must be a finite number > 0"),
+        (["robot.physical.me=normal:lots"], "spread 'lots' is not a number"),
+        (["robot.physical.me=normal:0.1:relative"], "mode 'relative' unknown; allowed: rel, abs"),
+        (["robot.physical.mass=normal:0.1"], "the scenario has no value at 'robot.physical.mass'"),
+        (["robot.model=normal:0.1"], "not a number or a list of numbers"),
+        (["controllers.dual.gains.kd=normal:0.1"], "perturb the true arm"),
+        (["robot.physical.me=normal:0.1", "robot.physical.me=uniform:0.1"], "keys given twice"),
+    ],
+)
+def test_bad_perturbation_specs_are_rejected(perturb, match):
+    _, doc = load_scenario("paper", SHORT)
+    with pytest.raises(mc.StudyError, match=match.replace("(", r"\(").replace(")", r"\)")):
+        mc.make_spec(doc, n=3, perturb=perturb)
+
+
+def test_cli_bad_specs_exit_2_and_another_study_is_not_mixed_in(tmp_path):
+    runner = CliRunner()
+    r = runner.invoke(main, ["montecarlo", "paper", "--n", "2", "--perturb", "robot.physical.me=normal:0"])
+    assert r.exit_code == 2 and "spread must be a finite number > 0" in r.output
+    r = runner.invoke(main, ["sweep", "paper", "--vary", "controllers.dual.gains.kd=-5,5", "--set", "t_final=1"])
+    assert r.exit_code == 2 and "sample 0 is not a valid scenario" in r.output and "kd" in r.output
+    out = tmp_path / "mc"
+    base = ["montecarlo", "paper", "--n", "2", "--controllers", "ctc", "--set", "t_final=1", "--no-figures", "-q",
+            "--out", str(out)]
+    assert runner.invoke(main, base).exit_code == 0
+    r = runner.invoke(main, base[:4] + ["--seed", "5"] + base[4:])
+    assert r.exit_code == 2 and "holds another study" in r.output
+
+
+def test_cli_montecarlo_writes_report_and_figures(tmp_path):
+    out = tmp_path / "mc"
+    r = CliRunner().invoke(main, ["montecarlo", "paper", "--n", "3", "--controllers", "dual,ctc", "--set", "t_final=1",
+                                  "--workers", "1", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    assert "median [p5, p95]" in r.output
+    assert {"runs.csv", "table.csv", "summary.csv", "study.json", "report.html", "figures"} <= {p.name for p in out.iterdir()}
+    page = (out / "report.html").read_text()
+    assert page.count("data:image/png;base64,") == len(list((out / "figures").glob("*.png")))
+    assert "robot.physical.me=normal:0.2:rel" in page
