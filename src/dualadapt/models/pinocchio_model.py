@@ -1,0 +1,231 @@
+r"""Any robot described by a URDF, through Pinocchio (``pip install 'dualadapt[robots]'``).
+
+:class:`PinocchioModel` implements the :class:`~dualadapt.models.base.RobotModel` interface:
+
+* ``D(q)``: ``pinocchio.crba`` (the full symmetric matrix);
+* ``C(q, dq)``: ``pinocchio.computeCoriolisMatrix``, which gives the right ``C dq`` and keeps
+  :math:`\dot D - 2C` skew-symmetric (it need not be the Christoffel matrix when applied to another
+  vector, which is why the regressor below does not use it);
+* ``G(q)``: ``pinocchio.computeGeneralizedGravity``;
+* the two-velocity regressor from three calls of Pinocchio's joint torque regressor
+  ``R(q, v, a)`` (``R pi = rnea(q, v, a)``), using the symmetry of the Christoffel form
+  :math:`C(q, v) w = C(q, w) v` (NOTES.md):
+
+  .. math::
+
+      D\ddot q_r + C(q,\dot q)\dot q_r + G = \Bigl[R(q, 0, \ddot q_r)
+      + \tfrac14\bigl(R(q, \dot q + \dot q_r, 0) - R(q, \dot q - \dot q_r, 0)\bigr)\Bigr]\pi,
+      \qquad y_0 = 0.
+
+The parameters ``pi`` are the ten inertial parameters of every moving body in Pinocchio's
+``toDynamicParameters`` order ``[m, m c_x, m c_y, m c_z, I_xx, I_xy, I_yy, I_xz, I_yz, I_zz]``
+(inertia about the body frame's origin), named ``<joint>.<name>``.  The kernels are Python
+callables (``compiled = False``), so the closed loop runs as Python with these models.
+
+Pinocchio is imported only when a model is built; the rest of dualadapt never imports it.
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from .._validate import as_vector
+from .base import ModelKernels, RobotModel
+
+__all__ = ["PinocchioModel", "PARAMETER_NAMES", "paper_urdf"]
+
+#: Names of Pinocchio's ten dynamic parameters of a body, in order.
+PARAMETER_NAMES = ("m", "mcx", "mcy", "mcz", "Ixx", "Ixy", "Iyy", "Ixz", "Iyz", "Izz")
+
+
+def _pin():
+    try:
+        import pinocchio
+    except ImportError:
+        raise ImportError("URDF robots need Pinocchio: pip install 'dualadapt[robots]' "
+                          "(PyPI packages pin and example-robot-data-loaders)") from None
+    return pinocchio
+
+
+def paper_urdf() -> Path:
+    """The shipped URDF of the paper's arm (a rigid-body realisation of TwoLinkArm.paper())."""
+    return Path(str(resources.files("dualadapt") / "data" / "paper_two_link.urdf"))
+
+
+class _Kernels:
+    """Pinocchio-backed kernels of one model (and, cached, of other parameter vectors)."""
+
+    def __init__(self, model, params: np.ndarray):
+        self.pin = _pin()
+        self.model = model
+        self.data = model.createData()
+        self._key = params.tobytes()
+        self._alt = None  # (key, model, data) for the last other parameter vector asked for
+
+    def _md(self, a):
+        key = a.tobytes()
+        if key == self._key:
+            return self.model, self.data
+        if self._alt is None or self._alt[0] != key:
+            m = _with_inertias(self.pin, self.model, np.asarray(a))
+            self._alt = (key, m, m.createData())
+        return self._alt[1], self._alt[2]
+
+    def mass(self, q, a, c, D):
+        m, d = self._md(a)
+        D[:, :] = self.pin.crba(m, d, q)
+
+    def coriolis(self, q, dq, a, c, C):
+        m, d = self._md(a)
+        C[:, :] = self.pin.computeCoriolisMatrix(m, d, q, dq)
+
+    def gravity(self, q, a, c, G):
+        m, d = self._md(a)
+        G[:] = self.pin.computeGeneralizedGravity(m, d, q)
+
+    def regressor(self, q, dq, dq_r, ddq_r, c, Y, y0):
+        pin, m, d = self.pin, self.model, self.data
+        zero = np.zeros(m.nv)
+        acc = np.array(pin.computeJointTorqueRegressor(m, d, q, zero, ddq_r))
+        plus = np.array(pin.computeJointTorqueRegressor(m, d, q, dq + dq_r, zero))
+        minus = pin.computeJointTorqueRegressor(m, d, q, dq - dq_r, zero)
+        Y[:, :] = acc + 0.25 * (plus - minus)
+        y0[:] = 0.0
+
+
+def _with_inertias(pin, model, a: np.ndarray):
+    m = pin.Model(model)
+    for i in range(1, model.njoints):
+        m.inertias[i] = pin.Inertia.FromDynamicParameters(np.ascontiguousarray(a[10 * (i - 1):10 * i]))
+    return m
+
+
+def _check_physical(a: np.ndarray, names) -> None:
+    """Every body: mass > 0 and a positive definite pseudo-inertia (a realisable rigid body)."""
+    for i in range(a.shape[0] // 10):
+        m, mcx, mcy, mcz, ixx, ixy, iyy, ixz, iyz, izz = a[10 * i:10 * i + 10]
+        if not m > 0:
+            raise ValueError(f"{names[10 * i]} (mass) must be > 0, got {m:g}")
+        I = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+        h = np.array([mcx, mcy, mcz])
+        J = np.zeros((4, 4))
+        J[:3, :3] = 0.5 * np.trace(I) * np.eye(3) - I
+        J[:3, 3] = J[3, :3] = h
+        J[3, 3] = m
+        if np.linalg.eigvalsh(J).min() <= 0:
+            raise ValueError(f"body {names[10 * i].split('.')[0]}: the inertial parameters are not a physical rigid "
+                             f"body (pseudo-inertia not positive definite)")
+
+
+class PinocchioModel(RobotModel):
+    """A URDF robot through Pinocchio; build with :meth:`from_urdf` or :meth:`from_example_robot`."""
+
+    compiled = False
+
+    def __init__(self, model, name: str = "robot", params=None, *, _source=None):
+        pin = _pin()
+        if not isinstance(model, pin.Model):
+            raise TypeError(f"PinocchioModel needs a pinocchio.Model, got {type(model).__name__}")
+        if model.nq != model.nv:
+            raise ValueError(f"{name}: joints with nq != nv (continuous or free joints) are not supported "
+                             f"(nq = {model.nq}, nv = {model.nv}); lock or replace them")
+        self._name = name
+        self._names = tuple(f"{model.names[i]}.{k}" for i in range(1, model.njoints) for k in PARAMETER_NAMES)
+        base = np.concatenate([model.inertias[i].toDynamicParameters() for i in range(1, model.njoints)])
+        if params is not None:
+            a = as_vector(f"{name} params", params, base.shape[0])
+            _check_physical(a, self._names)
+            model = _with_inertias(pin, model, a)
+        else:
+            a = base
+        self._model = model
+        self._params = np.ascontiguousarray(a, dtype=np.float64)
+        self._params.setflags(write=False)
+        k = _Kernels(model, self._params)
+        self._kernels = ModelKernels(k.mass, k.coriolis, k.gravity, k.regressor)
+
+    @classmethod
+    def from_urdf(cls, path, *, locked_joints=(), gravity=None, name: str | None = None) -> "PinocchioModel":
+        """Load a URDF; ``locked_joints`` (names) are fixed at zero; ``gravity`` (3-vector) replaces
+        Pinocchio's default ``[0, 0, -9.81]``."""
+        pin = _pin()
+        path = Path(path)
+        if not path.exists():
+            raise FileNotFoundError(f"URDF {path} does not exist")
+        model = pin.buildModelFromUrdf(str(path))
+        return cls._finish(pin, model, locked_joints, gravity, name or path.stem)
+
+    @classmethod
+    def from_example_robot(cls, robot: str, *, locked_joints=(), gravity=None) -> "PinocchioModel":
+        """A robot of example-robot-data (``panda``, ``ur5``, ...), e.g. the Panda with its fingers
+        locked: ``from_example_robot("panda", locked_joints=("panda_finger_joint1", "panda_finger_joint2"))``."""
+        pin = _pin()
+        try:
+            import example_robot_data as erd
+        except ImportError:
+            raise ImportError("example robots need example-robot-data-loaders: pip install 'dualadapt[robots]'") from None
+        model = erd.load(robot).model
+        return cls._finish(pin, model, locked_joints, gravity, robot)
+
+    @classmethod
+    def paper_arm(cls) -> "PinocchioModel":
+        """The paper's arm from the shipped URDF, gravity along -y (equals TwoLinkArm.paper())."""
+        return cls.from_urdf(paper_urdf(), gravity=[0.0, -9.81, 0.0], name="paper_two_link")
+
+    @classmethod
+    def _finish(cls, pin, model, locked_joints, gravity, name):
+        locked = []
+        for j in locked_joints:
+            if not model.existJointName(j):
+                raise ValueError(f"{name}: no joint {j!r} to lock; joints: {list(model.names)[1:]}")
+            locked.append(model.getJointId(j))
+        if locked:
+            model = pin.buildReducedModel(model, locked, pin.neutral(model))
+        if gravity is not None:
+            g = as_vector("gravity", gravity, 3)
+            model.gravity.linear = g
+        return cls(model, name)
+
+    # -- the interface ----------------------------------------------------------------------
+    @property
+    def n_joints(self) -> int:
+        return int(self._model.nv)
+
+    @property
+    def params(self) -> np.ndarray:
+        return self._params
+
+    @property
+    def param_names(self) -> tuple[str, ...]:
+        return self._names
+
+    @property
+    def constants(self) -> np.ndarray:
+        return np.zeros(1)
+
+    @property
+    def kernels(self) -> ModelKernels:
+        return self._kernels
+
+    @property
+    def pinocchio_model(self):
+        """The underlying ``pinocchio.Model`` (do not modify it)."""
+        return self._model
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return tuple(self._model.names[i] for i in range(1, self._model.njoints))
+
+    def with_params(self, a) -> "PinocchioModel":
+        return PinocchioModel(self._model, self._name, params=a)
+
+    def potential_energy(self, q) -> float:
+        pin = _pin()
+        d = self._model.createData()
+        return float(pin.computePotentialEnergy(self._model, d, self._q("q", q)))
+
+    def __repr__(self):
+        return f"PinocchioModel({self._name!r}, {self.n_joints} joints, {self.n_params} parameters)"

@@ -1,0 +1,147 @@
+"""URDF robots through Pinocchio: the interface's identities on the Panda and the UR5, and the
+shipped URDF of the paper's arm against the analytic TwoLinkArm."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import dualadapt as da
+from dualadapt.metrics import METRIC_NAMES
+
+pin = pytest.importorskip("pinocchio", reason="the robots extra is not installed: pip install -e '.[robots]'")
+
+from dualadapt.models.pinocchio_model import PinocchioModel  # noqa: E402
+
+FINGERS = ("panda_finger_joint1", "panda_finger_joint2")
+
+
+@pytest.fixture(scope="module")
+def panda():
+    return PinocchioModel.from_example_robot("panda", locked_joints=FINGERS)
+
+
+@pytest.fixture(scope="module")
+def ur5():
+    return PinocchioModel.from_example_robot("ur5")
+
+
+def _states(model, seed, count=10):
+    rng = np.random.default_rng(seed)
+    m = model.pinocchio_model
+    lo, hi = np.maximum(m.lowerPositionLimit, -3.0), np.minimum(m.upperPositionLimit, 3.0)
+    for _ in range(count):
+        yield rng.uniform(lo, hi), *(rng.uniform(-2, 2, model.n_joints) for _ in range(3))
+
+
+def _christoffel(model, q, dq, h=1e-6):
+    """C_ij = sum_k 1/2 (dM_ij/dq_k + dM_ik/dq_j - dM_jk/dq_i) dq_k from central differences of M."""
+    n = model.n_joints
+    dM = np.empty((n, n, n))
+    for k in range(n):
+        e = np.zeros(n)
+        e[k] = h
+        dM[:, :, k] = (model.mass_matrix(q + e) - model.mass_matrix(q - e)) / (2 * h)
+    # gamma[i, j, k] = 1/2 (dM_ij/dq_k + dM_ik/dq_j - dM_jk/dq_i), dM[a, b, c] = dM_ab/dq_c
+    gamma = 0.5 * (dM + np.einsum("ikj->ijk", dM) - np.einsum("jki->ijk", dM))
+    return gamma @ dq
+
+
+@pytest.mark.parametrize("robot", ["panda", "ur5"])
+def test_regressor_identity_with_the_christoffel_matrix(robot, request):
+    model = request.getfixturevalue(robot)
+    assert model.n_joints == (7 if robot == "panda" else 6)
+    assert model.n_params == 10 * model.n_joints
+    m, d = model.pinocchio_model, model.pinocchio_model.createData()
+    for q, dq, dq_r, ddq_r in _states(model, 1):
+        Y, y0 = model.regressor(q, dq, dq_r, ddq_r)
+        lhs = model.mass_matrix(q) @ ddq_r + _christoffel(model, q, dq) @ dq_r + model.gravity(q)
+        np.testing.assert_allclose(Y @ model.params + y0, lhs, rtol=1e-6, atol=1e-6)
+        # with dq_r = dq everything is inverse dynamics
+        Y, y0 = model.regressor(q, dq, dq, ddq_r)
+        np.testing.assert_allclose(Y @ model.params, pin.rnea(m, d, q, dq, ddq_r), rtol=1e-10, atol=1e-10)
+        np.testing.assert_allclose(model.coriolis(q, dq) @ dq + model.gravity(q), pin.rnea(m, d, q, dq, 0 * dq),
+                                   rtol=1e-10, atol=1e-10)
+
+
+def test_panda_inertia_is_positive_definite_and_ddot_minus_2c_skew(panda):
+    h = 1e-6
+    for q, dq, _, _ in _states(panda, 2):
+        D = panda.mass_matrix(q)
+        np.testing.assert_allclose(D, D.T, atol=1e-12)
+        assert np.linalg.eigvalsh(D).min() > 0
+        dD = (panda.mass_matrix(q + h * dq) - panda.mass_matrix(q - h * dq)) / (2 * h)
+        N = dD - 2 * panda.coriolis(q, dq)
+        np.testing.assert_allclose(N + N.T, 0.0, atol=1e-6)
+
+
+def test_unforced_frictionless_panda_conserves_energy(panda):
+    idle = da.Controller(panda, terms=(), name="idle")
+    q0 = np.array([0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8])
+    ref = da.Sinusoid(7, amplitude=0.0, offset=q0)
+    res = da.simulate(da.Plant(panda), idle, ref, t_final=0.4, dt=1e-3, q0=q0, dq0=np.full(7, 0.5))
+    assert res.ok and np.ptp(res.q[:, 1]) > 0.05
+    energy = np.array([panda.kinetic_energy(q, dq) + panda.potential_energy(q) for q, dq in zip(res.q, res.dq)])
+    assert np.abs(energy - energy[0]).max() < 1e-8 * max(1.0, abs(energy[0]))
+
+
+def test_paper_urdf_equals_the_analytic_arm():
+    pm, tl = PinocchioModel.paper_arm(), da.TwoLinkArm.paper()
+    for q, dq, v, a in (tuple(np.random.default_rng(3 + i).uniform(-3, 3, 2) for _ in range(4)) for i in range(20)):
+        np.testing.assert_allclose(pm.mass_matrix(q), tl.mass_matrix(q), rtol=0, atol=1e-10)
+        np.testing.assert_allclose(pm.coriolis(q, dq), tl.coriolis(q, dq), rtol=0, atol=1e-10)
+        np.testing.assert_allclose(pm.gravity(q), tl.gravity(q), rtol=0, atol=1e-10)
+        Yp, y0p = pm.regressor(q, dq, v, a)
+        Yt, y0t = tl.regressor(q, dq, v, a)
+        np.testing.assert_allclose(Yp @ pm.params + y0p, Yt @ tl.params + y0t, rtol=0, atol=1e-10)
+        assert pm.potential_energy(q) - pm.potential_energy(np.zeros(2)) == pytest.approx(
+            tl.potential_energy(q) - tl.potential_energy(np.zeros(2)), abs=1e-10)
+
+
+def test_paper_closed_loop_is_the_same_on_both_models():
+    """The paper's scenario (shortened: the Python loop of a URDF plant runs about 1x real time)
+    gives the same metrics with the Pinocchio plant as with the analytic one."""
+    sc = da.paper_scenario(t_final=2.0, controllers=("dual", "ctc"))
+    pin_plant = da.Plant(PinocchioModel.paper_arm(), sc.plant.friction)
+    for name in ("dual", "ctc"):
+        a = da.compute_metrics(sc.simulate(name))
+        b = da.compute_metrics(da.simulate(pin_plant, sc.controller(name), sc.reference, t_final=2.0, q0=sc.q0))
+        for ja, jb in zip(a.joints, b.joints):
+            for k in METRIC_NAMES:
+                va, vb = getattr(ja, k), getattr(jb, k)
+                assert (va is None and vb is None) or abs(va - vb) <= 1e-9 * max(1.0, abs(va)), (name, k, va, vb)
+
+
+def test_controllers_run_on_a_urdf_model():
+    """The dual adaptive controller on its own Pinocchio model (20 parameters), unchanged code."""
+    pm = PinocchioModel.paper_arm()
+    nominal = pm.with_params(0.7 * pm.params)
+    c = da.dual_adaptive(nominal)
+    r = da.simulate(da.Plant(pm, da.ViscousCoulomb(0.5, 0.2, n=2)), c, da.Sinusoid(2), t_final=1.0, q0=[0.5, 0.5])
+    assert r.ok and r.a_hat.shape == (1001, 20)
+    assert np.abs(r.e[-1]).max() < 0.05 and np.abs(r.a_hat[-1] - r.a_hat[0]).max() > 0.1
+
+
+def test_bad_inputs_are_named():
+    with pytest.raises(ValueError, match="no joint 'elbow' to lock"):
+        PinocchioModel.from_example_robot("panda", locked_joints=("elbow",))
+    pm = PinocchioModel.paper_arm()
+    bad = pm.params.copy()
+    bad[10] = -1.0
+    with pytest.raises(ValueError, match=r"joint2.m \(mass\) must be > 0"):
+        pm.with_params(bad)
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        PinocchioModel.from_urdf("/nonexistent/robot.urdf")
+
+
+def test_core_does_not_import_pinocchio_and_says_what_to_install():
+    code = ("import sys, dualadapt as da; da.paper_scenario(t_final=0.01).run(); "
+            "assert 'pinocchio' not in sys.modules, 'core imported pinocchio'\n"
+            "sys.modules['pinocchio'] = None\n"
+            "from dualadapt.models.pinocchio_model import PinocchioModel\n"
+            "try:\n    PinocchioModel.paper_arm()\nexcept ImportError as e:\n    print(e)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert "pip install 'dualadapt[robots]'" in out
