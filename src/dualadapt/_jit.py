@@ -85,6 +85,24 @@ def higher_order(fn):
     return fn
 
 
+@lru_cache(maxsize=1)
+def package_digest() -> str:
+    """Hash of every source file of the package.
+
+    numba's on-disk cache of a function does not notice a change in the functions it calls (and
+    the closed loop inlines many); mixing this digest into the name of every instantiated
+    template makes any edit of the package recompile them rather than load stale machine code.
+    """
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha1()
+    for path in sorted(root.rglob("*.py")):
+        h.update(str(path.relative_to(root)).encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()
+
+
 def _stamp(obj) -> str:
     src = getattr(obj, "py_func", obj)
     try:
@@ -100,7 +118,8 @@ def instantiate(template, bindings: tuple, compiled: bool):
 
     Higher-order callees of the template are instantiated with the same bindings.  With
     ``compiled`` the result is numba-compiled and cached on disk under a name that hashes the
-    bound kernels' source, so a changed kernel never reuses a stale cache entry; otherwise it is
+    bound kernels' source and the package's (:func:`package_digest`), so a changed kernel or
+    helper never reuses a stale cache entry; otherwise it is
     the same source run by Python (used for models whose kernels are Python callables).
     """
     glb = dict(template.__globals__)
@@ -113,7 +132,8 @@ def instantiate(template, bindings: tuple, compiled: bool):
                                template.__closure__)
     if not compiled:
         return fn
-    digest = hashlib.sha1("|".join(f"{k}={_stamp(v)}" for k, v in bindings).encode()).hexdigest()[:16]
+    text = package_digest() + "|" + "|".join(f"{k}={_stamp(v)}" for k, v in bindings)
+    digest = hashlib.sha1(text.encode()).hexdigest()[:16]
     fn.__qualname__ = f"{template.__qualname__}__{digest}"
     opts = dict(JIT_OPTIONS)
     if template.__name__ != "simulate_loop":

@@ -91,22 +91,26 @@ def fuzzy_basis_grid(x, c0, delta, sigma, step, out):
     d = delta / sigma
     out[j] = 1.0
     total = 1.0
+    # one exponential serves both sides: exp(-2du) = 1/exp(2du), both finite when |u| <= d/2
+    # (an interior j); at an end set only one side exists, and u may be far out there
+    interior = 0 < j < m - 1
+    e_up = math.exp(2.0 * d * u) if j < m - 1 else 0.0
     if j < m - 1:
-        e = math.exp(2.0 * d * u)
         r = 1.0
         for i in range(1, m - j):
-            r *= e * step[i]
+            r *= e_up * step[i]
             out[j + i] = r
             total += r
     if j > 0:
-        e = math.exp(-2.0 * d * u)
+        e = 1.0 / e_up if interior else math.exp(-2.0 * d * u)
         r = 1.0
         for i in range(1, j + 1):
             r *= e * step[i]
             out[j - i] = r
             total += r
+    inv = 1.0 / total
     for k in range(m):
-        out[k] /= total
+        out[k] *= inv
 
 
 @helper
