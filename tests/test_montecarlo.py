@@ -64,9 +64,9 @@ def test_interrupted_study_resumes_to_the_same_table(tmp_path):
     """Kill a running study (SIGKILL, mid-write if it happens), run the same command again:
     the final table is the one of an uninterrupted run."""
     ref_dir = tmp_path / "ref"
-    mc.run_study(spec(n=30, sets=["t_final=20"]), ref_dir, workers=2)
+    mc.run_study(spec(n=60, sets=["t_final=20"]), ref_dir, workers=2)
     out = tmp_path / "killed"
-    args = [sys.executable, "-m", "dualadapt", "montecarlo", "paper", "--n", "30", "--seed", "11", "--workers", "1",
+    args = [sys.executable, "-m", "dualadapt", "montecarlo", "paper", "--n", "60", "--seed", "11", "--workers", "1",
             "--controllers", "dual,ctc", "--no-figures", "-q", "--out", str(out)]
     for p in PERTURB:
         args += ["--perturb", p]
@@ -82,14 +82,14 @@ def test_interrupted_study_resumes_to_the_same_table(tmp_path):
         time.sleep(0.01)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    assert not (out / "table.csv").exists()
+    assert not (out / "table.csv").exists(), "the study finished before it was killed"
     done_before = runs.read_text().count("\n")
     with open(runs, "a") as fh:  # and a torn last line, as a kill mid-write leaves
         fh.write("7,dual,[3.1")
     r = subprocess.run(args, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert table_text(out) == table_text(ref_dir)
-    assert runs.read_text().count("\n") == 61 and done_before < 61
+    assert runs.read_text().count("\n") == 121 and done_before < 121
 
 
 def test_dask_local_cluster_gives_the_process_pool_table(tmp_path):

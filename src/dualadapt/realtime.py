@@ -96,8 +96,8 @@ class RealTimeController:
 
     @staticmethod
     def _vector(name, v, size):
-        # one compiled signature: C-contiguous, writeable float64 (read-only input is copied)
-        if not (type(v) is np.ndarray and v.dtype == np.float64 and v.flags.c_contiguous and v.flags.writeable):
+        # one compiled signature: C-contiguous, aligned, writeable float64 (else copied)
+        if not (type(v) is np.ndarray and v.dtype is _F64 and v.flags.carray):
             try:
                 v = np.array(v, dtype=np.float64, order="C")
             except (TypeError, ValueError):
@@ -109,15 +109,18 @@ class RealTimeController:
     def step(self, t: float, q, dq, state: ControllerState, q_d=None, dq_d=None, ddq_d=None) -> StepOutput:
         """One sample at time ``t`` from the measured ``q, dq`` and the current ``state``."""
         n, p, m = self._n, self._p, self._m
-        if not (isinstance(t, (int, float, np.floating)) and math.isfinite(t)):
+        try:
+            t = float(t)
+        except (TypeError, ValueError):
+            raise MeasurementError(f"t must be a finite time, got {t!r}") from None
+        if not math.isfinite(t):
             raise MeasurementError(f"t must be a finite time, got {t!r}")
         if not isinstance(state, ControllerState):
             raise MeasurementError(f"state must be a ControllerState, got {type(state).__name__}")
         vec = self._vector
         args = [vec("q", q, n), vec("dq", dq, n), vec("state.a_hat", state.a_hat, p)]
         theta = state.theta
-        if not (type(theta) is np.ndarray and theta.dtype == np.float64 and theta.flags.c_contiguous
-                and theta.flags.writeable):
+        if not (type(theta) is np.ndarray and theta.dtype is _F64 and theta.flags.carray):
             try:
                 theta = np.array(theta, dtype=np.float64, order="C")
             except (TypeError, ValueError):
@@ -135,7 +138,7 @@ class RealTimeController:
                 raise MeasurementError("pass q_d, dq_d and ddq_d (or give the RealTimeController a reference)")
             args += [vec("q_d", q_d, n), vec("dq_d", dq_d, n), vec("ddq_d", ddq_d, n)]
         buf = np.empty(3 * n + p + n * m)
-        code = self._step(float(t), own, self._ref_data, *args, self._law, self._work, self.control_period,
+        code = self._step(t, own, self._ref_data, *args, self._law, self._work, self.control_period,
                           self.torque_limit, buf, self._z, self._dz)
         if code < 0:
             name = _INPUTS[-code - 1]
@@ -147,6 +150,7 @@ class RealTimeController:
 
 
 _INPUTS = ("q", "dq", "state.a_hat", "state.theta", "q_d", "dq_d", "ddq_d")
+_F64 = np.dtype(np.float64)
 
 #: bound by instantiate(): the reference's kernel (or _no_reference)
 REFERENCE = unbound("REFERENCE")
