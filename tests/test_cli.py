@@ -95,7 +95,7 @@ def test_existing_folder_is_not_overwritten(tmp_path):
         (["run", "paper", "--controllers", "dual,pid"], "--controllers"),
         (["run", "paper", "--set", "t_final=-2"], "t_final: Input should be greater than 0 (got -2)"),
         (["run", "paper", "--set", "dt=0.0003"], "whole number"),
-        (["run", "paper", "--set", "controllers.dual.gains.kd=-5"], "controllers[0] (dual).gains: kd"),
+        (["run", "paper", "--set", "controllers.dual.gains.kd=-5"], "controllers[0] (dual): kd (feedback gain K_D)"),
         (["run", "paper", "--set", "controllers.dual.gains.kd=[1, 2, 3]"], "kd (feedback gain K_D) as a vector must have length 2"),
         (["run", "paper", "--set", "controllers.ctc.gains.gamma=3"], "['gamma'] not used by kind 'ctc'"),
         (["run", "paper", "--set", "robot.physical.Ie=-5"], "robot.physical: TwoLinkArm.beta must be > 0 (it is D22), got -2.0"),
@@ -199,7 +199,7 @@ def test_drift_study_writes_its_table_and_figures(tmp_path):
     assert sorted(p.name for p in out.iterdir()) == sorted(
         ["drift.csv", "drift.md"] + [f"drift-noise{i}.{e}" for i in (1, 2, 3) for e in ("png", "svg")])
     rows = list(csv.DictReader(open(out / "drift.csv")))
-    assert len(rows) == 15 and {r["variant"] for r in rows} == {"plain", "sigma", "dead zone", "projection", "all"}
+    assert len(rows) == 15 and {r["variant"] for r in rows} == {"plain", "sigma", "dead_zone", "projection", "all"}
     assert all(r["status"] == "ok" for r in rows)
     # projection keeps every estimate inside its box [0.5 a - 0.5, 1.5 a + 0.5]
     a = da.TwoLinkArm.paper().params

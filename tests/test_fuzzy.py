@@ -106,3 +106,9 @@ def test_any_sets_give_a_finite_normalised_basis(centres, width, x):
         xi = b(0, x)
         assert np.all(np.isfinite(xi)) and np.all(xi >= 0) and np.all(xi <= 1)
         assert abs(xi.sum() - 1.0) < 1e-12
+
+
+def test_nan_velocity_gives_nan_not_a_stray_write():
+    for b in BASES.values():
+        xi = b(0, float("nan"))
+        assert xi.shape == (b.n_sets,) and np.all(np.isnan(xi))

@@ -162,3 +162,90 @@ def test_cli_montecarlo_writes_report_and_figures(tmp_path):
     page = (out / "report.html").read_text()
     assert page.count("data:image/png;base64,") == len(list((out / "figures").glob("*.png")))
     assert "robot.physical.me=normal:0.2:rel" in page
+
+
+def test_resume_after_a_kill_mid_sample_does_not_duplicate(tmp_path):
+    """Some rows of a sample written, then a torn one: the resume drops the partial sample, runs
+    it again once, and a further run changes nothing."""
+    s = spec(n=4)
+    ref = mc.run_study(s, tmp_path / "ref", workers=1)
+    out = tmp_path / "cut"
+    mc.run_study(s, out, workers=1)
+    runs = out / "runs.csv"
+    text = runs.read_text()
+    runs.write_text(text[: len(text) - 300])  # the last sample's first row kept, the second torn
+    (out / "table.csv").unlink()
+    again = mc.run_study(s, out, workers=1)
+    assert again == ref
+    assert runs.read_text().count("\n") == 1 + 8 and "\r" not in runs.read_text()
+    mc.run_study(s, out, workers=1)
+    assert runs.read_text().count("\n") == 1 + 8
+
+
+def test_controllers_keep_the_nominal_constants(tmp_path):
+    """Perturbing m1 changes the plant's known constant e1; the controllers keep the nominal one."""
+    _, doc = load_scenario("paper", SHORT)
+    s = mc.make_spec(doc, seed=1, n=5, perturb=["robot.physical.m1=normal:0.3:rel"])
+    from dualadapt.config import build, validate
+
+    e1 = set()
+    for i in range(5):
+        sc = build(validate(s.sample_document(i)[0]))
+        e1.add(sc.controller("dual").model.e1)
+        assert sc.plant.model.e1 != pytest.approx(-7 / 12)
+    assert len(e1) == 1 and e1.pop() == pytest.approx(-7 / 12)
+
+
+def test_sweep_is_a_grid_of_sets(tmp_path):
+    """A sweep point equals `run --set` of the same value, model_scale included."""
+    from dualadapt.metrics import compute_metrics as metrics_of
+
+    _, doc = load_scenario("paper", SHORT)
+    doc["controllers"] = [c for c in doc["controllers"] if c["name"] in ("dual", "ctc")]
+    s = mc.make_spec(doc, vary=["robot.physical.me=4.0", "controllers.ctc.model_scale=0.5,0.9"])
+    rows = mc.run_study(s, tmp_path / "sw", workers=1)
+    sc, _ = load_scenario("paper", SHORT + ["robot.physical.me=4.0", "controllers.ctc.model_scale=0.9"])
+    direct = metrics_of(sc.simulate("ctc"))
+    row = [r for r in rows if r["controller"] == "ctc" and r["controllers.ctc.model_scale"] == "0.9"][0]
+    assert float(row["rms_error_1"]) == direct.joints[0].rms_error
+
+
+def test_invalid_samples_are_counted_apart(tmp_path):
+    _, doc = load_scenario("paper", SHORT)
+    doc["controllers"] = doc["controllers"][:1]
+    s = mc.make_spec(doc, seed=0, n=30, perturb=["robot.physical.Ie=normal:2.0:rel"])
+    rows = mc.run_study(s, tmp_path / "inv", workers=2)
+    summary = mc.summarize(rows, 2)[0]
+    invalid = sum(r["status"].startswith("invalid sample") for r in rows)
+    assert invalid > 0 and summary["invalid"] == invalid and summary["diverged"] == 0
+    assert summary["rms_error_1_count"] == 30 - invalid
+
+
+def test_each_sample_has_its_own_sensor_noise():
+    _, doc = load_scenario("paper-realistic", SHORT)
+    s = mc.make_spec(doc, seed=3, n=3, perturb=["robot.physical.me=normal:0.1:rel"])
+    seeds = {s.sample_document(i)[0]["sensor"]["seed"] for i in range(3)}
+    assert len(seeds) == 3 and s.sample_document(1)[0]["sensor"]["seed"] == s.sample_document(1)[0]["sensor"]["seed"]
+
+
+def test_list_elements_can_be_varied():
+    _, doc = load_scenario("paper", SHORT)
+    s = mc.make_spec(doc, vary=["initial.q.0=0.1,0.2"])
+    assert [s.sample_document(i)[0]["initial"]["q"] for i in range(2)] == [[0.1, 0.5], [0.2, 0.5]]
+    p = mc.make_spec(doc, n=2, perturb=["initial.q.1=uniform:0.1:abs"])
+    q = p.sample_document(0)[0]["initial"]["q"]
+    assert q[0] == 0.5 and q[1] != 0.5
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(perturb=["robot.physical.delta_e=normal:0.1:rel"]), "a relative spread of zero is zero"),
+        (dict(vary=["initial.q.5=0.1,0.2"]), "initial.q.5"),
+        (dict(perturb=["initial.dq.0.x=uniform:0.1:abs"]), "no value at 'initial.dq.0.x'"),
+    ],
+)
+def test_more_bad_specs(kwargs, match):
+    _, doc = load_scenario("paper", SHORT)
+    with pytest.raises(mc.StudyError, match=match):
+        mc.make_spec(doc, n=2, **kwargs)

@@ -206,3 +206,29 @@ def test_csv_refuses_to_overwrite_unless_asked(tmp_path, paper_runs):
     assert path.read_text() == "precious"
     res.to_csv(path, overwrite=True)
     assert path.read_text().startswith("t,")
+
+
+def test_a_state_that_blows_up_within_a_step_is_reported_cleanly():
+    """Huge friction sends a stage state to inf/NaN inside the first step: the run says
+    'not finite', and (run in a subprocess) nothing writes out of bounds on the way."""
+    import subprocess
+    import sys
+
+    code = (
+        "import dualadapt as da\n"
+        "from dualadapt.config import load_scenario\n"
+        "sc, _ = load_scenario('paper', ['friction.viscous=1e300', 'divergence_bound=1e300', 't_final=1'])\n"
+        "for name in ('dual', 'slotine_li', 'fuzzy', 'ctc'):\n"
+        "    r = sc.simulate(name)\n"
+        "    assert r.status is da.Status.NONFINITE, (name, r.status)\n"
+        "print('clean')\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip() == "clean"
+
+
+def test_projection_needs_a_start_inside_the_box():
+    arm = da.TwoLinkArm.paper()
+    with pytest.raises(ValueError, match=r"outside the projection bounds in \['alpha'\]"):
+        da.dual_adaptive(arm, safeguards=da.Safeguards(bounds=([10, 0, 0, -1], [20, 5, 5, 1])))

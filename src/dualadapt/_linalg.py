@@ -11,7 +11,7 @@ import math
 
 from ._jit import helper
 
-__all__ = ["cholesky_solve", "matvec_add"]
+__all__ = ["cholesky_solve", "matvec_add", "all_finite"]
 
 
 @helper
@@ -59,3 +59,12 @@ def matvec_add(M, x, alpha, out):
         for j in range(m):
             acc += M[i, j] * x[j]
         out[i] += alpha * acc
+
+
+@helper
+def all_finite(a):
+    """True if every entry of the 1-D array ``a`` is finite."""
+    for i in range(a.shape[0]):
+        if not math.isfinite(a[i]):
+            return False
+    return True

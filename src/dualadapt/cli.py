@@ -38,7 +38,7 @@ def _load(source, sets):
 
 
 _SET_HELP = ("Change one value of the scenario, KEY=VALUE with a dotted key and a TOML value, e.g. "
-             "t_final=5, controllers.dual.gains.kd=80, robot.params.beta=3.2 (repeatable).")
+             "t_final=5, controllers.dual.gains.kd=80, robot.physical.me=3.5 (repeatable).")
 
 
 @main.command("scenarios")
@@ -108,6 +108,8 @@ def run_cmd(scenario, out, controllers, sets, overwrite, no_figures, quiet):
         out = Path("results") / f"{sc.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     if out.exists() and not overwrite:
         _bad_input(f"--out {out} exists; choose another folder or pass --overwrite")
+    if out.exists() and not out.is_dir():
+        _bad_input(f"--out {out} is a file, not a folder; it is not replaced")
 
     echo = (lambda *a, **k: None) if quiet else click.echo
     echo(sc.describe())
@@ -200,9 +202,11 @@ def _run_study(kind, scenario, sets, controllers, out, workers, scheduler, dask_
         doc = dict(doc, controllers=[c for c in doc["controllers"] if c["name"] in chosen])
     if scheduler and dask_local:
         _bad_input("give --scheduler or --dask-local, not both")
+    from .config import ScenarioError
+
     try:
         spec = make(mc, doc)
-    except mc.StudyError as exc:
+    except (mc.StudyError, ScenarioError) as exc:
         _bad_input(str(exc))
     if out is None:
         out = Path("results") / f"{kind}-{sc.name}-{spec.fingerprint()}"
@@ -337,4 +341,6 @@ def bench_cmd(repeat, json_path, no_cold, mc_samples):
     data = run_benchmarks(repeat=repeat, cold=not no_cold, mc_samples=mc_samples)
     click.echo(format_report(data))
     if json_path:
-        json_path.write_text(json.dumps(data, indent=2))
+        tmp = json_path.with_name(f".{json_path.name}.part")
+        tmp.write_text(json.dumps(data, indent=2))
+        tmp.replace(json_path)

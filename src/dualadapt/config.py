@@ -45,6 +45,7 @@ Gains are a scalar (``k I``), one value per joint or a full matrix (``gamma``: p
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import tomllib
 from pathlib import Path
@@ -184,19 +185,27 @@ class UpperBounds(_Strict):
 
 
 class SafeguardSpec(_Strict):
-    sigma: Annotated[float, Field(ge=0)] = 0.0
-    dead_zone: Annotated[float, Field(ge=0)] = 0.0
+    sigma: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.0
+    dead_zone: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.0
     lower: Bounds | None = None
     upper: UpperBounds | None = None
-    fuzzy_sigma: Annotated[float, Field(ge=0)] = 0.0
-    fuzzy_dead_zone: Annotated[float, Field(ge=0)] = 0.0
+    fuzzy_sigma: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.0
+    fuzzy_dead_zone: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.0
+
+
+class ModelConstants(_Strict):
+    """The known constants of the controller's two-link model (default: the robot's)."""
+
+    e1: float
+    e2: float
 
 
 class ControllerSpec(_Strict):
-    name: str
+    name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_.-]+$", max_length=64)]
     kind: Literal["dual", "slotine_li", "fuzzy", "ctc"]
     model_scale: float | None = None
     model_params: Params | None = None
+    model_constants: ModelConstants | None = None
     gains: GainsSpec = Field(default_factory=GainsSpec)
     fuzzy: FuzzySpec | None = None
     anti_windup: bool = False
@@ -204,7 +213,7 @@ class ControllerSpec(_Strict):
 
 
 class ControlSpec(_Strict):
-    period: Annotated[float, Field(gt=0)]
+    period: Annotated[float, Field(gt=0, allow_inf_nan=False)]
     delay: bool = False
 
 
@@ -213,7 +222,7 @@ class SensorSpec(_Strict):
     dq_noise: PerJoint = 0.0
     seed: Annotated[int, Field(ge=0)] = 0
     velocity: Literal["measured", "filtered_difference"] = "measured"
-    filter_time_constant: Annotated[float, Field(ge=0)] = 0.005
+    filter_time_constant: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.005
 
 
 class ActuatorSpec(_Strict):
@@ -343,9 +352,11 @@ def _per_joint(key, v, n, default=None):
         v = default
     arr = np.asarray(v, dtype=float)
     if arr.ndim == 0:
-        return np.full(n, float(arr))
+        arr = np.full(n, float(arr))
     if arr.shape != (n,):
         raise ScenarioError(f"{key}: needs one value or {n} (one per joint), got {arr.tolist()}")
+    if not np.all(np.isfinite(arr)):
+        raise ScenarioError(f"{key}: must be finite, got {arr.tolist()}")
     return arr
 
 
@@ -411,6 +422,9 @@ def _controller(spec: ControllerSpec, arm: TwoLinkArm, index: int):
     key = f"controllers[{index}] ({spec.name})"
     if spec.model_scale is not None and spec.model_params is not None:
         raise ScenarioError(f"{key}: give model_scale or model_params, not both")
+    if spec.model_constants is not None:
+        c = spec.model_constants
+        arm = _wrap(f"{key}.model_constants", dataclasses.replace, arm, e1=c.e1, e2=c.e2)
     if spec.model_params is not None:
         nominal = _wrap(f"{key}.model_params", arm.with_params,
                         [getattr(spec.model_params, k) for k in arm.param_names])
@@ -441,7 +455,7 @@ def _controller(spec: ControllerSpec, arm: TwoLinkArm, index: int):
         kwargs["basis"] = _wrap(f"{key}.fuzzy", FuzzyBasis.uniform, arm.n_joints, f.centres, f.width)
     elif spec.fuzzy is not None:
         raise ScenarioError(f"{key}.fuzzy: controller kind {spec.kind!r} has no fuzzy term")
-    return _wrap(f"{key}.gains", CONTROLLERS[spec.kind], nominal, gains, name=spec.name, **kwargs)
+    return _wrap(key, CONTROLLERS[spec.kind], nominal, gains, name=spec.name, **kwargs)
 
 
 def build(spec: ScenarioSpec) -> Scenario:
@@ -462,7 +476,14 @@ def build(spec: ScenarioSpec) -> Scenario:
         if ev.params is not None:
             params = [getattr(ev.params, k) for k in arm.param_names]
         elif ev.physical is not None:
-            params = _wrap(f"{key}.physical", TwoLinkArm.from_physical, **ev.physical.model_dump()).params
+            changed = _wrap(f"{key}.physical", TwoLinkArm.from_physical, **ev.physical.model_dump())
+            if not (math.isclose(changed.e1, arm.e1, rel_tol=1e-12, abs_tol=1e-12)
+                    and math.isclose(changed.e2, arm.e2, rel_tol=1e-12, abs_tol=1e-12)):
+                raise ScenarioError(
+                    f"{key}.physical: an event may change the parameters alpha, beta, eps, eta (a payload: "
+                    f"me, lce, Ie, delta_e), not the known constants: m1, l1, lc1, I1 and g give e1 = "
+                    f"{changed.e1:.6g}, e2 = {changed.e2:.6g} against the robot's {arm.e1:.6g}, {arm.e2:.6g}")
+            params = changed.params
         fr = None if ev.friction is None else _friction(ev.friction, n)
         events.append(_wrap(key, PlantEvent, t=ev.t, params=params, friction=fr, label=ev.label))
     plant = _wrap("events", Plant, arm, friction, actuator, tuple(events))
@@ -601,11 +622,13 @@ def load_document(source: str) -> tuple[dict, str]:
     if not path.exists():
         raise ScenarioError(f"{source}: neither a built-in scenario ({', '.join(SCENARIOS)}) nor a file")
     try:
-        return tomllib.loads(path.read_text()), str(path)
+        return tomllib.loads(path.read_text(encoding="utf-8")), str(path)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
     except UnicodeDecodeError:
-        raise ScenarioError(f"{path}: not a text file") from None
+        raise ScenarioError(f"{path}: not a UTF-8 text file") from None
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot be read ({exc.strerror or exc})") from None
 
 
 def load_scenario(source: str, sets=()) -> tuple[Scenario, dict]:

@@ -85,8 +85,14 @@ def fuzzy_basis_grid(x, c0, delta, sigma, step, out):
         x = -_CLIP
     # clamp in floating point before converting: numba's floor returns int64, which wraps for
     # huge x
+    # (written so that a NaN x gives j = 0: int(NaN) is undefined and would index out of bounds)
     f = (x - c0) / delta + 0.5
-    j = 0 if f < 1.0 else (m - 1 if f >= m - 1.0 else int(f))
+    if f >= m - 1.0:
+        j = m - 1
+    elif f >= 1.0:
+        j = int(f)
+    else:
+        j = 0
     u = (x - (c0 + j * delta)) / sigma
     d = delta / sigma
     out[j] = 1.0

@@ -112,17 +112,44 @@ def _get(doc: dict, key: str):
     return node
 
 
+def _set(doc: dict, key: str, value) -> dict:
+    """``doc`` with the value at dotted ``key`` replaced (the key must exist, as for _get)."""
+    doc = copy.deepcopy(doc)
+    parts = key.split(".")
+    parent = _get(doc, ".".join(parts[:-1])) if len(parts) > 1 else doc
+    last = parts[-1]
+    if isinstance(parent, list):
+        hit = [i for i, c in enumerate(parent) if isinstance(c, dict) and c.get("name") == last]
+        idx = hit[0] if hit else (int(last) if last.isdigit() and int(last) < len(parent) else None)
+        if idx is None:
+            raise KeyError(last)
+        parent[idx] = value
+    elif isinstance(parent, dict):
+        parent[last] = value
+    else:
+        raise KeyError(last)
+    return doc
+
+
+def _has(doc: dict, key: str) -> bool:
+    try:
+        _get(doc, key)
+        return True
+    except KeyError:
+        return False
+
+
 def _pin_controller_models(doc: dict) -> dict:
     """Controllers keep the unperturbed scenario's model: model_scale -> explicit model_params."""
     doc = copy.deepcopy(doc)
-    params = doc["robot"].get("params")
-    if params is None:  # physical parameters: build once to get them
-        sc = build(validate(doc))
-        params = dict(zip(sc.plant.model.param_names, map(float, sc.plant.model.params)))
+    arm = build(validate(doc)).plant.model
+    params = dict(zip(arm.param_names, map(float, arm.params)))
     for c in doc["controllers"]:
         scale = c.pop("model_scale", None)
-        if scale is not None and "model_params" not in c:
-            c["model_params"] = {k: float(scale) * float(v) for k, v in params.items()}
+        if "model_params" not in c:
+            c["model_params"] = {k: float(1.0 if scale is None else scale) * v for k, v in params.items()}
+        # the known constants too: a perturbed m1, l1, lc1, I1 or g must not reach the controller
+        c.setdefault("model_constants", {"e1": float(arm.e1), "e2": float(arm.e2)})
     return doc
 
 
@@ -163,7 +190,8 @@ class StudySpec:
         if self.grid:
             combo = list(itertools.product(*[v for _, v in self.grid]))[index]
             for (key, _), v in zip(self.grid, combo):
-                doc = apply_set(doc, f"{key}={json.dumps(v)}")
+                doc = apply_set(doc, f"{key}=0") if not _has(doc, key) else doc
+                doc = _set(doc, key, v)
                 values[key] = v
             return doc, values
         rng = np.random.default_rng([self.seed, index])
@@ -173,16 +201,22 @@ class StudySpec:
                 rng.uniform(-p.spread, p.spread, base.shape)
             new = base * (1.0 + draw) if p.mode == "rel" else base + draw
             value = new.tolist()
-            doc = apply_set(doc, f"{p.key}={json.dumps(value)}")
+            doc = _set(doc, p.key, value)
             values[p.key] = value
+        if "sensor" in doc:  # each sample its own noise, also a function of (seed, index) only
+            doc["sensor"]["seed"] = int(np.random.default_rng([self.seed, index, 1]).integers(0, 2**31 - 1))
         return doc, values
 
 
 def make_spec(document: dict, *, seed: int = 0, n: int = 0, perturb: Iterable[str] = (), vary: Iterable[str] = ()) -> StudySpec:
     """Check the perturbations / sweep against the document; raises :class:`StudyError`."""
-    doc = _pin_controller_models(document)
     perts = tuple(parse_perturbation(t) for t in perturb)
     grid = tuple((k, tuple(v)) for k, v in (parse_sweep(t) for t in vary))
+    # a Monte-Carlo study varies the true arm under fixed controllers; a sweep is a grid of `--set`s
+    try:
+        doc = _pin_controller_models(document) if perts else copy.deepcopy(document)
+    except ScenarioError as exc:
+        raise StudyError(str(exc)) from None
     if perts and grid:
         raise StudyError("give perturbations (montecarlo) or --vary (sweep), not both")
     keys = [p.key for p in perts] + [k for k, _ in grid]
@@ -202,16 +236,21 @@ def make_spec(document: dict, *, seed: int = 0, n: int = 0, perturb: Iterable[st
         if isinstance(value, (bool, str, dict)) or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
                                                            for v in arr.reshape(-1)):
             raise StudyError(f"perturbation {p.text()}: {p.key} is {value!r}, not a number or a list of numbers")
+        if p.mode == "rel" and np.any(np.asarray(value, dtype=float) == 0.0):
+            raise StudyError(f"perturbation {p.text()}: {p.key} is {value!r}; a relative spread of zero is zero, "
+                             f"use {p.key}={p.dist}:SPREAD:abs")
     spec = StudySpec(doc, seed=int(seed), n=int(n), perturbations=perts, grid=grid)
     if not grid and n < 1:
         raise StudyError(f"--n must be >= 1, got {n}")
     # every sample must be a valid scenario: check the first (and, for a grid, every point)
     for i in range(spec.n_samples if grid else 1):
-        d, _ = spec.sample_document(i)
         try:
+            d, _ = spec.sample_document(i)
             build(validate(d, "sample"))
         except ScenarioError as exc:
             raise StudyError(f"sample {i} is not a valid scenario: {exc}") from None
+        except KeyError as exc:
+            raise StudyError(f"sample {i}: no value at {exc} in the scenario (see `dualadapt show`)") from None
     return spec
 
 
@@ -266,23 +305,34 @@ def _fieldnames(spec: StudySpec, n_joints: int) -> list[str]:
     return cols
 
 
-def _read_done(path: Path, fields: list[str]) -> dict[int, list[dict]]:
-    """Complete rows already in ``runs.csv`` by sample (a torn last line is dropped)."""
+def _read_done(path: Path, fields: list[str], controllers: list[str]) -> dict[int, list[dict]]:
+    """Samples already complete in ``runs.csv`` (every controller present).
+
+    A torn last line (a kill mid-write) and the rows of incomplete samples are dropped, and the
+    file is rewritten without them (to a temporary file, then renamed) before anything is appended.
+    """
     done: dict[int, list[dict]] = {}
     if not path.exists():
         return done
     text = path.read_text()
-    if text and not text.endswith("\n"):
-        text = text[: text.rfind("\n") + 1]
-        path.write_text(text)
-    lines = text.splitlines()
+    lines = text.splitlines(keepends=True)
+    if lines and not lines[-1].endswith("\n"):
+        lines = lines[:-1]
     if not lines:
         return done
     reader = csv.DictReader(lines)
     if reader.fieldnames != fields:
         raise StudyError(f"{path} has other columns than this study; use another --out")
+    by_sample: dict[int, dict[str, dict]] = {}
     for row in reader:
-        done.setdefault(int(row["sample"]), []).append(row)
+        try:
+            by_sample.setdefault(int(row["sample"]), {})[row["controller"]] = row
+        except (TypeError, ValueError):
+            continue
+    done = {i: [rows[c] for c in controllers] for i, rows in by_sample.items() if all(c in rows for c in controllers)}
+    kept = sum(len(v) for v in done.values())
+    if kept != len(lines) - 1:
+        _write_csv(path, fields, [r for i in sorted(done) for r in done[i]])
     return done
 
 
@@ -327,12 +377,15 @@ class DaskPool:
 
         self._as_completed = as_completed
         self._cluster = None
-        if address:
-            self._client = Client(address)
-        else:
-            self._cluster = LocalCluster(n_workers=local_workers or 2, threads_per_worker=1, processes=True,
-                                         dashboard_address=None)
-            self._client = Client(self._cluster)
+        try:
+            if address:
+                self._client = Client(address, timeout="20s")
+            else:
+                self._cluster = LocalCluster(n_workers=local_workers or 2, threads_per_worker=1, processes=True,
+                                             dashboard_address=None)
+                self._client = Client(self._cluster)
+        except (OSError, TimeoutError) as exc:
+            raise StudyError(f"cannot reach the Dask scheduler {address or '(local cluster)'}: {exc}") from None
 
     def submit(self, fn, *args):
         return self._client.submit(fn, *args, pure=False)
@@ -369,8 +422,9 @@ def run_study(spec: StudySpec, out, *, pool=None, workers: int | None = None,
     n_joints = build(validate(spec.document)).plant.n_joints
     fields = _fieldnames(spec, n_joints)
     runs = out / "runs.csv"
-    done = _read_done(runs, fields)
-    n_ctrl = len(spec.document["controllers"])
+    names = [c["name"] for c in spec.document["controllers"]]
+    done = _read_done(runs, fields, names)
+    n_ctrl = len(names)
     complete = {i for i, rows in done.items() if len(rows) == n_ctrl}
     todo = [i for i in range(spec.n_samples) if i not in complete]
     if max_new is not None:
@@ -388,7 +442,7 @@ def run_study(spec: StudySpec, out, *, pool=None, workers: int | None = None,
         try:
             new_file = not runs.exists() or runs.stat().st_size == 0
             with open(runs, "a", newline="") as fh:
-                w = csv.DictWriter(fh, fieldnames=fields)
+                w = csv.DictWriter(fh, fieldnames=fields, lineterminator="\n")
                 if new_file:
                     w.writeheader()
                     fh.flush()
@@ -426,7 +480,7 @@ def _rows_text(rows, fields) -> str:
     import io
 
     s = io.StringIO()
-    w = csv.DictWriter(s, fieldnames=fields)
+    w = csv.DictWriter(s, fieldnames=fields, lineterminator="\n")
     for r in rows:
         w.writerow({k: r.get(k, "") for k in fields})
     return s.getvalue()
@@ -448,7 +502,7 @@ def _ctrl_key(rows, name):
 def _write_csv(path: Path, fields, rows):
     tmp = path.with_name(f".{path.name}.part")
     with open(tmp, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=fields)
+        w = csv.DictWriter(fh, fieldnames=fields, lineterminator="\n")
         w.writeheader()
         w.writerows(rows)
     tmp.replace(path)
@@ -461,7 +515,8 @@ def summarize(table: list[dict], n_joints: int) -> list[dict]:
     for name in names:
         rows = [r for r in table if r["controller"] == name]
         ok = [r for r in rows if r["status"] == "ok"]
-        entry = {"controller": name, "runs": len(rows), "diverged": len(rows) - len(ok)}
+        invalid = sum(r["status"].startswith("invalid sample") for r in rows)
+        entry = {"controller": name, "runs": len(rows), "diverged": len(rows) - len(ok) - invalid, "invalid": invalid}
         for j in range(n_joints):
             for k in METRIC_NAMES:
                 vals = np.array([float(r[f"{k}_{j + 1}"]) for r in ok if r[f"{k}_{j + 1}"] != ""])
@@ -474,16 +529,16 @@ def summarize(table: list[dict], n_joints: int) -> list[dict]:
 
 def format_summary(summary: list[dict], n_joints: int,
                    metrics=("rms_error_second_half", "max_error_after_5s", "peak_torque")) -> str:
-    head = f"{'controller':<12} {'runs':>5} {'diverged':>8}  " + "  ".join(
+    head = f"{'controller':<12} {'runs':>5} {'diverged':>8} {'invalid':>7}  " + "  ".join(
         f"{m + f'_{j + 1}':>34}" for j in range(n_joints) for m in metrics)
-    lines = [head, f"{'':<12} {'':>5} {'':>8}  " + "  ".join(f"{'median [p5, p95]':>34}" for _ in range(n_joints * len(metrics)))]
+    lines = [head, f"{'':<12} {'':>5} {'':>8} {'':>7}  " + "  ".join(f"{'median [p5, p95]':>34}" for _ in range(n_joints * len(metrics)))]
     for e in summary:
         cells = []
         for j in range(n_joints):
             for m in metrics:
                 md, lo, hi = (e[f"{m}_{j + 1}_{s}"] for s in ("median", "p5", "p95"))
                 cells.append(f"{'-':>34}" if md == "" else f"{float(md):.3e} [{float(lo):.2e}, {float(hi):.2e}]".rjust(34))
-        lines.append(f"{e['controller']:<12} {e['runs']:>5} {e['diverged']:>8}  " + "  ".join(cells))
+        lines.append(f"{e['controller']:<12} {e['runs']:>5} {e['diverged']:>8} {e['invalid']:>7}  " + "  ".join(cells))
     return "\n".join(lines)
 
 
@@ -567,7 +622,7 @@ def write_study_report(out, spec: StudySpec, summary: list[dict], figures: dict[
                 md, lo, hi = (e[f"{m}_{j + 1}_{s}"] for s in ("median", "p5", "p95"))
                 cells.append("<td>-</td>" if md == "" else f"<td>{float(md):.3g} [{float(lo):.3g}, {float(hi):.3g}]</td>")
         rows.append(f"<tr><td class='name'>{html.escape(e['controller'])}</td><td>{e['runs']}</td>"
-                    f"<td>{e['diverged']}</td>{''.join(cells)}</tr>")
+                    f"<td>{e['diverged']}</td><td>{e['invalid']}</td>{''.join(cells)}</tr>")
     head = "".join(f"<th>{m}, joint {j + 1}<br>median [p5, p95]</th>" for j in range(n_joints)
                    for m in ("RMS e 2nd half [rad]", "max |e| t&gt;5 s [rad]", "peak |tau| [N m]"))
     figs = "".join(
@@ -581,7 +636,7 @@ def write_study_report(out, spec: StudySpec, summary: list[dict], figures: dict[
 <h1>dualadapt study: <code>{html.escape(spec.document.get('name', ''))}</code>, {spec.n_samples} samples ({html.escape(kind)})</h1>
 <p>dualadapt {__version__}{'' if elapsed is None else f', this invocation took {elapsed:.1f} s'}.</p>
 <h2>What varies</h2><pre>{html.escape(what)}</pre>
-<h2>Summary</h2><table><tr><th>controller</th><th>runs</th><th>diverged</th>{head}</tr>{''.join(rows)}</table>
+<h2>Summary</h2><table><tr><th>controller</th><th>runs</th><th>diverged</th><th>invalid arm</th>{head}</tr>{''.join(rows)}</table>
 <h2>Figures</h2>{figs}
 <h2>Scenario (every controller keeps this model)</h2><pre>{html.escape(json.dumps(spec.document, indent=1))}</pre>
 </body></html>

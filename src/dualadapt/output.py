@@ -85,6 +85,8 @@ def write_run(out, scenario: Scenario, results: dict[str, SimulationResult], *, 
     out = Path(out)
     if out.exists() and not overwrite:
         raise FileExistsError(f"{out} exists; pass overwrite=True to replace it")
+    if out.exists() and not out.is_dir():
+        raise FileExistsError(f"{out} exists and is not a folder; it is not replaced")
     metrics = {name: compute_metrics(r) for name, r in results.items()}
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.parent / f".{out.name}.partial-{uuid.uuid4().hex[:8]}"

@@ -23,7 +23,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._jit import helper, higher_order, instantiate, jit_enabled, kernel, unbound
+from ._jit import higher_order, instantiate, jit_enabled, kernel, unbound
+from ._linalg import all_finite
 from ._validate import as_positive
 from .controllers.controller import Controller, ControllerState
 from .controllers.law import LawWork, controller_step
@@ -31,14 +32,6 @@ from .plant_parts import Actuator
 from .trajectories import Trajectory
 
 __all__ = ["RealTimeController", "StepOutput", "MeasurementError"]
-
-
-@helper
-def all_finite(a):
-    for i in range(a.shape[0]):
-        if not math.isfinite(a[i]):
-            return False
-    return True
 
 
 class MeasurementError(ValueError):

@@ -36,6 +36,11 @@ class Sensor:
             raise ValueError(f"Sensor.filter_time_constant must be >= 0, got {self.filter_time_constant!r}")
         if not isinstance(self.seed, (int, np.integer)) or isinstance(self.seed, bool) or self.seed < 0:
             raise ValueError(f"Sensor.seed must be an integer >= 0, got {self.seed!r}")
+        for name in ("q_noise", "dq_noise"):
+            v = np.asarray(getattr(self, name), dtype=np.float64)
+            if v.ndim > 1 or not np.all(np.isfinite(v)) or np.any(v < 0):
+                raise ValueError(f"Sensor.{name} must be finite and >= 0 (one value or one per joint), "
+                                 f"got {v.tolist()}")
 
     def _std(self, name: str, n: int) -> np.ndarray:
         v = np.asarray(getattr(self, name), dtype=np.float64)

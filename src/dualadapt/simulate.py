@@ -28,7 +28,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ._jit import helper, higher_order, instantiate, jit_enabled, unbound
-from ._linalg import cholesky_solve
+from ._linalg import all_finite, cholesky_solve
 from ._validate import as_positive, as_vector
 from .controllers.controller import Controller, ControllerState
 from .controllers.law import F_ANTI_WINDUP, LawWork, control_law, controller_step, project, saturate
@@ -247,7 +247,8 @@ def simulate_loop(x, t0, dt, nsteps, bound, PD, r, L, W, P, K, R, n, p, m):
                 if k == nsteps:
                     return (0 if ok else 3), k + 1
             if not ok:
-                return 3, k + 1
+                # a stage state that blew up within the step is a divergence, not a singular D
+                return (3 if all_finite(xt) else 1), k + 1
         worst = 0.0
         for j in range(nx):
             x[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
@@ -326,7 +327,7 @@ def sampled_loop(x, t0, dt, nsub, nsamples, bound, PD, r, L, W, P, K, R, S, n, p
                 for i in range(n):
                     kk[i] = xt[n + i]
                 if not plant_acceleration(ts + c, xt[:n], xt[n:2 * n], P.tau, PD, P, kk[n:2 * n]):
-                    return 3, k + 1
+                    return (3 if all_finite(xt[:2 * n]) else 1), k + 1
             for j in range(2 * n):
                 x[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
         worst = 0.0
@@ -443,6 +444,8 @@ def simulate(
     state = controller.initial_state() if state0 is None else state0
     p, m = controller.n_params, controller.n_sets
     a_hat0 = as_vector("state0.a_hat", state.a_hat, p)
+    if np.any(a_hat0 < controller.law.a_lo) or np.any(a_hat0 > controller.law.a_hi):
+        raise ValueError("state0.a_hat lies outside the controller's projection bounds")
     theta0 = np.asarray(state.theta, dtype=np.float64)
     if theta0.shape != (n, m) or not np.all(np.isfinite(theta0)):
         raise ValueError(f"state0.theta must be finite with shape {(n, m)}, got {theta0.shape}")

@@ -48,7 +48,7 @@ def drift_cases(arm: TwoLinkArm, q_noise: float, dq_noise: float) -> list[DriftC
     return [
         DriftCase("plain", Safeguards()),
         DriftCase("sigma", Safeguards(sigma=0.05, fuzzy_sigma=0.05)),
-        DriftCase("dead zone", Safeguards(dead_zone=dz, fuzzy_dead_zone=dz)),
+        DriftCase("dead_zone", Safeguards(dead_zone=dz, fuzzy_dead_zone=dz)),
         DriftCase("projection", Safeguards(bounds=box)),
         DriftCase("all", Safeguards(sigma=0.05, fuzzy_sigma=0.05, dead_zone=dz, fuzzy_dead_zone=dz, bounds=box)),
     ]

@@ -8,6 +8,8 @@ state with ``q`` and ``dq``), many simulations at once, or a user's own real-tim
 
 from __future__ import annotations
 
+import re
+
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
@@ -36,6 +38,9 @@ class ControlOutput(NamedTuple):
     s: np.ndarray  #: sliding variable (n,)
     friction_estimate: np.ndarray  #: the controller's friction compensation (n,)
     state_derivative: ControllerState  #: (d a_hat/dt, d theta/dt)
+
+
+_NAME = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
 
 
 @dataclass(frozen=True)
@@ -93,6 +98,15 @@ class Controller:
         for t in terms:
             t.lower(n, p, data)
         data["flags"][F_ANTI_WINDUP] = int(bool(self.anti_windup))
+        a0 = np.asarray(self.model.params, dtype=np.float64)
+        outside = np.nonzero((a0 < data["a_lo"]) | (a0 > data["a_hi"]))[0]
+        if outside.size:
+            names = [self.model.param_names[j] for j in outside]
+            raise ValueError(f"Controller {self.name!r}: the initial estimate (the model's parameters) lies outside "
+                             f"the projection bounds in {names}; start inside the box")
+        if not isinstance(self.name, str) or not _NAME.match(self.name):
+            raise ValueError(f"Controller name {self.name!r} must be 1-64 characters of letters, digits, '_', '.', "
+                             f"'-' (it names result files)")
         lines = [f"Lambda = {format_gain(data['lam'])}"] + [t.describe(data) for t in terms]
         object.__setattr__(self, "terms", terms)
         object.__setattr__(self, "law", LawData(**{k: np.ascontiguousarray(v) for k, v in data.items()}))
