@@ -156,7 +156,27 @@ def _step_cost(sc, c, steps: int = 20000) -> dict:
             out = rt.step(k * 1e-3, q, dq, state)
         per.append((time.perf_counter() - t0) / steps * 1e6)
     assert np.all(np.isfinite(out.tau))
-    return {"two_link_dual": statistics.median(per)}
+    result = {"two_link_dual": statistics.median(per)}
+    try:  # the Panda, where the robots extra is installed
+        from .models.pinocchio_model import PinocchioModel
+        from .trajectories import Sinusoid
+
+        panda = PinocchioModel.from_example_robot("panda", locked_joints=("panda_finger_joint1", "panda_finger_joint2"))
+    except ImportError:
+        return result
+    q0 = np.array([0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8])
+    from .controllers import dual_adaptive
+    from .fuzzy import FuzzyBasis
+
+    rt = RealTimeController(dual_adaptive(panda.with_params(0.8 * panda.params), basis=FuzzyBasis.spread(7, 5, 1.0)),
+                            1e-3, reference=Sinusoid(7, amplitude=0.1, offset=q0))
+    state = rt.initial_state()
+    rt.step(0.0, q0, np.zeros(7), state)
+    t0 = time.perf_counter()
+    for k in range(200):
+        rt.step(k * 1e-3, q0, np.zeros(7), state)
+    result["panda_dual"] = (time.perf_counter() - t0) / 200 * 1e6
+    return result
 
 
 def _cold(cache_dir: str) -> tuple[float, float, float]:
@@ -282,6 +302,9 @@ def format_report(data: dict) -> str:
         lines += ["", f"real-time step API (RealTimeController.step, two-link dual): "
                   f"{data['step_api_us']['two_link_dual']:.1f} us per step "
                   f"(target {data['targets']['step_api_us']:.0f} us)"]
+        if "panda_dual" in data["step_api_us"]:
+            lines.append(f"  Panda (7 joints, 70 parameters, Pinocchio; the law runs as Python for URDF models): "
+                         f"{data['step_api_us']['panda_dual']:.0f} us per step")
     m = data.get("montecarlo")
     if m:
         lines += ["", f"Monte-Carlo, paper, dual + ctc, {m['samples']} samples ({m['simulations']} simulations of 20 s):"]
