@@ -145,3 +145,17 @@ def test_core_does_not_import_pinocchio_and_says_what_to_install():
             "try:\n    PinocchioModel.paper_arm()\nexcept ImportError as e:\n    print(e)\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert "pip install 'dualadapt[robots]'" in out
+
+
+def test_panda_scenario_dual_beats_computed_torque_on_every_joint():
+    """The built-in `panda` scenario (20 s, 7 joints, 70 parameters): the dual adaptive
+    controller's steady-state error is below computed torque's with the same wrong model on
+    every joint (measured ratios 4.9x to 11x)."""
+    from dualadapt.config import load_scenario
+
+    sc, _ = load_scenario("panda")
+    res = sc.run()
+    dual, ctc = (da.compute_metrics(res[n]) for n in ("dual", "ctc"))
+    assert dual.status == "ok" and ctc.status == "ok"
+    ratios = [c.rms_error_second_half / d.rms_error_second_half for d, c in zip(dual.joints, ctc.joints)]
+    assert min(ratios) > 3.0, ratios

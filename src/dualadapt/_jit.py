@@ -125,7 +125,7 @@ def instantiate(template, bindings: tuple, compiled: bool):
     glb = dict(template.__globals__)
     glb.update(dict(bindings))
     for name in template.__code__.co_names:
-        obj = template.__globals__.get(name)
+        obj = glb.get(name)  # a template of the module, or one bound by name
         if obj is not None and id(obj) in _TEMPLATES:
             glb[name] = instantiate(obj, bindings, compiled)
     fn = _pytypes.FunctionType(template.__code__, glb, template.__name__, template.__defaults__,
@@ -136,7 +136,14 @@ def instantiate(template, bindings: tuple, compiled: bool):
     digest = hashlib.sha1(text.encode()).hexdigest()[:16]
     fn.__qualname__ = f"{template.__qualname__}__{digest}"
     opts = dict(JIT_OPTIONS)
-    if template.__name__ != "simulate_loop":
+    if any(getattr(v, "_dualadapt_nocache", False) for _, v in bindings):
+        # kernels that call Python (numba.objmode): not cacheable, and they need reference
+        # counting so that array views reach Python as views (without it numba boxes a view as
+        # its parent array)
+        opts["cache"] = False
+        opts["_nrt"] = True
+        opts["nogil"] = False
+    if template.__name__ not in ("simulate_loop", "sampled_loop"):
         opts["inline"] = "always"
     return nb.njit(**opts)(fn)
 

@@ -13,6 +13,7 @@ dt = 1 ms, RK4, four closed-loop evaluations a step):
 * ``step API``: the cost of one :meth:`RealTimeController.step` (validation included);
 * ``montecarlo``: ``--montecarlo N`` samples of the paper's Monte-Carlo study (dual and computed
   torque) on one and on two worker processes, and the time that projects to 1000 samples;
+* ``panda``: the built-in 7-joint Panda scenario, one 20 s run per controller (robots extra);
 * ``cold``: a fresh process with an empty compilation cache (import plus compilation plus one
   run) and a second fresh process that finds the cache.
 
@@ -189,6 +190,26 @@ def _cold(cache_dir: str) -> tuple[float, float, float]:
     return imp, first, wall
 
 
+def _panda_rows(base: float) -> list:
+    """The `panda` scenario (7 joints, Pinocchio), where the robots extra is installed."""
+    try:
+        import pinocchio  # noqa: F401
+    except ImportError:
+        return []
+    from .config import load_scenario
+
+    sc, _ = load_scenario("panda")
+    rows = []
+    for c in sc.controllers:
+        sc.simulate(c.name, t_final=sc.dt)  # compile (URDF loops are compiled per process)
+        t0 = time.perf_counter()
+        res = sc.simulate(c.name)
+        m = compute_metrics(res)
+        rows.append(Row("panda", c.name, time.perf_counter() - t0, [j.rms_error_second_half for j in m.joints][:2],
+                        note="7 joints, 20 s; errors of joints 1-2 shown"))
+    return rows
+
+
 def _montecarlo(samples: int) -> dict:
     """``samples`` Monte-Carlo samples of the paper (dual and ctc) on 1 and on 2 workers."""
     from . import montecarlo as mc
@@ -256,6 +277,7 @@ def run_benchmarks(*, repeat: int = 7, numpy_seconds: float = 2.0, cold: bool = 
     step_us = _step_cost(sc, c)
 
     mc_info = _montecarlo(mc_samples) if mc_samples else None
+    rows += _panda_rows(base)
 
     cold_info = None
     if cold:
@@ -277,7 +299,7 @@ def run_benchmarks(*, repeat: int = 7, numpy_seconds: float = 2.0, cold: bool = 
         "cold": cold_info,
         "step_api_us": step_us,
         "montecarlo": mc_info,
-        "targets": {"warm_dual_s": 0.020, "cold_first_call_s": 3.0, "step_api_us": 20.0,
+        "targets": {"warm_dual_s": 0.020, "cold_first_call_s": 3.0, "step_api_us": 20.0, "panda_run_s": 3.0,
                     "montecarlo_1000_samples_2_workers_s": 30.0},
     }
 
@@ -303,7 +325,7 @@ def format_report(data: dict) -> str:
                   f"{data['step_api_us']['two_link_dual']:.1f} us per step "
                   f"(target {data['targets']['step_api_us']:.0f} us)"]
         if "panda_dual" in data["step_api_us"]:
-            lines.append(f"  Panda (7 joints, 70 parameters, Pinocchio; the law runs as Python for URDF models): "
+            lines.append(f"  Panda (7 joints, 70 parameters, Pinocchio regressor through numba.objmode): "
                          f"{data['step_api_us']['panda_dual']:.0f} us per step")
     m = data.get("montecarlo")
     if m:

@@ -65,7 +65,7 @@ from .sensors import Sensor
 from .simulate import Plant
 from .trajectories import Quintic, Sinusoid, SumOfSines
 
-__all__ = ["ScenarioError", "SCENARIOS", "load_scenario", "load_document", "validate", "resolve", "build", "dumps",
+__all__ = ["ScenarioError", "SCENARIOS", "PANDA_DOCUMENT", "load_scenario", "load_document", "validate", "resolve", "build", "dumps",
            "apply_set", "PAPER_DOCUMENT"]
 
 
@@ -109,12 +109,25 @@ class Params(_Strict):
 
 
 class Robot(_Strict):
-    model: Literal["two_link"] = "two_link"
-    coriolis_form: Literal["christoffel", "printed"] = "christoffel"
+    #: "two_link": the paper's analytic arm; "example_robot": a robot of example-robot-data
+    #: (``name``); "urdf": a URDF file (``path``).  The last two need the robots extra.
+    model: Literal["two_link", "example_robot", "urdf"] = "two_link"
+    coriolis_form: Literal["christoffel", "printed"] | None = None
     params: Params | None = None
     physical: Physical | None = None
     e1: float | None = None
     e2: float | None = None
+    name: str | None = None
+    path: str | None = None
+    locked_joints: list[str] | None = None
+    gravity: list[float] | None = None
+
+
+class Perturbation(_Strict):
+    """A physically consistent wrong model of a URDF robot (PinocchioModel.perturbed)."""
+
+    spread: Annotated[float, Field(ge=0, lt=1)]
+    seed: Annotated[int, Field(ge=0)] = 0
 
 
 class FrictionSpec(_Strict):
@@ -206,6 +219,7 @@ class ControllerSpec(_Strict):
     model_scale: float | None = None
     model_params: Params | None = None
     model_constants: ModelConstants | None = None
+    model_perturbation: Perturbation | None = None
     gains: GainsSpec = Field(default_factory=GainsSpec)
     fuzzy: FuzzySpec | None = None
     anti_windup: bool = False
@@ -360,20 +374,45 @@ def _per_joint(key, v, n, default=None):
     return arr
 
 
-def _robot(spec: Robot) -> TwoLinkArm:
+def _robot(spec: Robot):
+    if spec.model != "two_link":
+        given = [k for k in ("params", "physical", "e1", "e2", "coriolis_form") if getattr(spec, k) is not None]
+        if given:
+            raise ScenarioError(f"robot: {given} apply to model 'two_link' only; a URDF robot's parameters come from its file")
+        try:
+            from .models.pinocchio_model import PinocchioModel
+        except ImportError as exc:  # pragma: no cover - the module itself imports nothing heavy
+            raise ScenarioError(f"robot: {exc}") from None
+        locked = tuple(spec.locked_joints or ())
+        try:
+            if spec.model == "example_robot":
+                if not spec.name or spec.path:
+                    raise ScenarioError("robot: model 'example_robot' needs name (e.g. \"panda\") and no path")
+                return PinocchioModel.from_example_robot(spec.name, locked_joints=locked, gravity=spec.gravity)
+            if not spec.path or spec.name:
+                raise ScenarioError("robot: model 'urdf' needs path (a URDF file) and no name")
+            return PinocchioModel.from_urdf(spec.path, locked_joints=locked, gravity=spec.gravity)
+        except ImportError as exc:
+            raise ScenarioError(f"robot: {exc}") from None
+        except (ValueError, OSError) as exc:
+            raise ScenarioError(f"robot: {exc}") from None
+    for k in ("name", "path", "locked_joints", "gravity"):
+        if getattr(spec, k) is not None:
+            raise ScenarioError(f"robot.{k}: applies to URDF robots, not to model 'two_link'")
+    form = spec.coriolis_form or "christoffel"
     if (spec.params is None) == (spec.physical is None):
         raise ScenarioError("robot: give exactly one of robot.params or robot.physical")
     if spec.physical is not None:
         if spec.e1 is not None or spec.e2 is not None:
             raise ScenarioError("robot: e1 and e2 follow from robot.physical; remove them")
         return _wrap("robot.physical", TwoLinkArm.from_physical, **spec.physical.model_dump(),
-                     coriolis_form=spec.coriolis_form)
+                     coriolis_form=form)
     kw = spec.params.model_dump()
     if spec.e1 is not None:
         kw["e1"] = spec.e1
     if spec.e2 is not None:
         kw["e2"] = spec.e2
-    return _wrap("robot.params", TwoLinkArm, **kw, coriolis_form=spec.coriolis_form)
+    return _wrap("robot.params", TwoLinkArm, **kw, coriolis_form=form)
 
 
 def _friction(spec: FrictionSpec, n: int):
@@ -418,10 +457,21 @@ def _reference(spec: Reference, n: int):
     return _wrap("reference", Quintic, spec.q0, spec.q1, spec.t1, 0.0 if spec.t0 is None else spec.t0)
 
 
-def _controller(spec: ControllerSpec, arm: TwoLinkArm, index: int):
+def _controller(spec: ControllerSpec, arm, index: int):
     key = f"controllers[{index}] ({spec.name})"
-    if spec.model_scale is not None and spec.model_params is not None:
-        raise ScenarioError(f"{key}: give model_scale or model_params, not both")
+    chosen = [k for k in ("model_scale", "model_params", "model_perturbation") if getattr(spec, k) is not None]
+    if len(chosen) > 1:
+        raise ScenarioError(f"{key}: give one of model_scale, model_params, model_perturbation, not {chosen}")
+    two_link = isinstance(arm, TwoLinkArm)
+    if two_link and spec.model_perturbation is not None:
+        raise ScenarioError(f"{key}.model_perturbation: for URDF robots; the two-link arm takes model_scale or model_params")
+    if not two_link and (spec.model_params is not None or spec.model_constants is not None):
+        raise ScenarioError(f"{key}: model_params and model_constants are two-link parameters; a URDF robot's "
+                            f"controller model takes model_scale or model_perturbation")
+    if spec.model_perturbation is not None:
+        pert = spec.model_perturbation
+        nominal = _wrap(f"{key}.model_perturbation", arm.perturbed, pert.spread, pert.seed)
+        return _finish_controller(spec, arm, nominal, key)
     if spec.model_constants is not None:
         c = spec.model_constants
         arm = _wrap(f"{key}.model_constants", dataclasses.replace, arm, e1=c.e1, e2=c.e2)
@@ -433,6 +483,10 @@ def _controller(spec: ControllerSpec, arm: TwoLinkArm, index: int):
         if not (math.isfinite(scale) and scale > 0):
             raise ScenarioError(f"{key}.model_scale: must be a finite number > 0 (got {scale!r})")
         nominal = _wrap(f"{key}.model_scale", arm.with_params, scale * arm.params)
+    return _finish_controller(spec, arm, nominal, key)
+
+
+def _finish_controller(spec: ControllerSpec, arm, nominal, key: str):
     given = set(spec.gains.model_fields_set)
     unused = given - set(GAINS_USED[spec.kind])
     if unused:
@@ -470,6 +524,9 @@ def build(spec: ScenarioSpec) -> Scenario:
     events = []
     for i, ev in enumerate(spec.events):
         key = f"events[{i}]"
+        if not isinstance(arm, TwoLinkArm) and (ev.params is not None or ev.physical is not None):
+            raise ScenarioError(f"{key}: parameter events are for the two-link arm; on a URDF robot only friction "
+                                f"events are supported")
         if ev.params is not None and ev.physical is not None:
             raise ScenarioError(f"{key}: give params or physical, not both")
         params = None
@@ -522,6 +579,8 @@ def build(spec: ScenarioSpec) -> Scenario:
 def resolve(spec: ScenarioSpec) -> dict:
     """The document with every default filled in (what ``dualadapt show`` prints)."""
     doc = spec.model_dump(exclude_none=True)
+    if spec.robot.model == "two_link":
+        doc["robot"].setdefault("coriolis_form", "christoffel")
     for c, cs in zip(doc["controllers"], spec.controllers):
         c["gains"] = {k: v for k, v in c["gains"].items() if k in GAINS_USED[cs.kind]}
         if cs.kind in ("dual", "fuzzy") and "fuzzy" not in c:
@@ -602,6 +661,39 @@ def _realistic_document() -> dict:
     return doc
 
 
+_PANDA_Q0 = [0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8]
+
+#: The dual adaptive controller on the 7-joint Franka Panda (fingers locked), tracking two sines
+#: (0.15 rad at 0.6 and 1.7 rad/s) on every joint around a comfortable pose, against computed
+#: torque, both from the same physically consistent wrong model: every body's mass, centre of mass
+#: and inertia off by up to 20 % (uniform, seed 1).  Gains: Lambda = 10 I (error bandwidth
+#: 10 rad/s), and K_D = 2 Lambda diag(D^(q0)), i.e. the same closed-loop pole of the sliding
+#: variable (D s' = -K_D s) on every joint: the Panda's inertias span 2.2 (joint 2) to 0.007
+#: kg m^2 (joint 7), and one K_D for all joints either leaves the shoulder soft or makes the wrist
+#: pole ~ -4000 rad/s, which RK4 at 1 ms cannot integrate (it diverges in 5 ms).  Gamma = 0.01
+#: (70 parameters of very different scales), 1/lambda = 2, W = 0.1, phi = 0.05, fuzzy sets
+#: centred on -1..1 rad/s.  Computed torque: Kp = 100 I, Kv = 20 I (the same bandwidth).
+PANDA_DOCUMENT: dict = {
+    "name": "panda",
+    "t_final": 20.0,
+    "dt": 1e-3,
+    "robot": {"model": "example_robot", "name": "panda",
+              "locked_joints": ["panda_finger_joint1", "panda_finger_joint2"]},
+    "friction": {"model": "viscous_coulomb", "viscous": 0.5, "coulomb": 0.3},
+    "reference": {"kind": "sum_of_sines", "amplitudes": [[0.15, 0.15]] * 7, "frequencies": [[0.6, 1.7]] * 7,
+                  "phases": [[0.0, 0.0]] * 7, "offset": _PANDA_Q0},
+    "initial": {"q": _PANDA_Q0, "dq": [0.15 * 0.6 + 0.15 * 1.7] * 7},
+    "controllers": [
+        {"name": "dual", "kind": "dual", "model_perturbation": {"spread": 0.2, "seed": 1},
+         "gains": {"lam": 10.0, "kd": [20.0, 43.7, 27.9, 20.7, 0.846, 1.21, 0.14], "gamma": 0.01,
+                   "fuzzy_rate": 2.0, "w": 0.1, "phi": 0.05},
+         "fuzzy": {"centres": [-1.0, -2.0 / 3.0, -1.0 / 3.0, 0.0, 1.0 / 3.0, 2.0 / 3.0, 1.0], "width": 1.0 / 6.0}},
+        {"name": "ctc", "kind": "ctc", "model_perturbation": {"spread": 0.2, "seed": 1},
+         "gains": {"kp": 100.0, "kv": 20.0}},
+    ],
+}
+
+
 #: Built-in scenarios: name -> (one-line summary, document).
 SCENARIOS: dict[str, tuple[str, dict]] = {
     "paper": ("the paper's two-link arm, sin t tracking, 20 s: dual adaptive vs Slotine-Li, "
@@ -609,6 +701,8 @@ SCENARIOS: dict[str, tuple[str, dict]] = {
     "paper-realistic": ("the paper's study with a 1 kHz digital controller, sensor noise, 100 N m torque limits "
                         "and a +50 % payload on link 2 at t = 10 s; anti-windup on, and off for dual_no_aw",
                         _realistic_document()),
+    "panda": ("the 7-joint Franka Panda (Pinocchio; needs the robots extra): dual adaptive vs computed torque "
+              "from a 20 %-wrong model, sum-of-sines tracking, 20 s", PANDA_DOCUMENT),
 }
 
 

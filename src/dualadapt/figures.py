@@ -135,8 +135,29 @@ def _errors(folder, results, written):
     _save(fig, folder, "errors", written)
 
 
+def _estimates_many(folder, name, r: SimulationResult, written):
+    """Many parameters (a URDF robot): each estimate relative to its true value, on one axis."""
+    fig, ax = plt.subplots(1, 1, figsize=(7.0, 4.0))
+    k = _every(len(r.t))
+    truth = r.a_true if r.a_true is not None else r.a_hat[0]
+    shown = np.abs(truth) > 1e-9 * max(1.0, float(np.abs(truth).max()))
+    ratio = r.a_hat[k][:, shown] / truth[shown]
+    ax.plot(r.t[k], ratio, lw=0.6, alpha=0.7)
+    ax.axhline(1.0, color="k", ls="--", lw=0.9)
+    ax.set_ylabel("a^ / a (true)")
+    ax.set_xlabel("t [s]")
+    ax.set_title(f"[{name}] {int(shown.sum())} parameter estimates relative to the truth "
+                 f"({r.a_hat.shape[1] - int(shown.sum())} zero parameters not shown)", fontsize=9)
+    ax.grid(alpha=0.3)
+    _mark_events(ax, r)
+    fig.tight_layout()
+    _save(fig, folder, f"estimates-{name}", written)
+
+
 def _estimates(folder, name, r: SimulationResult, written):
     p = r.a_hat.shape[1]
+    if p > 8:
+        return _estimates_many(folder, name, r, written)
     fig, axes = plt.subplots(p, 1, figsize=(7.0, 1.3 + 1.2 * p), sharex=True, squeeze=False)
     fig.suptitle(f"[{name}] parameter estimates a^(t)" + ("" if r.a_true is not None else " (true values unknown)"))
     for j, ax in enumerate(axes[:, 0]):

@@ -145,11 +145,14 @@ def _pin_controller_models(doc: dict) -> dict:
     arm = build(validate(doc)).plant.model
     params = dict(zip(arm.param_names, map(float, arm.params)))
     for c in doc["controllers"]:
+        if "model_perturbation" in c or not hasattr(arm, "e1"):
+            continue  # URDF robots: the controller model is stated by model_scale / model_perturbation
         scale = c.pop("model_scale", None)
         if "model_params" not in c:
             c["model_params"] = {k: float(1.0 if scale is None else scale) * v for k, v in params.items()}
         # the known constants too: a perturbed m1, l1, lc1, I1 or g must not reach the controller
-        c.setdefault("model_constants", {"e1": float(arm.e1), "e2": float(arm.e2)})
+        if hasattr(arm, "e1"):
+            c.setdefault("model_constants", {"e1": float(arm.e1), "e2": float(arm.e2)})
     return doc
 
 

@@ -116,12 +116,13 @@ class PlantWork(NamedTuple):
     F: np.ndarray
     b: np.ndarray
     L: np.ndarray
+    f: np.ndarray  # tau - F(dq), the torque left for the rigid body
 
     @staticmethod
     def allocate(n: int) -> "PlantWork":
         v = lambda: np.zeros(n)  # noqa: E731
         return PlantWork(v(), v(), v(), v(), v(), v(), np.zeros((n, n)), np.zeros((n, n)), v(), v(), v(),
-                         np.zeros((n, n)))
+                         np.zeros((n, n)), v())
 
 
 class Record(NamedTuple):
@@ -147,6 +148,8 @@ PLANT_MASS = unbound("PLANT_MASS")
 PLANT_CORIOLIS = unbound("PLANT_CORIOLIS")
 PLANT_GRAVITY = unbound("PLANT_GRAVITY")
 REFERENCE = unbound("REFERENCE")
+PLANT_FORWARD = unbound("PLANT_FORWARD")
+MODEL_FORWARD = unbound("MODEL_FORWARD")
 
 
 @helper
@@ -167,17 +170,33 @@ def plant_acceleration(t, q, dq, tau, PD, P, ddq):
     k = event_row(t, PD.event_times)
     pa = PD.params[k]
     pc = PD.constants
-    D, C, G, F, b = P.D, P.C, P.G, P.F, P.b
+    F, f = P.F, P.f
+    stribeck_friction(dq, PD.friction[k], F)
+    for i in range(n):
+        f[i] = tau[i] - F[i]
+    return PLANT_FORWARD(q, dq, f, pa, pc, P, ddq)
+
+
+@higher_order
+def rigid_forward(q, dq, f, pa, pc, P, ddq):
+    """``ddq = D^-1 (f - C dq - G)`` from the plant's mass, Coriolis and gravity kernels."""
+    n = q.shape[0]
+    D, C, G, b = P.D, P.C, P.G, P.b
     PLANT_MASS(q, pa, pc, D)
     PLANT_CORIOLIS(q, dq, pa, pc, C)
     PLANT_GRAVITY(q, pa, pc, G)
-    stribeck_friction(dq, PD.friction[k], F)
     for i in range(n):
-        acc = tau[i] - G[i] - F[i]
+        acc = f[i] - G[i]
         for j in range(n):
             acc -= C[i, j] * dq[j]
         b[i] = acc
     return cholesky_solve(D, b, P.L, ddq)
+
+
+@higher_order
+def model_forward(q, dq, f, pa, pc, P, ddq):
+    """The plant model's own forward-dynamics kernel."""
+    return MODEL_FORWARD(q, dq, f, pa, pc, ddq)
 
 
 @higher_order
@@ -356,10 +375,12 @@ class SensorData(NamedTuple):
 def loop_bindings(plant: Plant, controller: Controller, reference: Trajectory) -> tuple:
     """The kernels the closed-loop templates call, as ``instantiate`` bindings."""
     pk = plant.model.kernels
+    forward = (("PLANT_FORWARD", rigid_forward),) if pk.forward is None else \
+        (("PLANT_FORWARD", model_forward), ("MODEL_FORWARD", pk.forward))
     return (
         ("PLANT_MASS", pk.mass), ("PLANT_CORIOLIS", pk.coriolis), ("PLANT_GRAVITY", pk.gravity),
         ("REFERENCE", reference.kernel), ("REGRESSOR", controller.model.kernels.regressor),
-    )
+    ) + forward
 
 
 def loop_function(plant: Plant, controller: Controller, reference: Trajectory):

@@ -32,12 +32,16 @@ __all__ = ["ModelKernels", "RobotModel"]
 
 
 class ModelKernels(NamedTuple):
-    """The four functions that define a model (signatures in :mod:`dualadapt._jit`)."""
+    """The four functions that define a model (signatures in :mod:`dualadapt._jit`), and an
+    optional fifth: ``forward(q, dq, f, a, c, ddq) -> bool``, ``ddq = D^-1 (f - C dq - G)``, for
+    models whose library has a faster forward dynamics than forming and factoring ``D``
+    (Pinocchio's ABA); the plant uses it when given."""
 
     mass: Callable
     coriolis: Callable
     gravity: Callable
     regressor: Callable
+    forward: Callable | None = None
 
 
 class RobotModel(ABC):

@@ -19,8 +19,10 @@ r"""Any robot described by a URDF, through Pinocchio (``pip install 'dualadapt[r
 
 The parameters ``pi`` are the ten inertial parameters of every moving body in Pinocchio's
 ``toDynamicParameters`` order ``[m, m c_x, m c_y, m c_z, I_xx, I_xy, I_yy, I_xz, I_yz, I_zz]``
-(inertia about the body frame's origin), named ``<joint>.<name>``.  The kernels are Python
-callables (``compiled = False``), so the closed loop runs as Python with these models.
+(inertia about the body frame's origin), named ``<joint>.<name>``.  The kernels are numba
+functions that call Pinocchio through ``numba.objmode`` (about 9 us a call), so the compiled
+closed loop and law run around them; the plant uses Pinocchio's ABA for its forward dynamics.
+Loops that bind them are compiled per process (they cannot be cached).
 
 Pinocchio is imported only when a model is built; the rest of dualadapt never imports it.
 """
@@ -33,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from .._validate import as_vector
+from .._jit import jit_enabled as _jit_enabled
 from .base import ModelKernels, RobotModel
 
 __all__ = ["PinocchioModel", "PARAMETER_NAMES", "paper_urdf"]
@@ -96,6 +99,55 @@ class _Kernels:
         y0[:] = 0.0
 
 
+    def forward(self, q, dq, f, a, c, ddq):
+        m, d = self._md(a)
+        ddq[:] = self.pin.aba(m, d, q, dq, f)
+        return True
+
+
+_OBJMODE_SOURCE = """
+def mass(q, a, c, D):
+    with numba.objmode():
+        PY.mass(q, a, c, D)
+
+
+def coriolis(q, dq, a, c, C):
+    with numba.objmode():
+        PY.coriolis(q, dq, a, c, C)
+
+
+def gravity(q, a, c, G):
+    with numba.objmode():
+        PY.gravity(q, a, c, G)
+
+
+def regressor(q, dq, dq_r, ddq_r, c, Y, y0):
+    with numba.objmode():
+        PY.regressor(q, dq, dq_r, ddq_r, c, Y, y0)
+
+
+def forward(q, dq, f, a, c, ddq):
+    with numba.objmode(ok="boolean"):
+        ok = PY.forward(q, dq, f, a, c, ddq)
+    return ok
+"""
+
+
+def _compiled_kernels(py: _Kernels) -> ModelKernels:
+    """numba kernels that call Pinocchio through ``numba.objmode`` (about 9 us a call), so the
+    compiled closed loop and control law run around them.  Not cacheable (they call Python)."""
+    import numba
+
+    glb = {"numba": numba, "PY": py}
+    exec(compile(_OBJMODE_SOURCE, f"<pinocchio kernels {id(py):x}>", "exec"), glb)  # noqa: S102
+    out = []
+    for name in ModelKernels._fields:
+        k = numba.njit(glb[name])
+        k._dualadapt_nocache = True
+        out.append(k)
+    return ModelKernels(*out)
+
+
 def _with_inertias(pin, model, a: np.ndarray):
     m = pin.Model(model)
     for i in range(1, model.njoints):
@@ -123,8 +175,6 @@ def _check_physical(a: np.ndarray, names) -> None:
 class PinocchioModel(RobotModel):
     """A URDF robot through Pinocchio; build with :meth:`from_urdf` or :meth:`from_example_robot`."""
 
-    compiled = False
-
     def __init__(self, model, name: str = "robot", params=None, *, _source=None):
         pin = _pin()
         if not isinstance(model, pin.Model):
@@ -144,8 +194,8 @@ class PinocchioModel(RobotModel):
         self._model = model
         self._params = np.ascontiguousarray(a, dtype=np.float64)
         self._params.setflags(write=False)
-        k = _Kernels(model, self._params)
-        self._kernels = ModelKernels(k.mass, k.coriolis, k.gravity, k.regressor)
+        self._py = _Kernels(model, self._params)
+        self._kernels = None  # compiled on first use (a few seconds)
 
     @classmethod
     def from_urdf(cls, path, *, locked_joints=(), gravity=None, name: str | None = None) -> "PinocchioModel":
@@ -208,7 +258,14 @@ class PinocchioModel(RobotModel):
 
     @property
     def kernels(self) -> ModelKernels:
+        if self._kernels is None:
+            self._kernels = _compiled_kernels(self._py) if _jit_enabled() else ModelKernels(
+                self._py.mass, self._py.coriolis, self._py.gravity, self._py.regressor, self._py.forward)
         return self._kernels
+
+    @property
+    def compiled(self) -> bool:  # type: ignore[override]
+        return _jit_enabled()
 
     @property
     def pinocchio_model(self):
@@ -218,6 +275,22 @@ class PinocchioModel(RobotModel):
     @property
     def joint_names(self) -> tuple[str, ...]:
         return tuple(self._model.names[i] for i in range(1, self._model.njoints))
+
+    def perturbed(self, spread: float, seed: int) -> "PinocchioModel":
+        """A physically consistent wrong model: every body's mass, centre of mass (each component)
+        and rotational inertia about the centre of mass scaled by ``1 + U(-spread, spread)``,
+        drawn from ``numpy.random.default_rng(seed)`` (the perturbed model a controller starts from)."""
+        pin = _pin()
+        if not (0 <= spread < 1):
+            raise ValueError(f"spread must be in [0, 1), got {spread!r}")
+        rng = np.random.default_rng(seed)
+        a = []
+        for i in range(1, self._model.njoints):
+            inertia = self._model.inertias[i]
+            u = rng.uniform(-spread, spread, 5)
+            new = pin.Inertia(inertia.mass * (1 + u[0]), inertia.lever * (1 + u[1:4]), inertia.inertia * (1 + u[4]))
+            a.append(new.toDynamicParameters())
+        return self.with_params(np.concatenate(a))
 
     def with_params(self, a) -> "PinocchioModel":
         return PinocchioModel(self._model, self._name, params=a)
