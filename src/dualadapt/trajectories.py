@@ -117,7 +117,14 @@ class SumOfSines(Trajectory):
     data: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self):
-        A = np.atleast_2d(np.array(self.amplitudes, dtype=np.float64))
+        try:
+            A = np.atleast_2d(np.array(self.amplitudes, dtype=np.float64))
+            np.array(self.frequencies, dtype=np.float64)
+            if self.phases is not None:
+                np.array(self.phases, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError("SumOfSines.amplitudes, frequencies and phases must be numbers, one list of the "
+                             "same length per joint (a rectangular table)") from None
         n, K = A.shape
         w = np.array(self.frequencies, dtype=np.float64).reshape(A.shape) if np.size(self.frequencies) == A.size else None
         if w is None:
