@@ -155,3 +155,20 @@ def test_mutated_scenario_files_only_raise_scenario_errors(tmp_path_factory, edi
         load_scenario(str(path))
     except ScenarioError as exc:
         assert str(path) in str(exc) or ":" in str(exc)
+
+
+@pytest.mark.parametrize("name", sorted(SCENARIOS))
+def test_every_built_in_scenario_survives_show_and_validate(name, tmp_path):
+    """`show NAME` prints a file that validates and builds to the same scenario."""
+    import tomllib
+
+    from dualadapt.config import load_scenario
+
+    if name == "panda":
+        pytest.importorskip("pinocchio", reason="the robots extra is not installed")
+    sc, doc = load_scenario(name)
+    path = tmp_path / "s.toml"
+    path.write_text(dumps(doc))
+    sc2, doc2 = load_scenario(str(path))
+    assert doc2 == doc == resolve(validate(tomllib.loads(path.read_text())))
+    assert [c.name for c in sc2.controllers] == [c.name for c in sc.controllers]

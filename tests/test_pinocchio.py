@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,7 +15,7 @@ from dualadapt.metrics import METRIC_NAMES
 
 pin = pytest.importorskip("pinocchio", reason="the robots extra is not installed: pip install -e '.[robots]'")
 
-from dualadapt.models.pinocchio_model import PinocchioModel  # noqa: E402
+from dualadapt.models.pinocchio_model import PinocchioModel, paper_urdf  # noqa: E402
 
 FINGERS = ("panda_finger_joint1", "panda_finger_joint2")
 
@@ -159,3 +160,36 @@ def test_panda_scenario_dual_beats_computed_torque_on_every_joint():
     assert dual.status == "ok" and ctc.status == "ok"
     ratios = [c.rms_error_second_half / d.rms_error_second_half for d, c in zip(dual.joints, ctc.joints)]
     assert min(ratios) > 3.0, ratios
+
+
+def test_panda_sweep_and_shared_compilation(tmp_path):
+    """A sweep on the panda scenario runs (its resolved document is valid), and models of one
+    robot share compiled kernels, so a rebuilt scenario does not compile again."""
+    from dualadapt import montecarlo as mc
+    from dualadapt.config import load_scenario
+
+    sc1, doc = load_scenario("panda", ["t_final=0.05"])
+    sc2, _ = load_scenario("panda", ["t_final=0.05"])
+    assert sc1.plant.model.kernels is sc2.plant.model.kernels
+    assert sc1.controller("dual").model.kernels is sc1.plant.model.kernels
+    s = mc.make_spec(doc, vary=["controllers.dual.gains.gamma=0.01,0.02"])
+    rows = mc.run_study(s, tmp_path / "sweep", workers=1)
+    assert len(rows) == 4 and all(r["status"] == "ok" for r in rows)
+    with pytest.raises(mc.StudyError, match="URDF robot's own parameters"):
+        mc.make_spec(doc, n=2, perturb=["robot.gravity=normal:1.0:abs"])
+
+
+def test_point_mass_links_and_bad_robot_inputs(tmp_path):
+    text = (Path(paper_urdf()).read_text().replace('iyy="0.1272727272727272" iyz="0" izz="0.1272727272727272"',
+                                 'iyy="0" iyz="0" izz="0"').replace('ixx="0.01" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"',
+                                                                    'ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"'))
+    urdf = tmp_path / "point.urdf"
+    urdf.write_text(text)
+    m = PinocchioModel.from_urdf(urdf, gravity=[0, -9.81, 0])
+    m.with_params(0.7 * m.params)  # a point mass is a physical body
+    with pytest.raises(FileNotFoundError, match="not a file"):
+        PinocchioModel.from_urdf(tmp_path)
+    with pytest.raises(ValueError, match="leaves no joint to control"):
+        PinocchioModel.from_urdf(urdf, locked_joints=("joint1", "joint2"))
+    with pytest.raises(ValueError, match="no joint 'universe' to lock"):
+        PinocchioModel.from_urdf(urdf, locked_joints=("universe",))

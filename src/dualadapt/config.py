@@ -392,9 +392,11 @@ def _robot(spec: Robot):
             if not spec.path or spec.name:
                 raise ScenarioError("robot: model 'urdf' needs path (a URDF file) and no name")
             return PinocchioModel.from_urdf(spec.path, locked_joints=locked, gravity=spec.gravity)
+        except ScenarioError:
+            raise
         except ImportError as exc:
             raise ScenarioError(f"robot: {exc}") from None
-        except (ValueError, OSError) as exc:
+        except (ValueError, OSError, RuntimeError) as exc:
             raise ScenarioError(f"robot: {exc}") from None
     for k in ("name", "path", "locked_joints", "gravity"):
         if getattr(spec, k) is not None:
@@ -585,7 +587,7 @@ def resolve(spec: ScenarioSpec) -> dict:
         c["gains"] = {k: v for k, v in c["gains"].items() if k in GAINS_USED[cs.kind]}
         if cs.kind in ("dual", "fuzzy") and "fuzzy" not in c:
             c["fuzzy"] = FuzzySpec().model_dump()
-        if cs.model_scale is None and cs.model_params is None:
+        if cs.model_scale is None and cs.model_params is None and cs.model_perturbation is None:
             c["model_scale"] = 1.0
     return doc
 
@@ -716,7 +718,12 @@ def load_document(source: str) -> tuple[dict, str]:
     if not path.exists():
         raise ScenarioError(f"{source}: neither a built-in scenario ({', '.join(SCENARIOS)}) nor a file")
     try:
-        return tomllib.loads(path.read_text(encoding="utf-8")), str(path)
+        doc = tomllib.loads(path.read_text(encoding="utf-8"))
+        robot = doc.get("robot") if isinstance(doc, dict) else None
+        if isinstance(robot, dict) and isinstance(robot.get("path"), str) and not Path(robot["path"]).is_absolute():
+            # a URDF path is relative to the scenario file, and stored absolute when resolved
+            robot["path"] = str((path.parent / robot["path"]).resolve())
+        return doc, str(path)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
     except UnicodeDecodeError:

@@ -226,7 +226,11 @@ def make_spec(document: dict, *, seed: int = 0, n: int = 0, perturb: Iterable[st
     dup = sorted({k for k in keys if keys.count(k) > 1})
     if dup:
         raise StudyError(f"keys given twice: {dup}")
+    urdf = (document.get("robot") or {}).get("model", "two_link") != "two_link"
     for p in perts:
+        if urdf and p.key.startswith("robot"):
+            raise StudyError(f"perturbation {p.text()}: a URDF robot's own parameters cannot be perturbed here "
+                             f"(its controllers would follow them); perturb friction, initial or events")
         if p.key.startswith("controllers") or p.key in ("t_final", "dt", "name"):
             raise StudyError(f"perturbation {p.text()}: perturb the true arm (robot, friction, initial, events), "
                              f"not {p.key!r}; use a sweep (--vary) for gains and settings")

@@ -44,6 +44,10 @@ __all__ = ["PinocchioModel", "PARAMETER_NAMES", "paper_urdf"]
 PARAMETER_NAMES = ("m", "mcx", "mcy", "mcz", "Ixx", "Ixy", "Iyy", "Ixz", "Iyz", "Izz")
 
 
+#: kernels shared by every model of one robot structure (see PinocchioModel.__init__)
+_SHARED: dict = {}
+
+
 def _pin():
     try:
         import pinocchio
@@ -167,15 +171,15 @@ def _check_physical(a: np.ndarray, names) -> None:
         J[:3, :3] = 0.5 * np.trace(I) * np.eye(3) - I
         J[:3, 3] = J[3, :3] = h
         J[3, 3] = m
-        if np.linalg.eigvalsh(J).min() <= 0:
+        if np.linalg.eigvalsh(J).min() < -1e-12 * max(1.0, np.abs(J).max()):  # point masses are semi-definite
             raise ValueError(f"body {names[10 * i].split('.')[0]}: the inertial parameters are not a physical rigid "
-                             f"body (pseudo-inertia not positive definite)")
+                             f"body (pseudo-inertia not positive semi-definite)")
 
 
 class PinocchioModel(RobotModel):
     """A URDF robot through Pinocchio; build with :meth:`from_urdf` or :meth:`from_example_robot`."""
 
-    def __init__(self, model, name: str = "robot", params=None, *, _source=None):
+    def __init__(self, model, name: str = "robot", params=None, *, _source=None, _shared=None):
         pin = _pin()
         if not isinstance(model, pin.Model):
             raise TypeError(f"PinocchioModel needs a pinocchio.Model, got {type(model).__name__}")
@@ -194,8 +198,19 @@ class PinocchioModel(RobotModel):
         self._model = model
         self._params = np.ascontiguousarray(a, dtype=np.float64)
         self._params.setflags(write=False)
-        self._py = _Kernels(model, self._params)
-        self._kernels = None  # compiled on first use (a few seconds)
+        # one set of kernels per robot structure (file or robot, locked joints, gravity), shared by
+        # every parameter vector: the compiled loops bind kernels by identity, so sharing them is
+        # what lets a second scenario, a copy with other parameters or a study sample reuse the
+        # compiled code instead of compiling again (~8 s)
+        self._source = _source
+        if _shared is not None:
+            self._py, self._kernels_box = _shared
+        elif _source is not None and _source in _SHARED:
+            self._py, self._kernels_box = _SHARED[_source]
+        else:
+            self._py, self._kernels_box = _Kernels(model, self._params), [None]
+            if _source is not None:
+                _SHARED[_source] = (self._py, self._kernels_box)
 
     @classmethod
     def from_urdf(cls, path, *, locked_joints=(), gravity=None, name: str | None = None) -> "PinocchioModel":
@@ -203,10 +218,11 @@ class PinocchioModel(RobotModel):
         Pinocchio's default ``[0, 0, -9.81]``."""
         pin = _pin()
         path = Path(path)
-        if not path.exists():
-            raise FileNotFoundError(f"URDF {path} does not exist")
+        if not path.is_file():
+            raise FileNotFoundError(f"URDF {path} does not exist or is not a file")
         model = pin.buildModelFromUrdf(str(path))
-        return cls._finish(pin, model, locked_joints, gravity, name or path.stem)
+        source = ("urdf", str(path.resolve()), path.stat().st_mtime_ns)
+        return cls._finish(pin, model, locked_joints, gravity, name or path.stem, source)
 
     @classmethod
     def from_example_robot(cls, robot: str, *, locked_joints=(), gravity=None) -> "PinocchioModel":
@@ -218,7 +234,7 @@ class PinocchioModel(RobotModel):
         except ImportError:
             raise ImportError("example robots need example-robot-data-loaders: pip install 'dualadapt[robots]'") from None
         model = erd.load(robot).model
-        return cls._finish(pin, model, locked_joints, gravity, robot)
+        return cls._finish(pin, model, locked_joints, gravity, robot, ("example_robot", robot))
 
     @classmethod
     def paper_arm(cls) -> "PinocchioModel":
@@ -226,18 +242,21 @@ class PinocchioModel(RobotModel):
         return cls.from_urdf(paper_urdf(), gravity=[0.0, -9.81, 0.0], name="paper_two_link")
 
     @classmethod
-    def _finish(cls, pin, model, locked_joints, gravity, name):
+    def _finish(cls, pin, model, locked_joints, gravity, name, source):
         locked = []
         for j in locked_joints:
-            if not model.existJointName(j):
+            if j == "universe" or not model.existJointName(j):
                 raise ValueError(f"{name}: no joint {j!r} to lock; joints: {list(model.names)[1:]}")
             locked.append(model.getJointId(j))
         if locked:
+            if len(set(locked)) >= model.njoints - 1:
+                raise ValueError(f"{name}: locking {list(locked_joints)} leaves no joint to control")
             model = pin.buildReducedModel(model, locked, pin.neutral(model))
         if gravity is not None:
             g = as_vector("gravity", gravity, 3)
             model.gravity.linear = g
-        return cls(model, name)
+        key = source + (tuple(sorted(locked_joints)), None if gravity is None else tuple(map(float, gravity)))
+        return cls(model, name, _source=key)
 
     # -- the interface ----------------------------------------------------------------------
     @property
@@ -258,10 +277,11 @@ class PinocchioModel(RobotModel):
 
     @property
     def kernels(self) -> ModelKernels:
-        if self._kernels is None:
-            self._kernels = _compiled_kernels(self._py) if _jit_enabled() else ModelKernels(
+        box = self._kernels_box
+        if box[0] is None:
+            box[0] = _compiled_kernels(self._py) if _jit_enabled() else ModelKernels(
                 self._py.mass, self._py.coriolis, self._py.gravity, self._py.regressor, self._py.forward)
-        return self._kernels
+        return box[0]
 
     @property
     def compiled(self) -> bool:  # type: ignore[override]
@@ -293,7 +313,8 @@ class PinocchioModel(RobotModel):
         return self.with_params(np.concatenate(a))
 
     def with_params(self, a) -> "PinocchioModel":
-        return PinocchioModel(self._model, self._name, params=a)
+        return PinocchioModel(self._model, self._name, params=a, _source=self._source,
+                              _shared=(self._py, self._kernels_box))
 
     def potential_energy(self, q) -> float:
         pin = _pin()
