@@ -357,7 +357,7 @@ def _wrap(key: str, fn, *args, **kwargs):
         return fn(*args, **kwargs)
     except ScenarioError:
         raise
-    except (ValueError, TypeError) as exc:
+    except (ValueError, TypeError, OverflowError) as exc:
         raise ScenarioError(f"{key}: {exc}") from None
 
 

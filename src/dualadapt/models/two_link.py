@@ -151,12 +151,12 @@ class TwoLinkArm(RobotModel):
             )
         if not self.beta > 0:
             raise ValueError(f"TwoLinkArm.beta must be > 0 (it is D22), got {self.beta!r}")
-        margin = self.beta * (self.alpha - self.beta) - (self.eps**2 + self.eta**2)
+        margin = self.beta * (self.alpha - self.beta) - (self.eps * self.eps + self.eta * self.eta)
         if not margin > 0:
             raise ValueError(
                 "TwoLinkArm parameters give an inertia matrix that is not positive definite for every q: "
                 f"need beta*(alpha-beta) > eps^2 + eta^2, got {self.beta * (self.alpha - self.beta):.6g} "
-                f"<= {self.eps**2 + self.eta**2:.6g} (alpha={self.alpha}, beta={self.beta}, eps={self.eps}, eta={self.eta})"
+                f"<= {self.eps * self.eps + self.eta * self.eta:.6g} (alpha={self.alpha}, beta={self.beta}, eps={self.eps}, eta={self.eta})"
             )
         object.__setattr__(self, "_a", np.array([self.alpha, self.beta, self.eps, self.eta], dtype=np.float64))
         object.__setattr__(
@@ -178,11 +178,11 @@ class TwoLinkArm(RobotModel):
             e_1 = m_1 l_1 l_{c1} - I_1 - m_1 l_1^2,\qquad e_2 = g.
         """
         return cls(
-            alpha=I1 + m1 * lc1**2 + Ie + me * lce**2 + me * l1**2,
-            beta=Ie + me * lce**2,
+            alpha=I1 + m1 * lc1 * lc1 + Ie + me * lce * lce + me * l1 * l1,
+            beta=Ie + me * lce * lce,
             eps=me * l1 * lce * math.cos(delta_e),
             eta=me * l1 * lce * math.sin(delta_e),
-            e1=m1 * l1 * lc1 - I1 - m1 * l1**2,
+            e1=m1 * l1 * lc1 - I1 - m1 * l1 * l1,
             e2=g,
             coriolis_form=coriolis_form,
         )
