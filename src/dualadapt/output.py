@@ -21,6 +21,7 @@ import json
 import os
 import shutil
 import uuid
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,7 +30,33 @@ from .metrics import METRIC_NAMES, Metrics, compute_metrics
 from .result import SimulationResult
 from .scenario import Scenario
 
-__all__ = ["RunSummary", "write_run", "metrics_document"]
+__all__ = ["RunSummary", "write_run", "metrics_document", "staged_folder"]
+
+
+@contextmanager
+def staged_folder(out: Path, *, overwrite: bool = False):
+    """Yield a hidden temporary folder beside ``out``; on success publish it as ``out`` (an
+    existing ``out`` is replaced only if ``overwrite``, and only now), on failure remove it."""
+    out = Path(out)
+    if out.exists() and not overwrite:
+        raise FileExistsError(f"{out} exists; pass overwrite=True to replace it")
+    if out.exists() and not out.is_dir():
+        raise FileExistsError(f"{out} exists and is not a folder; it is not replaced")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.parent / f".{out.name}.partial-{uuid.uuid4().hex[:8]}"
+    tmp.mkdir()
+    try:
+        yield tmp
+        if out.exists():
+            old = out.parent / f".{out.name}.old-{uuid.uuid4().hex[:8]}"
+            os.replace(out, old)
+            os.replace(tmp, out)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
 
 
 @dataclass(frozen=True)
@@ -83,15 +110,8 @@ def write_run(out, scenario: Scenario, results: dict[str, SimulationResult], *, 
     (figures, a report) before the folder is published.
     """
     out = Path(out)
-    if out.exists() and not overwrite:
-        raise FileExistsError(f"{out} exists; pass overwrite=True to replace it")
-    if out.exists() and not out.is_dir():
-        raise FileExistsError(f"{out} exists and is not a folder; it is not replaced")
     metrics = {name: compute_metrics(r) for name, r in results.items()}
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.parent / f".{out.name}.partial-{uuid.uuid4().hex[:8]}"
-    tmp.mkdir()
-    try:
+    with staged_folder(out, overwrite=overwrite) as tmp:
         (tmp / "scenario.txt").write_text(scenario.describe() + "\n")
         doc = metrics_document(scenario, metrics, elapsed)
         (tmp / "metrics.json").write_text(json.dumps(doc, indent=2) + "\n")
@@ -107,14 +127,4 @@ def write_run(out, scenario: Scenario, results: dict[str, SimulationResult], *, 
             r.to_csv(tmp / "timeseries" / f"{name}.csv")
         for writer in extra_writers:
             writer(tmp, scenario, results, metrics)
-        if out.exists():
-            old = out.parent / f".{out.name}.old-{uuid.uuid4().hex[:8]}"
-            os.replace(out, old)
-            os.replace(tmp, out)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return RunSummary(out, metrics, _table(metrics))

@@ -12,9 +12,6 @@ tracking error.
 from __future__ import annotations
 
 import csv
-import os
-import shutil
-import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,6 +20,7 @@ import numpy as np
 from .controllers import DEFAULT_GAINS, Safeguards, dual_adaptive
 from .friction import ViscousCoulomb
 from .models import TwoLinkArm
+from .output import staged_folder
 from .plant_parts import Actuator
 from .sensors import Sensor
 from .simulate import Plant, simulate
@@ -72,17 +70,12 @@ def run_drift_study(out, *, t_final: float = 300.0, seed: int = 3, overwrite: bo
     import matplotlib.pyplot as plt
 
     out = Path(out)
-    if out.exists() and not overwrite:
-        raise FileExistsError(f"{out} exists; pass overwrite=True to replace it")
     arm = TwoLinkArm.paper()
     plant = Plant(arm, ViscousCoulomb(0.5, 0.2, n=2), actuator=Actuator(200.0))
     nominal = arm.with_params(0.7 * arm.params)
     ref = Sinusoid(2)
     rows = []
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.parent / f".{out.name}.partial-{uuid.uuid4().hex[:8]}"
-    tmp.mkdir()
-    try:
+    with staged_folder(out, overwrite=overwrite) as tmp:
         for level, (qn, dqn) in enumerate(NOISE_LEVELS):
             cases = drift_cases(arm, qn, dqn)
             fig, axes = plt.subplots(len(arm.params) + 1, 1, figsize=(8, 11), sharex=True)
@@ -126,16 +119,6 @@ def run_drift_study(out, *, t_final: float = 300.0, seed: int = 3, overwrite: bo
             w.writeheader()
             w.writerows(rows)
         (tmp / "drift.md").write_text(format_table(rows, t_final))
-        if out.exists():
-            old = out.parent / f".{out.name}.old-{uuid.uuid4().hex[:8]}"
-            os.replace(out, old)
-            os.replace(tmp, out)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return rows
 
 
