@@ -54,7 +54,7 @@ from typing import Annotated, Any, Literal, Union
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from .controllers import CONTROLLERS, Gains, Safeguards
+from .controllers import CONTROLLERS, DEFAULT_GAINS, Gains, Safeguards
 from .friction import NoFriction, Stribeck, ViscousCoulomb
 from .fuzzy import PAPER_CENTRES, PAPER_WIDTH, FuzzyBasis
 from .models import TwoLinkArm
@@ -159,14 +159,16 @@ class Initial(_Strict):
 
 
 class GainsSpec(_Strict):
-    lam: Gain = 5.0
-    kd: Gain = 50.0
-    gamma: Gain = 2.0
-    fuzzy_rate: PerJoint = 20.0
-    w: Gain = 0.5
-    phi: PerJoint = 0.05
-    kp: Gain = 25.0
-    kv: Gain = 10.0
+    """The gains of a controller; defaults are the project's (controllers.DEFAULT_GAINS)."""
+
+    lam: Gain = DEFAULT_GAINS.lam
+    kd: Gain = DEFAULT_GAINS.kd
+    gamma: Gain = DEFAULT_GAINS.gamma
+    fuzzy_rate: PerJoint = DEFAULT_GAINS.fuzzy_rate
+    w: Gain = DEFAULT_GAINS.w
+    phi: PerJoint = DEFAULT_GAINS.phi
+    kp: Gain = DEFAULT_GAINS.kp
+    kv: Gain = DEFAULT_GAINS.kv
 
 
 #: The gains each controller kind uses (others are rejected, and left out of resolved documents).

@@ -153,6 +153,21 @@ MODEL_FORWARD = unbound("MODEL_FORWARD")
 
 
 @helper
+def state_status(x, bound):
+    """0 if the state is finite and within ``bound``; 1 if not finite; 2 if beyond the bound."""
+    worst = 0.0
+    for j in range(x.shape[0]):
+        v = abs(x[j])
+        if not v <= worst:  # NaN-aware max
+            worst = v
+    if not math.isfinite(worst):
+        return 1
+    if worst > bound:
+        return 2
+    return 0
+
+
+@helper
 def event_row(t, times):
     """Index of the parameter row in force at time ``t``."""
     k = 0
@@ -268,18 +283,12 @@ def simulate_loop(x, t0, dt, nsteps, bound, PD, r, L, W, P, K, R, n, p, m):
             if not ok:
                 # a stage state that blew up within the step is a divergence, not a singular D
                 return (3 if all_finite(xt) else 1), k + 1
-        worst = 0.0
         for j in range(nx):
             x[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
         project(x[2 * n:2 * n + p], L.a_lo, L.a_hi)
-        for j in range(nx):
-            v = abs(x[j])
-            if not v <= worst:  # NaN-aware max
-                worst = v
-        if not math.isfinite(worst):
-            return 1, k + 1
-        if worst > bound:
-            return 2, k + 1
+        code = state_status(x, bound)
+        if code != 0:
+            return code, k + 1
     return 0, nsteps + 1
 
 
@@ -349,15 +358,9 @@ def sampled_loop(x, t0, dt, nsub, nsamples, bound, PD, r, L, W, P, K, R, S, n, p
                     return (3 if all_finite(xt[:2 * n]) else 1), k + 1
             for j in range(2 * n):
                 x[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-        worst = 0.0
-        for j in range(nx):
-            v = abs(x[j])
-            if not v <= worst:
-                worst = v
-        if not math.isfinite(worst):
-            return 1, k + 1
-        if worst > bound:
-            return 2, k + 1
+        code = state_status(x, bound)
+        if code != 0:
+            return code, k + 1
     return 0, nsamples + 1
 
 
