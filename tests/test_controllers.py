@@ -30,15 +30,23 @@ def _law_by_hand(ctrl, model, q, dq, state, q_d, dq_d, ddq_d, gains, basis):
     xi = [basis(i, dq[i]) for i in range(2)]
     fhat = np.array([state.theta[i] @ xi[i] for i in range(2)])
     tau = Y @ state.a_hat + y0 + fhat - gains.kd * s - gains.w * np.tanh(s / gains.phi)
-    da_ = -gains.gamma * Y.T @ s
+    gamma = np.asarray(gains.gamma) if np.ndim(gains.gamma) == 2 else gains.gamma * np.eye(Y.shape[1])
+    da_ = -gamma @ Y.T @ s
     dth = np.array([-gains.fuzzy_rate * s[i] * xi[i] for i in range(2)])
     return tau, s, fhat, da_, dth
 
 
-def test_dual_law_matches_the_paper_term_by_term():
+_FULL_GAMMA = np.array([[2.0, 0.3, 0.0, 0.1], [0.3, 1.5, 0.2, 0.0], [0.0, 0.2, 1.0, 0.4], [0.1, 0.0, 0.4, 0.8]])
+
+
+@pytest.mark.parametrize("gamma", [1.5, _FULL_GAMMA], ids=["diagonal-gamma", "full-gamma"])
+@pytest.mark.parametrize("phi", [0.2, 50.0], ids=["tanh-saturating", "tanh-near-linear"])
+def test_dual_law_matches_the_paper_term_by_term(gamma, phi):
+    """The compiled law (diagonal Gamma takes a p-product path; tanh is the package's own)
+    equals the equations written with NumPy."""
     arm = MODELS["eta-nonzero"]
     nominal = arm.with_params(0.7 * arm.params)
-    gains = da.Gains(lam=3.0, kd=20.0, gamma=1.5, fuzzy_rate=7.0, w=0.8, phi=0.2)
+    gains = da.Gains(lam=3.0, kd=20.0, gamma=gamma, fuzzy_rate=7.0, w=0.8, phi=phi)
     basis = da.FuzzyBasis.paper(2)
     ctrl = da.dual_adaptive(nominal, gains)
     rng = np.random.default_rng(0)

@@ -31,9 +31,11 @@ from __future__ import annotations
 import hashlib
 import inspect
 import types as _pytypes
+from contextlib import contextmanager
 from functools import lru_cache
 
 import numba as nb
+from numba.core.registry import CPUDispatcher
 
 __all__ = [
     "JIT_OPTIONS",
@@ -43,7 +45,47 @@ __all__ = [
     "instantiate",
     "unbound",
     "jit_enabled",
+    "njit",
 ]
+
+@contextmanager
+def _scalar_codegen():
+    """LLVM's loop and SLP vectorisers off while compiling (restored afterwards)."""
+    saved = nb.config.LOOP_VECTORIZE, nb.config.SLP_VECTORIZE
+    nb.config.LOOP_VECTORIZE = nb.config.SLP_VECTORIZE = False
+    try:
+        yield
+    finally:
+        nb.config.LOOP_VECTORIZE, nb.config.SLP_VECTORIZE = saved
+
+
+class _ScalarDispatcher(CPUDispatcher):
+    """A numba dispatcher that compiles without LLVM's vectorisers.
+
+    Every loop of the package runs over a handful of joints, parameters or fuzzy sets, with the
+    count known only at run time; vectorised, each such loop gets run-time alias and trip-count
+    checks and a scalar remainder that cost more than the loop (measured: the paper's closed
+    loop 41 -> 34 ms).  Scoped to this package's functions; numba's global setting, and so
+    every other jitted function of the process, is left as it is."""
+
+    def compile(self, sig):
+        with _scalar_codegen():
+            return super().compile(sig)
+
+
+def njit(fn, **options):
+    """``numba.njit(fn, **options)`` with a :class:`_ScalarDispatcher` (``fn`` itself when JIT
+    is disabled)."""
+    if nb.config.DISABLE_JIT:
+        return fn
+    options = dict(options)
+    cache = options.pop("cache", False)
+    options.update(nopython=True, boundscheck=None)
+    disp = _ScalarDispatcher(py_func=fn, locals={}, targetoptions=options)
+    if cache:
+        disp.enable_caching()
+    return disp
+
 
 #: Options of every compiled function.  ``_nrt=False``: the hot path allocates nothing (every
 #: array is passed in), so numba's reference counting is not needed; with it, the atomic
@@ -56,12 +98,18 @@ def kernel(fn):
 
     Compiled lazily (on first use, for the argument types it meets) and cached on disk; LLVM
     inlines them into the closed loop."""
-    return nb.njit(**JIT_OPTIONS)(fn)
+    return njit(fn, **JIT_OPTIONS)
 
 
-def helper(fn):
-    """Compile an internal helper lazily (specialised on first use, cached on disk)."""
-    return nb.njit(**JIT_OPTIONS)(fn)
+def helper(fn=None, *, inline: bool = False):
+    """Compile an internal helper lazily (specialised on first use, cached on disk).
+
+    ``inline=True`` pastes it into its callers before typing (numba's ``inline="always"``):
+    for small helpers with many array arguments, where LLVM leaves the call (passing a 2-D
+    array costs nine machine words) and the call costs more than the work."""
+    if fn is None:
+        return lambda f: helper(f, inline=inline)
+    return njit(fn, **JIT_OPTIONS, **({"inline": "always"} if inline else {}))
 
 
 _TEMPLATES: set[int] = set()
@@ -145,7 +193,7 @@ def instantiate(template, bindings: tuple, compiled: bool):
         opts["nogil"] = False
     if template.__name__ not in ("simulate_loop", "sampled_loop"):
         opts["inline"] = "always"
-    return nb.njit(**opts)(fn)
+    return njit(fn, **opts)
 
 
 def jit_enabled() -> bool:

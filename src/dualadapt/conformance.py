@@ -22,7 +22,8 @@ def check_model(model: RobotModel, *, seed: int = 0, count: int = 20, scale: flo
     """Raise ``AssertionError`` naming the first property ``model`` violates.
 
     Checks shapes and finiteness of D, C, G, Y and y0, determinism, symmetric positive definite
-    D, the regressor identity ``D ddq_r + C dq_r + G = Y a + y0``, that ``with_params`` round-trips,
+    D, the regressor identity ``D ddq_r + C dq_r + G = Y a + y0``, the model's own forward kernel
+    (if it has one) against ``D^-1 (f - C dq - G)``, that ``with_params`` round-trips,
     and (with ``skew``) that ``dD/dt - 2C`` is skew-symmetric (finite differences of D).
     """
     n, p = model.n_joints, model.n_params
@@ -43,6 +44,14 @@ def check_model(model: RobotModel, *, seed: int = 0, count: int = 20, scale: flo
         lhs = D @ ddq_r + C @ dq_r + G
         err = np.abs(Y @ model.params + y0 - lhs).max()
         assert err <= rtol * (1.0 + np.abs(lhs).max()), f"regressor identity fails by {err:.3g} at q={q}"
+        if model.kernels.forward is not None:
+            f = ddq_r  # any torque
+            ddq = np.empty(n)
+            ok = model.kernels.forward(q, dq, f, model.params, model.constants, ddq)
+            want = np.linalg.solve(D, f - C @ dq - G)
+            assert ok, f"forward kernel reports a singular D at q={q}"
+            ferr = np.abs(ddq - want).max()
+            assert ferr <= rtol * (1.0 + np.abs(want).max()), f"forward kernel != D^-1 (f - C dq - G) by {ferr:.3g}"
         if skew:
             h = 1e-6
             dD = (model.mass_matrix(q + h * dq) - model.mass_matrix(q - h * dq)) / (2 * h)

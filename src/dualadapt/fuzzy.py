@@ -33,7 +33,8 @@ import numpy as np
 from ._jit import helper
 from ._validate import as_vector
 
-__all__ = ["FuzzyBasis", "fuzzy_basis", "fuzzy_basis_grid", "evaluate_basis", "PAPER_CENTRES", "PAPER_WIDTH"]
+__all__ = ["FuzzyBasis", "fuzzy_basis", "fuzzy_basis_grid", "fuzzy_weights", "fuzzy_weights_grid", "basis_weights",
+           "evaluate_basis", "PAPER_CENTRES", "PAPER_WIDTH"]
 
 PAPER_CENTRES = (-math.pi / 6, -math.pi / 12, 0.0, math.pi / 12, math.pi / 6)
 PAPER_WIDTH = math.pi / 24
@@ -41,8 +42,9 @@ _CLIP = 1e100
 
 
 @helper
-def fuzzy_basis(x, centres, widths, out):
-    """Normalised memberships ``xi(x)`` of one joint into ``out`` (length m)."""
+def fuzzy_weights(x, centres, widths, out):
+    """Memberships of one joint relative to the largest, ``mu_k / mu_*`` (so in ``[0, 1]``, the
+    nearest set's exactly 1), into ``out``; returns their sum (>= 1).  ``xi = out / sum``."""
     m = centres.shape[0]
     if x > _CLIP:
         x = _CLIP
@@ -64,19 +66,27 @@ def fuzzy_basis(x, centres, widths, out):
             v = math.exp(-(z - zbest) * (z + zbest))
         out[k] = v
         total += v
-    for k in range(m):
-        out[k] /= total
+    return total
 
 
 @helper
-def fuzzy_basis_grid(x, c0, delta, sigma, step, out):
-    """The same basis for evenly spaced centres ``c0 + k delta`` of equal width ``sigma``.
+def fuzzy_basis(x, centres, widths, out):
+    """Normalised memberships ``xi(x)`` of one joint into ``out`` (length m)."""
+    inv = 1.0 / fuzzy_weights(x, centres, widths, out)
+    for k in range(out.shape[0]):
+        out[k] *= inv
+
+
+@helper
+def fuzzy_weights_grid(x, c0, delta, inv_delta, k2, step, out):
+    """:func:`fuzzy_weights` for evenly spaced centres ``c0 + k delta`` of equal width ``sigma``.
 
     With ``j`` the nearest centre, ``u = (x - c_j)/sigma`` and ``d = delta/sigma``,
     ``mu_{j+i}/mu_j = exp(2 i d u - i^2 d^2)``, so from the neighbour ratios
     ``r_i = r_{i-1} * exp(+-2 d u) * exp(-(2i - 1) d^2)`` (``step[i]`` holds the last factor) one
     exponential per side gives every set.  ``|u| <= d/2`` towards any existing neighbour, so every
-    ratio lies in [0, 1]: nothing overflows.
+    ratio lies in [0, 1]: nothing overflows.  ``inv_delta = 1/delta`` and
+    ``k2 = 2 delta / sigma^2`` (so ``2 d u = k2 (x - c_j)``) are precomputed.
     """
     m = out.shape[0]
     if x > _CLIP:
@@ -86,36 +96,41 @@ def fuzzy_basis_grid(x, c0, delta, sigma, step, out):
     # clamp in floating point before converting: numba's floor returns int64, which wraps for
     # huge x
     # (written so that a NaN x gives j = 0: int(NaN) is undefined and would index out of bounds)
-    f = (x - c0) / delta + 0.5
+    f = (x - c0) * inv_delta + 0.5
     if f >= m - 1.0:
         j = m - 1
     elif f >= 1.0:
         j = int(f)
     else:
         j = 0
-    u = (x - (c0 + j * delta)) / sigma
-    d = delta / sigma
+    a = k2 * (x - (c0 + j * delta))  # 2 d u
     out[j] = 1.0
     total = 1.0
     # one exponential serves both sides: exp(-2du) = 1/exp(2du), both finite when |u| <= d/2
     # (an interior j); at an end set only one side exists, and u may be far out there
-    interior = 0 < j < m - 1
-    e_up = math.exp(2.0 * d * u) if j < m - 1 else 0.0
+    e_up = 1.0
     if j < m - 1:
+        e_up = math.exp(a)
         r = 1.0
         for i in range(1, m - j):
             r *= e_up * step[i]
             out[j + i] = r
             total += r
     if j > 0:
-        e = 1.0 / e_up if interior else math.exp(-2.0 * d * u)
+        e_dn = 1.0 / e_up if j < m - 1 else math.exp(-a)
         r = 1.0
         for i in range(1, j + 1):
-            r *= e * step[i]
+            r *= e_dn * step[i]
             out[j - i] = r
             total += r
-    inv = 1.0 / total
-    for k in range(m):
+    return total
+
+
+@helper
+def fuzzy_basis_grid(x, c0, delta, inv_delta, k2, step, out):
+    """The normalised basis from :func:`fuzzy_weights_grid`."""
+    inv = 1.0 / fuzzy_weights_grid(x, c0, delta, inv_delta, k2, step, out)
+    for k in range(out.shape[0]):
         out[k] *= inv
 
 
@@ -127,13 +142,21 @@ def memberships(x, centres, widths, out):
         out[k] = math.exp(-z * z)
 
 
-@helper
-def evaluate_basis(x, i, centres, widths, grid, step, out):
-    """Basis of joint ``i`` at velocity ``x``: the grid path where it applies, else the general one."""
+@helper(inline=True)
+def basis_weights(x, i, centres, widths, grid, step, out):
+    """Relative memberships of joint ``i`` at velocity ``x`` into ``out`` and their sum (the basis
+    is ``out / sum``): the grid path where it applies, else the general one."""
     if grid[i, 0] != 0.0:
-        fuzzy_basis_grid(x, grid[i, 1], grid[i, 2], grid[i, 3], step[i], out)
-    else:
-        fuzzy_basis(x, centres[i], widths[i], out)
+        return fuzzy_weights_grid(x, grid[i, 1], grid[i, 2], grid[i, 4], grid[i, 5], step[i], out)
+    return fuzzy_weights(x, centres[i], widths[i], out)
+
+
+@helper(inline=True)
+def evaluate_basis(x, i, centres, widths, grid, step, out):
+    """Normalised basis ``xi`` of joint ``i`` at velocity ``x`` into ``out``."""
+    inv = 1.0 / basis_weights(x, i, centres, widths, grid, step, out)
+    for k in range(out.shape[0]):
+        out[k] *= inv
 
 
 def _as_grid(c: np.ndarray, w: np.ndarray):
@@ -167,8 +190,8 @@ class FuzzyBasis:
 
     centres: np.ndarray
     widths: np.ndarray
-    #: per joint ``[is_grid, c0, delta, sigma]``: evenly spaced centres of equal width take the
-    #: one-exponential path of :func:`fuzzy_basis_grid`
+    #: per joint ``[is_grid, c0, delta, sigma, 1/delta, 2 delta/sigma^2]``: evenly spaced centres
+    #: of equal width take the one-exponential path of :func:`fuzzy_basis_grid`
     grid: np.ndarray = field(init=False, repr=False, compare=False)
     grid_step: np.ndarray = field(init=False, repr=False, compare=False)
 
@@ -185,12 +208,13 @@ class FuzzyBasis:
             raise ValueError(f"FuzzyBasis.widths must be >= 1e-12 rad/s, got min {w.min():.3g}")
         object.__setattr__(self, "centres", np.ascontiguousarray(c))
         object.__setattr__(self, "widths", np.ascontiguousarray(w))
-        grid = np.zeros((c.shape[0], 4))
+        grid = np.zeros((c.shape[0], 6))
         step = np.zeros(c.shape)
         for i in range(c.shape[0]):
             g = _as_grid(c[i], w[i])
             if g is not None:
-                grid[i] = (1.0, *g)
+                c0, delta, sigma = g
+                grid[i] = (1.0, c0, delta, sigma, 1.0 / delta, 2.0 * delta / (sigma * sigma))
                 d2 = (g[1] / g[2]) ** 2
                 step[i, 1:] = np.exp(-(2.0 * np.arange(1, c.shape[1]) - 1.0) * d2)
         object.__setattr__(self, "grid", grid)

@@ -219,8 +219,9 @@ def closed_loop_rhs(t, new_t, x, dx, PD, r, L, W, P, n, p, m):
     """dx/dt of the continuous closed loop; returns False if the plant's D(q) is not positive
     definite.
 
-    ``new_t`` False means ``t`` is the time of the previous call (RK4's two midpoint stages),
-    whose reference is still in ``P``."""
+    ``new_t`` False means ``t`` is the time of the previous call (RK4's second midpoint stage,
+    and a step's first stage, which is the previous step's last), whose reference is still in
+    ``P``."""
     q = x[0:n]
     dq = x[n:2 * n]
     a_hat = x[2 * n:2 * n + p]
@@ -263,7 +264,9 @@ def simulate_loop(x, t0, dt, nsteps, bound, PD, r, L, W, P, K, R, n, p, m):
     h2 = 0.5 * dt
     for k in range(nsteps + 1):
         t = t0 + k * dt
-        # the four stages share one call site, so the closed loop is inlined (and compiled) once
+        # the four stages share one call site, so the closed loop is inlined (and compiled) once;
+        # the reference is evaluated twice a step: at t + dt/2 and at t + dt (the next step's t,
+        # computed the same way, so the value carried over is exactly the one recorded)
         for stage in range(4):
             if stage == 0:
                 ts = t
@@ -272,10 +275,11 @@ def simulate_loop(x, t0, dt, nsteps, bound, PD, r, L, W, P, K, R, n, p, m):
             else:
                 c = dt if stage == 3 else h2
                 prev = K[stage]
-                ts = t + c
+                ts = t0 + (k + 1) * dt if stage == 3 else t + h2
                 for j in range(nx):
                     xt[j] = x[j] + c * prev[j]
-            ok = closed_loop_rhs(ts, stage != 2, xt, K[stage + 1], PD, r, L, W, P, n, p, m)
+            new_t = stage == 1 or stage == 3 or k == 0
+            ok = closed_loop_rhs(ts, new_t, xt, K[stage + 1], PD, r, L, W, P, n, p, m)
             if stage == 0:
                 _record(k, x, P, R)
                 if k == nsteps:

@@ -89,7 +89,7 @@ class Controller:
             flags=np.zeros(N_FLAGS, dtype=np.int64),
             lam=as_gain_matrix("lam (sliding gain Lambda)", self.lam, n),
             kd=np.zeros((n, n)), kp=np.zeros((n, n)), kv=np.zeros((n, n)), gamma=np.zeros((p, p)),
-            centres=np.zeros((n, m)), widths=np.ones((n, m)), grid=np.zeros((n, 4)), grid_step=np.zeros((n, m)),
+            centres=np.zeros((n, m)), widths=np.ones((n, m)), grid=np.zeros((n, 6)), grid_step=np.zeros((n, m)),
             rate=np.zeros(n),
             w=np.zeros(n), phi=np.ones(n), friction=np.zeros((n, 4)) + [0.0, 0.0, 1.0, 0.0],
             constants=np.ascontiguousarray(self.model.constants, dtype=np.float64),

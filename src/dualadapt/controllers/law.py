@@ -35,9 +35,9 @@ from typing import NamedTuple
 import numpy as np
 
 from .._jit import helper, higher_order, unbound
-from .._linalg import matvec_add
+from .._linalg import matvec_add, tanh
 from ..friction import stribeck_friction
-from ..fuzzy import evaluate_basis
+from ..fuzzy import basis_weights
 
 #: bound by instantiate(): the controller model's regressor kernel
 REGRESSOR = unbound("REGRESSOR")
@@ -50,8 +50,8 @@ MODEL_SLIDING = 1
 MODEL_COMPUTED_TORQUE = 2
 
 # indices into LawData.flags
-F_MODEL, F_ADAPT_A, F_FUZZY, F_ADAPT_THETA, F_FRICTION, F_FEEDBACK, F_ROBUST, F_ANTI_WINDUP = range(8)
-N_FLAGS = 8
+F_MODEL, F_ADAPT_A, F_FUZZY, F_ADAPT_THETA, F_FRICTION, F_FEEDBACK, F_ROBUST, F_ANTI_WINDUP, F_GAMMA_DIAGONAL = range(9)
+N_FLAGS = 9
 
 
 class LawData(NamedTuple):
@@ -65,7 +65,7 @@ class LawData(NamedTuple):
     gamma: np.ndarray  # (p, p)
     centres: np.ndarray  # (n, m)
     widths: np.ndarray  # (n, m)
-    grid: np.ndarray  # (n, 4) see FuzzyBasis.grid
+    grid: np.ndarray  # (n, 6) see FuzzyBasis.grid
     grid_step: np.ndarray  # (n, m)
     rate: np.ndarray  # (n,)  1 / lambda_i
     w: np.ndarray  # (n,)
@@ -89,12 +89,13 @@ class LawWork(NamedTuple):
     y0: np.ndarray
     xi: np.ndarray
     fc: np.ndarray
+    g: np.ndarray  # (p,) Y^T s + sigma a^
 
     @staticmethod
     def allocate(n: int, p: int, m: int) -> "LawWork":
         return LawWork(
             np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty((n, p)), np.empty(n),
-            np.empty(m), np.empty(n),
+            np.empty(m), np.empty(n), np.empty(p),
         )
 
 
@@ -124,10 +125,9 @@ def control_law(q, dq, a_hat, theta, q_d, dq_d, ddq_d, L, W, tau, da, dtheta, s,
         s[i] = dq[i] - dq_r[i]
         if abs(s[i]) > s_max:
             s_max = abs(s[i])
-    for j in range(p):
-        da[j] = 0.0
-    for k in range(n * m):
-        dtheta[k] = 0.0
+    # (da and dtheta are written once, where they are known: no zeroing pass, which the compiler
+    # turns into a memset call costing more than these few entries)
+    adapt_a = fl[F_ADAPT_A] != 0 and s_max >= L.dead_zone[0]
 
     # model compensation (Slotine-Li / dual) or computed torque
     mode = fl[F_MODEL]
@@ -144,37 +144,54 @@ def control_law(q, dq, a_hat, theta, q_d, dq_d, ddq_d, L, W, tau, da, dtheta, s,
         for i in range(n):
             tau[i] += y0[i]
         matvec_add(Y, a_hat, 1.0, tau)
-        if fl[F_ADAPT_A] != 0 and s_max >= L.dead_zone[0]:
-            # da = -Gamma (Y^T s + sigma a^)
-            sigma = L.leak[0]
-            for j in range(p):
-                acc = sigma * a_hat[j]
-                for i in range(n):
-                    acc += Y[i, j] * s[i]
-                for k in range(p):
-                    da[k] -= gamma[k, j] * acc
+    if mode != MODEL_NONE and adapt_a:
+        # da = -Gamma (Y^T s + sigma a^)
+        sigma = L.leak[0]
+        g = W.g
+        for j in range(p):
+            acc = sigma * a_hat[j]
+            for i in range(n):
+                acc += Y[i, j] * s[i]
+            g[j] = acc
+        a_lo, a_hi = L.a_lo, L.a_hi
+        diagonal = fl[F_GAMMA_DIAGONAL] != 0
+        for k in range(p):
+            if diagonal:  # the usual case: p products, not p^2 (4900 for a 7-joint arm)
+                acc = -gamma[k, k] * g[k]
+            else:
+                acc = 0.0
+                for j in range(p):
+                    acc -= gamma[k, j] * g[j]
             # projection: no motion out of the box [a_lo, a_hi]
-            for j in range(p):
-                if (a_hat[j] >= L.a_hi[j] and da[j] > 0.0) or (a_hat[j] <= L.a_lo[j] and da[j] < 0.0):
-                    da[j] = 0.0
+            if (a_hat[k] >= a_hi[k] and acc > 0.0) or (a_hat[k] <= a_lo[k] and acc < 0.0):
+                acc = 0.0
+            da[k] = acc
+    else:
+        for j in range(p):
+            da[j] = 0.0
 
     # adaptive fuzzy friction compensation
-    if fl[F_FUZZY] != 0:
+    fuzzy = fl[F_FUZZY] != 0
+    adapt = fuzzy and fl[F_ADAPT_THETA] != 0 and s_max >= L.dead_zone[1]
+    if fuzzy:
         xi, rate = W.xi, L.rate
         centres, widths, grid, step = L.centres, L.widths, L.grid, L.grid_step
-        adapt = fl[F_ADAPT_THETA] != 0 and s_max >= L.dead_zone[1]
         sigma_t = L.leak[1]
         for i in range(n):
-            evaluate_basis(dq[i], i, centres, widths, grid, step, xi)
+            # xi = mu / total: one division, overlapping the sums below
+            inv = 1.0 / basis_weights(dq[i], i, centres, widths, grid, step, xi)
             acc = 0.0
             for k in range(m):
                 acc += theta[i * m + k] * xi[k]
-            fhat[i] += acc
+            fhat[i] += acc * inv
             if adapt:
-                g = -rate[i] * s[i]
+                gi = -rate[i] * s[i] * inv
                 gs = -rate[i] * sigma_t
                 for k in range(m):
-                    dtheta[i * m + k] = g * xi[k] + gs * theta[i * m + k]
+                    dtheta[i * m + k] = gi * xi[k] + gs * theta[i * m + k]
+    if not adapt:
+        for k in range(dtheta.shape[0]):
+            dtheta[k] = 0.0
 
     # known friction fed forward
     if fl[F_FRICTION] != 0:
@@ -190,7 +207,7 @@ def control_law(q, dq, a_hat, theta, q_d, dq_d, ddq_d, L, W, tau, da, dtheta, s,
     if fl[F_ROBUST] != 0:
         w, phi = L.w, L.phi
         for i in range(n):
-            tau[i] -= w[i] * math.tanh(s[i] / phi[i])
+            tau[i] -= w[i] * tanh(s[i] / phi[i])
 
 
 @helper

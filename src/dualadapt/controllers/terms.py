@@ -25,7 +25,7 @@ import numpy as np
 from .._validate import as_gain_matrix, as_nonnegative, as_positive_vector
 from ..friction import Friction
 from ..fuzzy import FuzzyBasis
-from .law import F_ADAPT_A, F_ADAPT_THETA, F_FEEDBACK, F_FRICTION, F_FUZZY, F_MODEL, F_ROBUST
+from .law import F_ADAPT_A, F_ADAPT_THETA, F_FEEDBACK, F_FRICTION, F_FUZZY, F_GAMMA_DIAGONAL, F_MODEL, F_ROBUST
 from .law import MODEL_COMPUTED_TORQUE, MODEL_SLIDING
 
 __all__ = [
@@ -91,8 +91,10 @@ class ModelCompensation(Term):
     def lower(self, n, p, data):
         data["flags"][F_MODEL] = MODEL_SLIDING
         if self.gamma is not None:
-            data["gamma"] = as_gain_matrix("gamma (adaptation gain Gamma)", self.gamma, p)
+            gamma = as_gain_matrix("gamma (adaptation gain Gamma)", self.gamma, p)
+            data["gamma"] = gamma
             data["flags"][F_ADAPT_A] = 1
+            data["flags"][F_GAMMA_DIAGONAL] = int(not np.any(gamma - np.diag(np.diag(gamma))))
         elif self.sigma or self.dead_zone or self.bounds is not None:
             raise ValueError("ModelCompensation: sigma, dead_zone and bounds need an adaptation gain gamma")
         data["leak"][0] = as_nonnegative("sigma (leakage of the a^ law)", self.sigma)

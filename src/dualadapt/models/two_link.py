@@ -32,7 +32,7 @@ from typing import Literal
 
 import numpy as np
 
-from .._jit import kernel
+from .._jit import helper, kernel
 from .base import ModelKernels, RobotModel
 
 __all__ = ["TwoLinkArm", "PAPER_PHYSICAL"]
@@ -41,57 +41,91 @@ __all__ = ["TwoLinkArm", "PAPER_PHYSICAL"]
 PAPER_PHYSICAL = dict(m1=1.0, l1=1.0, lc1=0.5, I1=1.0 / 12.0, me=3.0, lce=1.0, Ie=0.4, delta_e=0.0, g=9.81)
 
 
+@helper
+def _trig(q1, q2):
+    """``cos q1, sin q1, cos q2, sin q2, cos(q1+q2), sin(q1+q2)`` from two sin/cos pairs."""
+    c1, s1 = math.cos(q1), math.sin(q1)
+    c2, s2 = math.cos(q2), math.sin(q2)
+    return c1, s1, c2, s2, c1 * c2 - s1 * s2, s1 * c2 + c1 * s2
+
+
+@helper
+def _dynamics(q1, q2, dq1, dq2, a, c):
+    """Every entry of ``D, C, G`` (the module's equations; the one place they are written).
+
+    Returns ``(D11, D12, D22, C11, C12, C21, G1, G2)`` (``C22 = 0``).  The kernels below take
+    what they need; the compiler drops the rest and shares the sines between them."""
+    alpha, beta, eps, eta = a[0], a[1], a[2], a[3]
+    e1, e2 = c[0], c[1]
+    c1, _, c2, s2, c12, s12 = _trig(q1, q2)
+    u = eps * c2 + eta * s2
+    h = eps * s2 - eta * c2
+    if c[2] != 0.0:  # the paper's printed matrix
+        C11 = -2.0 * h * dq2
+        C12 = -h * dq2
+    else:  # Christoffel form
+        C11 = -h * dq2
+        C12 = -h * (dq1 + dq2)
+    g12 = eps * e2 * c12 + eta * e2 * s12
+    return (alpha + 2.0 * u, beta + u, beta, C11, C12, h * dq1,
+            g12 + (alpha - beta + e1) * e2 * c1, g12)
+
+
 @kernel
 def _mass(q, a, c, D):
-    alpha, beta, eps, eta = a[0], a[1], a[2], a[3]
-    c2 = math.cos(q[1])
-    s2 = math.sin(q[1])
-    u = eps * c2 + eta * s2
-    D[0, 0] = alpha + 2.0 * u
-    D[0, 1] = beta + u
-    D[1, 0] = beta + u
-    D[1, 1] = beta
+    D11, D12, D22, _, _, _, _, _ = _dynamics(q[0], q[1], 0.0, 0.0, a, c)
+    D[0, 0] = D11
+    D[0, 1] = D12
+    D[1, 0] = D12
+    D[1, 1] = D22
 
 
 @kernel
 def _coriolis(q, dq, a, c, C):
-    eps, eta = a[2], a[3]
-    h = eps * math.sin(q[1]) - eta * math.cos(q[1])
-    if c[2] != 0.0:  # the paper's printed matrix
-        C[0, 0] = -2.0 * h * dq[1]
-        C[0, 1] = -h * dq[1]
-    else:  # Christoffel form
-        C[0, 0] = -h * dq[1]
-        C[0, 1] = -h * (dq[0] + dq[1])
-    C[1, 0] = h * dq[0]
+    _, _, _, C11, C12, C21, _, _ = _dynamics(q[0], q[1], dq[0], dq[1], a, c)
+    C[0, 0] = C11
+    C[0, 1] = C12
+    C[1, 0] = C21
     C[1, 1] = 0.0
 
 
 @kernel
 def _gravity(q, a, c, G):
-    alpha, beta, eps, eta = a[0], a[1], a[2], a[3]
-    e1, e2 = c[0], c[1]
-    g12 = eps * e2 * math.cos(q[0] + q[1]) + eta * e2 * math.sin(q[0] + q[1])
-    G[0] = g12 + (alpha - beta + e1) * e2 * math.cos(q[0])
-    G[1] = g12
+    _, _, _, _, _, _, G1, G2 = _dynamics(q[0], q[1], 0.0, 0.0, a, c)
+    G[0] = G1
+    G[1] = G2
+
+
+@kernel
+def _forward(q, dq, f, a, c, ddq):
+    """``ddq = D^-1 (f - C dq - G)`` in closed form (one set of sines, one division); False
+    if ``D`` is not positive definite."""
+    dq1, dq2 = dq[0], dq[1]
+    D11, D12, D22, C11, C12, C21, G1, G2 = _dynamics(q[0], q[1], dq1, dq2, a, c)
+    b1 = f[0] - C11 * dq1 - C12 * dq2 - G1
+    b2 = f[1] - C21 * dq1 - G2
+    det = D11 * D22 - D12 * D12
+    if not (D11 > 0.0 and det > 0.0):  # also catches NaN
+        return False
+    inv = 1.0 / det
+    ddq[0] = (D22 * b1 - D12 * b2) * inv
+    ddq[1] = (D11 * b2 - D12 * b1) * inv
+    return True
 
 
 @kernel
 def _regressor(q, dq, dq_r, ddq_r, c, Y, y0):
     e1, e2 = c[0], c[1]
-    c1 = math.cos(q[0])
-    c2 = math.cos(q[1])
-    s2 = math.sin(q[1])
-    c12 = math.cos(q[0] + q[1])
-    s12 = math.sin(q[0] + q[1])
+    c1, _, c2, s2, c12, s12 = _trig(q[0], q[1])
+    dq1, dq2 = dq[0], dq[1]
     v1, v2 = dq_r[0], dq_r[1]
     w1, w2 = ddq_r[0], ddq_r[1]
     # C(q, dq) dq_r = h * [k1, dq1 v1] with h = eps s2 - eta c2
     if c[2] != 0.0:
-        k1 = -2.0 * dq[1] * v1 - dq[1] * v2
+        k1 = -2.0 * dq2 * v1 - dq2 * v2
     else:
-        k1 = -dq[1] * v1 - (dq[0] + dq[1]) * v2
-    k2 = dq[0] * v1
+        k1 = -dq2 * v1 - (dq1 + dq2) * v2
+    k2 = dq1 * v1
     # row 1
     Y[0, 0] = w1 + e2 * c1
     Y[0, 1] = w2 - e2 * c1
@@ -106,7 +140,7 @@ def _regressor(q, dq, dq_r, ddq_r, c, Y, y0):
     y0[1] = 0.0
 
 
-_KERNELS = ModelKernels(mass=_mass, coriolis=_coriolis, gravity=_gravity, regressor=_regressor)
+_KERNELS = ModelKernels(mass=_mass, coriolis=_coriolis, gravity=_gravity, regressor=_regressor, forward=_forward)
 
 
 @dataclass(frozen=True)
