@@ -126,6 +126,42 @@ def test_controllers_run_on_a_urdf_model():
     assert np.abs(r.e[-1]).max() < 0.05 and np.abs(r.a_hat[-1] - r.a_hat[0]).max() > 0.1
 
 
+def test_a_failure_inside_pinocchio_is_raised_not_returned_as_nan(monkeypatch):
+    """The compiled loop reaches Pinocchio through C callbacks; an exception there fills the
+    output with NaN inside the loop and is raised by simulate (and by Controller.output) once."""
+    pm = PinocchioModel.paper_arm()
+    c = da.dual_adaptive(pm.with_params(0.7 * pm.params))
+    plant = da.Plant(pm, da.ViscousCoulomb(0.5, 0.2, n=2))
+
+    def broken(*args):
+        raise ArithmeticError("injected")
+
+    monkeypatch.setattr(pm._py, "regressor", broken)
+    with pytest.raises(RuntimeError, match="Pinocchio failed.*injected"):
+        da.simulate(plant, c, da.Sinusoid(2), t_final=0.01, q0=[0.5, 0.5])
+    state = c.initial_state()
+    with pytest.raises(RuntimeError, match="injected"):
+        c.output(np.zeros(2), np.zeros(2), state, np.zeros(2), np.zeros(2), np.zeros(2))
+    monkeypatch.undo()
+    r = da.simulate(plant, c, da.Sinusoid(2), t_final=0.01, q0=[0.5, 0.5])  # nothing left pending
+    assert r.ok and np.all(np.isfinite(r.tau))
+
+
+def test_compiled_kernels_refuse_arrays_of_the_wrong_size_or_layout():
+    """The callbacks read memory by address: a kernel checks sizes and contiguity first."""
+    pm = PinocchioModel.paper_arm()
+    k, a, c = pm.kernels, pm.params, pm.constants
+    D = np.empty((2, 2))
+    k.mass(np.zeros(2), a, c, D)
+    np.testing.assert_allclose(D, pm.mass_matrix(np.zeros(2)))
+    with pytest.raises(ValueError, match="model's sizes"):
+        k.mass(np.zeros(3), a, c, D)
+    with pytest.raises(ValueError, match="model's sizes"):
+        k.mass(np.zeros(4)[::2], a, c, D)
+    with pytest.raises(ValueError, match="model's sizes"):
+        k.regressor(np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(2), c, np.empty((2, 19)), np.empty(2))
+
+
 def test_bad_inputs_are_named():
     with pytest.raises(ValueError, match="no joint 'elbow' to lock"):
         PinocchioModel.from_example_robot("panda", locked_joints=("elbow",))

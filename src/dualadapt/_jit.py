@@ -185,11 +185,9 @@ def instantiate(template, bindings: tuple, compiled: bool):
     fn.__qualname__ = f"{template.__qualname__}__{digest}"
     opts = dict(JIT_OPTIONS)
     if any(getattr(v, "_dualadapt_nocache", False) for _, v in bindings):
-        # kernels that call Python (numba.objmode): not cacheable, and they need reference
-        # counting so that array views reach Python as views (without it numba boxes a view as
-        # its parent array)
+        # kernels that call back into Python (a Pinocchio model's): their callbacks' addresses
+        # belong to this process, so the machine code cannot be cached on disk
         opts["cache"] = False
-        opts["_nrt"] = True
         opts["nogil"] = False
     if template.__name__ not in ("simulate_loop", "sampled_loop"):
         opts["inline"] = "always"

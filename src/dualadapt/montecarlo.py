@@ -114,7 +114,10 @@ def _get(doc: dict, key: str):
 
 def _set(doc: dict, key: str, value) -> dict:
     """``doc`` with the value at dotted ``key`` replaced (the key must exist, as for _get)."""
-    doc = copy.deepcopy(doc)
+    return _set_in_place(copy.deepcopy(doc), key, value)
+
+
+def _set_in_place(doc: dict, key: str, value) -> dict:
     parts = key.split(".")
     parent = _get(doc, ".".join(parts[:-1])) if len(parts) > 1 else doc
     last = parts[-1]
@@ -204,7 +207,7 @@ class StudySpec:
                 rng.uniform(-p.spread, p.spread, base.shape)
             new = base * (1.0 + draw) if p.mode == "rel" else base + draw
             value = new.tolist()
-            doc = _set(doc, p.key, value)
+            doc = _set_in_place(doc, p.key, value)  # doc is this sample's own copy
             values[p.key] = value
         if "sensor" in doc:  # each sample its own noise, also a function of (seed, index) only
             doc["sensor"]["seed"] = int(np.random.default_rng([self.seed, index, 1]).integers(0, 2**31 - 1))

@@ -133,6 +133,7 @@ class RealTimeController:
         buf = np.empty(3 * n + p + n * m)
         code = self._step(t, own, self._ref_data, *args, self._law, self._work, self.control_period,
                           self.torque_limit, buf, self._z, self._dz)
+        self.controller.model.raise_kernel_error()
         if code < 0:
             name = _INPUTS[-code - 1]
             bad = args[-code - 1]

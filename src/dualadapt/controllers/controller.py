@@ -69,7 +69,6 @@ class Controller:
     name: str = "controller"
     anti_windup: bool = False
     law: LawData = field(init=False, repr=False, compare=False)
-    _described: tuple[str, ...] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         if not isinstance(self.model, RobotModel):
@@ -107,10 +106,8 @@ class Controller:
         if not isinstance(self.name, str) or not _NAME.match(self.name):
             raise ValueError(f"Controller name {self.name!r} must be 1-64 characters of letters, digits, '_', '.', "
                              f"'-' (it names result files)")
-        lines = [f"Lambda = {format_gain(data['lam'])}"] + [t.describe(data) for t in terms]
         object.__setattr__(self, "terms", terms)
         object.__setattr__(self, "law", LawData(**{k: np.ascontiguousarray(v) for k, v in data.items()}))
-        object.__setattr__(self, "_described", tuple(lines))
 
     # -- shapes -------------------------------------------------------------------------------
     @property
@@ -141,7 +138,10 @@ class Controller:
 
     def describe(self) -> str:
         """The controller and its gains, one term per line."""
-        return f"{self.name}: " + "; ".join(self._described) + ("; anti-windup" if self.anti_windup else "")
+        # formatted on demand: a Monte-Carlo sample builds controllers it never describes
+        data = self.law._asdict()
+        lines = [f"Lambda = {format_gain(data['lam'])}"] + [t.describe(data) for t in self.terms]
+        return f"{self.name}: " + "; ".join(lines) + ("; anti-windup" if self.anti_windup else "")
 
     # -- evaluation ---------------------------------------------------------------------------
     def output(self, q, dq, state: ControllerState, q_d, dq_d, ddq_d) -> ControlOutput:
@@ -161,6 +161,7 @@ class Controller:
         work = LawWork.allocate(n, p, m)
         step = self.step_function()
         step(args[0], args[1], a_hat, theta.ravel(), *refs, self.law, work, tau, da, dth, s, fhat)
+        self.model.raise_kernel_error()
         return ControlOutput(tau, s, fhat, ControllerState(da, dth.reshape(n, m)))
 
     def step_function(self):

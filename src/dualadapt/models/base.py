@@ -144,6 +144,15 @@ class RobotModel(ABC):
         """Potential :math:`P(q)` with :math:`\\nabla P = G`; models that know it override this."""
         raise NotImplementedError(f"{type(self).__name__} does not provide a potential energy")
 
+    def raise_kernel_error(self) -> None:
+        """Raise what a kernel met during the last compiled evaluation, if anything.
+
+        Compiled code cannot carry a Python exception out of a model that calls back into Python
+        (a Pinocchio model); such a kernel fills its output with NaN, so the run stops as
+        diverged, and keeps the exception for this method, which the simulator and the
+        controllers call after every compiled evaluation.  Models whose kernels cannot fail do
+        nothing."""
+
     def describe(self) -> str:
         """One line per parameter, for reports."""
         return "\n".join(f"{k} = {v:.6g}" for k, v in zip(self.param_names, self.params))

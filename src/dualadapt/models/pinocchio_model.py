@@ -20,21 +20,24 @@ r"""Any robot described by a URDF, through Pinocchio (``pip install 'dualadapt[r
 The parameters ``pi`` are the ten inertial parameters of every moving body in Pinocchio's
 ``toDynamicParameters`` order ``[m, m c_x, m c_y, m c_z, I_xx, I_xy, I_yy, I_xz, I_yz, I_zz]``
 (inertia about the body frame's origin), named ``<joint>.<name>``.  The kernels are numba
-functions that call Pinocchio through ``numba.objmode`` (about 9 us a call), so the compiled
-closed loop and law run around them; the plant uses Pinocchio's ABA for its forward dynamics.
-Loops that bind them are compiled per process (they cannot be cached).
+functions that call Pinocchio through a C callback (``ctypes``) taking the arrays' addresses, about
+2 us a call (``numba.objmode``, which boxes every array, cost 10-20 us), so the compiled closed
+loop and law run around them; the plant uses Pinocchio's ABA for its forward dynamics.  Loops that
+bind them are compiled per process (the callbacks' addresses belong to the process).
 
 Pinocchio is imported only when a model is built; the rest of dualadapt never imports it.
 """
 
 from __future__ import annotations
 
+import ctypes
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
 from .._validate import as_vector
+from .._jit import JIT_OPTIONS, njit
 from .._jit import jit_enabled as _jit_enabled
 from .base import ModelKernels, RobotModel
 
@@ -62,6 +65,28 @@ def paper_urdf() -> Path:
     return Path(str(resources.files("dualadapt") / "data" / "paper_two_link.urdf"))
 
 
+class _Views:
+    """NumPy arrays over memory the compiled code passes by address, made once per (address,
+    shape): after the first evaluations every call finds its arrays in the dict.  The memory at
+    an address is the caller's live array at the time of the call, so a reused address is safe."""
+
+    def __init__(self):
+        self._cache: dict = {}
+
+    def __call__(self, address: int, shape: tuple) -> np.ndarray:
+        key = (address, shape)
+        v = self._cache.get(key)
+        if v is None:
+            if len(self._cache) > 256:
+                self._cache.clear()
+            size = 1
+            for k in shape:
+                size *= k
+            v = np.ctypeslib.as_array((ctypes.c_double * size).from_address(address)).reshape(shape)
+            self._cache[key] = v
+        return v
+
+
 class _Kernels:
     """Pinocchio-backed kernels of one model (and, cached, of other parameter vectors)."""
 
@@ -71,6 +96,13 @@ class _Kernels:
         self.data = model.createData()
         self._key = params.tobytes()
         self._alt = None  # (key, model, data) for the last other parameter vector asked for
+        n = model.nv
+        self._zero = np.zeros(n)
+        self._u = np.empty(n)
+        self._T = np.empty((n, 10 * (model.njoints - 1)))
+        #: the exception a callback met, raised again by the caller (see take_error)
+        self.error: BaseException | None = None
+        self._callbacks = None
 
     def _md(self, a):
         key = a.tobytes()
@@ -94,59 +126,133 @@ class _Kernels:
         G[:] = self.pin.computeGeneralizedGravity(m, d, q)
 
     def regressor(self, q, dq, dq_r, ddq_r, c, Y, y0):
-        pin, m, d = self.pin, self.model, self.data
-        zero = np.zeros(m.nv)
-        acc = np.array(pin.computeJointTorqueRegressor(m, d, q, zero, ddq_r))
-        plus = np.array(pin.computeJointTorqueRegressor(m, d, q, dq + dq_r, zero))
-        minus = pin.computeJointTorqueRegressor(m, d, q, dq - dq_r, zero)
-        Y[:, :] = acc + 0.25 * (plus - minus)
-        y0[:] = 0.0
-
+        pin, m, d, zero, u, T = self.pin, self.model, self.data, self._zero, self._u, self._T
+        acc = pin.computeJointTorqueRegressor(m, d, q, zero, ddq_r)  # (Pinocchio returns copies)
+        np.add(dq, dq_r, out=u)
+        plus = pin.computeJointTorqueRegressor(m, d, q, u, zero)
+        np.subtract(dq, dq_r, out=u)
+        np.subtract(plus, pin.computeJointTorqueRegressor(m, d, q, u, zero), out=T)
+        T *= 0.25
+        np.add(acc, T, out=Y)
+        if y0 is not None:
+            y0[:] = 0.0
 
     def forward(self, q, dq, f, a, c, ddq):
         m, d = self._md(a)
         ddq[:] = self.pin.aba(m, d, q, dq, f)
         return True
 
+    def take_error(self) -> BaseException | None:
+        err, self.error = self.error, None
+        return err
 
-_OBJMODE_SOURCE = """
+    def callbacks(self) -> dict:
+        """C function pointers (ctypes) of the kernels, taking array addresses; 1 = done, 0 = the
+        kernel raised (the exception is kept in :attr:`error`)."""
+        if self._callbacks is None:
+            V, n = _Views(), self.model.nv
+            p = 10 * (self.model.njoints - 1)
+            vec, mat, ymat, par = (n,), (n, n), (n, p), (p,)
+
+            def guarded(fn):
+                def call(*addresses):
+                    try:
+                        fn(*addresses)
+                        return 1
+                    except BaseException as exc:  # noqa: BLE001 - handed back to the caller
+                        self.error = exc
+                        return 0
+                return call
+
+            bodies = dict(
+                mass=(3, lambda q, a, D: self.mass(V(q, vec), V(a, par), None, V(D, mat))),
+                coriolis=(4, lambda q, dq, a, C: self.coriolis(V(q, vec), V(dq, vec), V(a, par), None, V(C, mat))),
+                gravity=(3, lambda q, a, G: self.gravity(V(q, vec), V(a, par), None, V(G, vec))),
+                regressor=(5, lambda q, dq, v, w, Y: self.regressor(V(q, vec), V(dq, vec), V(v, vec), V(w, vec),
+                                                                    None, V(Y, ymat), None)),
+                forward=(5, lambda q, dq, f, a, ddq: self.forward(V(q, vec), V(dq, vec), V(f, vec), V(a, par), None,
+                                                                  V(ddq, vec))),
+            )
+            self._callbacks = {
+                name: ctypes.CFUNCTYPE(ctypes.c_int64, *([ctypes.c_void_p] * nargs))(guarded(body))
+                for name, (nargs, body) in bodies.items()
+            }
+        return self._callbacks
+
+
+_KERNEL_SOURCE = """
+def _vec(x, size):
+    if x.shape[0] != size or (size > 1 and x.strides[0] != 8):
+        raise ValueError("Pinocchio kernels need contiguous float64 arrays of the model's sizes")
+
+
+def _mat(x, rows, cols):
+    if x.shape[0] != rows or x.shape[1] != cols or x.strides[1] != 8 or x.strides[0] != 8 * cols:
+        raise ValueError("Pinocchio kernels need C-contiguous float64 arrays of the model's sizes")
+
+
 def mass(q, a, c, D):
-    with numba.objmode():
-        PY.mass(q, a, c, D)
+    _vec(q, N)
+    _vec(a, P)
+    _mat(D, N, N)
+    if CB_mass(q.ctypes.data, a.ctypes.data, D.ctypes.data) == 0:
+        D[:, :] = np.nan
 
 
 def coriolis(q, dq, a, c, C):
-    with numba.objmode():
-        PY.coriolis(q, dq, a, c, C)
+    _vec(q, N)
+    _vec(dq, N)
+    _vec(a, P)
+    _mat(C, N, N)
+    if CB_coriolis(q.ctypes.data, dq.ctypes.data, a.ctypes.data, C.ctypes.data) == 0:
+        C[:, :] = np.nan
 
 
 def gravity(q, a, c, G):
-    with numba.objmode():
-        PY.gravity(q, a, c, G)
+    _vec(q, N)
+    _vec(a, P)
+    _vec(G, N)
+    if CB_gravity(q.ctypes.data, a.ctypes.data, G.ctypes.data) == 0:
+        G[:] = np.nan
 
 
 def regressor(q, dq, dq_r, ddq_r, c, Y, y0):
-    with numba.objmode():
-        PY.regressor(q, dq, dq_r, ddq_r, c, Y, y0)
+    _vec(q, N)
+    _vec(dq, N)
+    _vec(dq_r, N)
+    _vec(ddq_r, N)
+    _mat(Y, N, P)
+    y0[:] = 0.0
+    if CB_regressor(q.ctypes.data, dq.ctypes.data, dq_r.ctypes.data, ddq_r.ctypes.data, Y.ctypes.data) == 0:
+        Y[:, :] = np.nan
 
 
 def forward(q, dq, f, a, c, ddq):
-    with numba.objmode(ok="boolean"):
-        ok = PY.forward(q, dq, f, a, c, ddq)
-    return ok
+    _vec(q, N)
+    _vec(dq, N)
+    _vec(f, N)
+    _vec(a, P)
+    _vec(ddq, N)
+    return CB_forward(q.ctypes.data, dq.ctypes.data, f.ctypes.data, a.ctypes.data, ddq.ctypes.data) != 0
 """
 
 
 def _compiled_kernels(py: _Kernels) -> ModelKernels:
-    """numba kernels that call Pinocchio through ``numba.objmode`` (about 9 us a call), so the
-    compiled closed loop and control law run around them.  Not cacheable (they call Python)."""
-    import numba
-
-    glb = {"numba": numba, "PY": py}
-    exec(compile(_OBJMODE_SOURCE, f"<pinocchio kernels {id(py):x}>", "exec"), glb)  # noqa: S102
+    """numba kernels that hand Pinocchio the addresses of their arrays (checked contiguous and
+    of the model's sizes) through C callbacks, so the compiled closed loop and control law run
+    around them, about 2 us a call.  A failed call fills its output with NaN, which the loop
+    reports, and leaves the exception in ``py.error`` for the caller to raise.  Not cacheable:
+    the callbacks' addresses belong to this process."""
+    n = py.model.nv
+    glb = {"np": np, "N": n, "P": 10 * (py.model.njoints - 1)}
+    glb.update({f"CB_{k}": v for k, v in py.callbacks().items()})
+    exec(compile(_KERNEL_SOURCE, f"<pinocchio kernels {id(py):x}>", "exec"), glb)  # noqa: S102
+    opts = dict(JIT_OPTIONS, cache=False)
+    for name in ("_vec", "_mat"):
+        glb[name] = njit(glb[name], **opts)
     out = []
     for name in ModelKernels._fields:
-        k = numba.njit(glb[name])
+        k = njit(glb[name], **opts)
         k._dualadapt_nocache = True
         out.append(k)
     return ModelKernels(*out)
@@ -286,6 +392,12 @@ class PinocchioModel(RobotModel):
     @property
     def compiled(self) -> bool:  # type: ignore[override]
         return _jit_enabled()
+
+    def raise_kernel_error(self) -> None:
+        """Raise the exception a compiled evaluation met inside Pinocchio, if any (once)."""
+        err = self._py.take_error()
+        if err is not None:
+            raise RuntimeError(f"{self._name}: Pinocchio failed inside a compiled evaluation: {err!r}") from err
 
     @property
     def pinocchio_model(self):
