@@ -29,6 +29,7 @@ def _sum_of_sines(t, r, q_d, dq_d, ddq_d):
     n = q_d.shape[0]
     K = int(r[0])
     base = 1 + n
+    last, sa, ca = math.nan, 0.0, 0.0
     for i in range(n):
         q = r[1 + i]
         v = 0.0
@@ -39,9 +40,10 @@ def _sum_of_sines(t, r, q_d, dq_d, ddq_d):
             w = r[base + n * K + j]
             ph = r[base + 2 * n * K + j]
             arg = w * t + ph
-            sa = math.sin(arg)
+            if arg != last:  # joints with the same term (the paper's sin t on both) share it
+                sa, ca, last = math.sin(arg), math.cos(arg), arg
             q += A * sa
-            v += A * w * math.cos(arg)
+            v += A * w * ca
             acc -= A * w * w * sa
         q_d[i] = q
         dq_d[i] = v
