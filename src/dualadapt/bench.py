@@ -174,9 +174,18 @@ def _step_cost(sc, c, steps: int = 20000) -> dict:
     state = rt.initial_state()
     rt.step(0.0, q0, np.zeros(7), state)
     t0 = time.perf_counter()
-    for k in range(200):
+    for k in range(2000):
         rt.step(k * 1e-3, q0, np.zeros(7), state)
-    result["panda_dual"] = (time.perf_counter() - t0) / 200 * 1e6
+    result["panda_dual"] = (time.perf_counter() - t0) / 2000 * 1e6
+    # what the issue allows on top of: Pinocchio's three joint-torque-regressor calls themselves
+    pin, pm = panda._py.pin, panda.pinocchio_model
+    pd, zero, v = pm.createData(), np.zeros(7), np.full(7, 0.1)
+    t0 = time.perf_counter()
+    for _ in range(2000):
+        pin.computeJointTorqueRegressor(pm, pd, q0, zero, v)
+        pin.computeJointTorqueRegressor(pm, pd, q0, v, zero)
+        pin.computeJointTorqueRegressor(pm, pd, q0, v, zero)
+    result["panda_three_regressor_calls"] = (time.perf_counter() - t0) / 2000 * 1e6
     return result
 
 
@@ -325,8 +334,11 @@ def format_report(data: dict) -> str:
                   f"{data['step_api_us']['two_link_dual']:.1f} us per step "
                   f"(target {data['targets']['step_api_us']:.0f} us)"]
         if "panda_dual" in data["step_api_us"]:
-            lines.append(f"  Panda (7 joints, 70 parameters, Pinocchio regressor through numba.objmode): "
-                         f"{data['step_api_us']['panda_dual']:.0f} us per step")
+            su = data["step_api_us"]
+            three = su.get("panda_three_regressor_calls", float("nan"))
+            lines.append(f"  Panda (7 joints, 70 parameters, Pinocchio through C callbacks): "
+                         f"{su['panda_dual']:.0f} us per step = Pinocchio's three regressor calls {three:.0f} us "
+                         f"+ {su['panda_dual'] - three:.0f} us (target: + 15 us)")
     m = data.get("montecarlo")
     if m:
         lines += ["", f"Monte-Carlo, paper, dual + ctc, {m['samples']} samples ({m['simulations']} simulations of 20 s):"]
@@ -340,6 +352,10 @@ def format_report(data: dict) -> str:
     lines += ["", f"targets: warm dual <= {t['warm_dual_s'] * 1e3:.0f} ms "
               f"(now {data['baseline_s'] * 1e3:.1f} ms); cold first call < {t['cold_first_call_s']:.0f} s"
               + (f" (now {c['empty_cache']['first_call_s']:.2f} s)" if c else "")]
+    panda = [r for r in data["rows"] if r["name"] == "panda"]
+    if panda:
+        lines.append(f"         panda 20 s run < {t['panda_run_s']:.0f} s (now "
+                     + ", ".join(f"{r['controller']} {r['seconds']:.2f} s" for r in panda) + ")")
     return "\n".join(lines)
 
 

@@ -21,6 +21,8 @@ Plus, where the plant and the controller share a parametrisation, the final esti
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -90,7 +92,15 @@ def _rms(x: np.ndarray, t: np.ndarray) -> float:
     """
     if t.shape[0] < 2:
         return float(abs(x[0]))
-    return float(np.sqrt(np.trapezoid(x * x, t) / (t[-1] - t[0])))
+    span = float(t[-1] - t[0])
+    steps = t.shape[0] - 1
+    if abs(span - steps * float(t[1] - t[0])) <= 1e-9 * span:
+        # evenly spaced (every simulation result is): the trapezoid rule is the sum of squares
+        # less half the end points, times dt -- one dot product (a Monte-Carlo study computes
+        # thousands of these)
+        ss = float(np.dot(x, x)) - 0.5 * float(x[0] * x[0] + x[-1] * x[-1])
+        return math.sqrt(max(ss, 0.0) / steps)
+    return float(np.sqrt(np.trapezoid(x * x, t) / span))
 
 
 def compute_metrics(result: SimulationResult) -> Metrics:
