@@ -96,9 +96,9 @@ def _rms(x: np.ndarray, t: np.ndarray) -> float:
     steps = t.shape[0] - 1
     if abs(span - steps * float(t[1] - t[0])) <= 1e-9 * span:
         # evenly spaced (every simulation result is): the trapezoid rule is the sum of squares
-        # less half the end points, times dt -- one dot product (a Monte-Carlo study computes
-        # thousands of these)
-        ss = float(np.dot(x, x)) - 0.5 * float(x[0] * x[0] + x[-1] * x[-1])
+        # less half the end points, times dt (a Monte-Carlo study computes thousands of these;
+        # not np.dot: BLAS would start threads in every worker process and oversubscribe the cores)
+        ss = float(np.square(x).sum()) - 0.5 * float(x[0] * x[0] + x[-1] * x[-1])
         return math.sqrt(max(ss, 0.0) / steps)
     return float(np.sqrt(np.trapezoid(x * x, t) / span))
 
