@@ -256,6 +256,7 @@ def run_benchmarks(*, repeat: int = 7, numpy_seconds: float = 2.0, cold: bool = 
 
     # plain NumPy loop: a shorter horizon, scaled (it is linear in the number of steps)
     t_np = min(numpy_seconds, sc.t_final)
+    _numpy_loop(sc, "dual", 10 * sc.dt)  # load the per-call kernels first: a one-off cost, not scaled
     t0 = time.perf_counter()
     _numpy_loop(sc, "dual", t_np)
     np_time = (time.perf_counter() - t0) * sc.t_final / t_np
