@@ -66,25 +66,30 @@ def paper_urdf() -> Path:
 
 
 class _Views:
-    """NumPy arrays over memory the compiled code passes by address, made once per (address,
-    shape): after the first evaluations every call finds its arrays in the dict.  The memory at
-    an address is the caller's live array at the time of the call, so a reused address is safe."""
+    """NumPy arrays over memory the compiled code passes by address, made once per set of
+    addresses: after the first evaluations a call finds all its arrays with one dict lookup.  The
+    memory at an address is the caller's live array at the time of the call (sizes are checked
+    on the compiled side), so a reused address is safe."""
 
-    def __init__(self):
+    def __init__(self, shapes: tuple):
+        self._shapes = shapes
         self._cache: dict = {}
 
-    def __call__(self, address: int, shape: tuple) -> np.ndarray:
-        key = (address, shape)
-        v = self._cache.get(key)
+    def __call__(self, addresses: tuple) -> tuple:
+        v = self._cache.get(addresses)
         if v is None:
             if len(self._cache) > 256:
                 self._cache.clear()
-            size = 1
-            for k in shape:
-                size *= k
-            v = np.ctypeslib.as_array((ctypes.c_double * size).from_address(address)).reshape(shape)
-            self._cache[key] = v
+            v = tuple(_view(a, shape) for a, shape in zip(addresses, self._shapes))
+            self._cache[addresses] = v
         return v
+
+
+def _view(address: int, shape: tuple) -> np.ndarray:
+    size = 1
+    for k in shape:
+        size *= k
+    return np.ctypeslib.as_array((ctypes.c_double * size).from_address(address)).reshape(shape)
 
 
 class _Kernels:
@@ -150,14 +155,16 @@ class _Kernels:
         """C function pointers (ctypes) of the kernels, taking array addresses; 1 = done, 0 = the
         kernel raised (the exception is kept in :attr:`error`)."""
         if self._callbacks is None:
-            V, n = _Views(), self.model.nv
+            n = self.model.nv
             p = 10 * (self.model.njoints - 1)
             vec, mat, ymat, par = (n,), (n, n), (n, p), (p,)
 
-            def guarded(fn):
+            def guarded(shapes, fn):
+                views = _Views(shapes)
+
                 def call(*addresses):
                     try:
-                        fn(*addresses)
+                        fn(*views(addresses))
                         return 1
                     except BaseException as exc:  # noqa: BLE001 - handed back to the caller
                         self.error = exc
@@ -165,17 +172,15 @@ class _Kernels:
                 return call
 
             bodies = dict(
-                mass=(3, lambda q, a, D: self.mass(V(q, vec), V(a, par), None, V(D, mat))),
-                coriolis=(4, lambda q, dq, a, C: self.coriolis(V(q, vec), V(dq, vec), V(a, par), None, V(C, mat))),
-                gravity=(3, lambda q, a, G: self.gravity(V(q, vec), V(a, par), None, V(G, vec))),
-                regressor=(5, lambda q, dq, v, w, Y: self.regressor(V(q, vec), V(dq, vec), V(v, vec), V(w, vec),
-                                                                    None, V(Y, ymat), None)),
-                forward=(5, lambda q, dq, f, a, ddq: self.forward(V(q, vec), V(dq, vec), V(f, vec), V(a, par), None,
-                                                                  V(ddq, vec))),
+                mass=((vec, par, mat), lambda q, a, D: self.mass(q, a, None, D)),
+                coriolis=((vec, vec, par, mat), lambda q, dq, a, C: self.coriolis(q, dq, a, None, C)),
+                gravity=((vec, par, vec), lambda q, a, G: self.gravity(q, a, None, G)),
+                regressor=((vec, vec, vec, vec, ymat), lambda q, dq, v, w, Y: self.regressor(q, dq, v, w, None, Y, None)),
+                forward=((vec, vec, vec, par, vec), lambda q, dq, f, a, ddq: self.forward(q, dq, f, a, None, ddq)),
             )
             self._callbacks = {
-                name: ctypes.CFUNCTYPE(ctypes.c_int64, *([ctypes.c_void_p] * nargs))(guarded(body))
-                for name, (nargs, body) in bodies.items()
+                name: ctypes.CFUNCTYPE(ctypes.c_int64, *([ctypes.c_void_p] * len(shapes)))(guarded(shapes, body))
+                for name, (shapes, body) in bodies.items()
             }
         return self._callbacks
 
