@@ -51,9 +51,10 @@ def cholesky_solve(D, b, L, out):
 
 
 @helper
-def matvec_add(M, x, alpha, out):
-    """``out += alpha * M @ x`` without allocating."""
-    n, m = M.shape
+def matvec_add(M, x, alpha, out, rows=-1, cols=-1):
+    """``out += alpha * M @ x`` without allocating.  ``rows, cols``: M's shape, given as
+    compile-time constants by the closed loop so that the compiler unrolls the loops."""
+    n, m = (M.shape[0], M.shape[1]) if rows < 0 else (rows, cols)
     for i in range(n):
         acc = 0.0
         for j in range(m):

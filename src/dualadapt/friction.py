@@ -26,9 +26,10 @@ __all__ = ["Friction", "ViscousCoulomb", "Stribeck", "NoFriction"]
 
 
 @kernel
-def stribeck_friction(dq, f, F):
-    """Friction torque of every joint; ``f`` rows are ``[F_c, F_s, v_s, F_v]``."""
-    for i in range(dq.shape[0]):
+def stribeck_friction(dq, f, F, n=-1):
+    """Friction torque of every joint; ``f`` rows are ``[F_c, F_s, v_s, F_v]`` (``n``: the
+    joint count as a compile-time constant, else ``len(dq)``)."""
+    for i in range(dq.shape[0] if n < 0 else n):
         v = dq[i]
         sgn = 1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0)
         fc, fs, vs, fv = f[i, 0], f[i, 1], f[i, 2], f[i, 3]

@@ -27,7 +27,7 @@ from ._jit import higher_order, instantiate, jit_enabled, kernel, unbound
 from ._linalg import all_finite
 from ._validate import as_positive
 from .controllers.controller import Controller, ControllerState
-from .controllers.law import LawWork, controller_step
+from .controllers.law import LawWork, controller_step, size_bindings
 from .plant_parts import Actuator
 from .trajectories import Trajectory
 
@@ -77,7 +77,8 @@ class RealTimeController:
         ref_kernel = _no_reference if reference is None else reference.kernel
         self._ref_data = np.zeros(1) if reference is None else reference.data
         self._step = instantiate(realtime_step, (("REGRESSOR", controller.model.kernels.regressor),
-                                                 ("REFERENCE", ref_kernel)), compiled)
+                                                 ("REFERENCE", ref_kernel)) + size_bindings(controller.model),
+                                 compiled)
         self._law = controller.law
         self._refs = [np.zeros(n), np.zeros(n), np.zeros(n)]
         self._work = LawWork.allocate(n, p, m)

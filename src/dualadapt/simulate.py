@@ -31,7 +31,8 @@ from ._jit import helper, higher_order, instantiate, jit_enabled, unbound
 from ._linalg import all_finite, cholesky_solve
 from ._validate import as_positive, as_vector
 from .controllers.controller import Controller, ControllerState
-from .controllers.law import F_ANTI_WINDUP, LawWork, control_law, controller_step, project, saturate
+from .controllers.law import (F_ANTI_WINDUP, N_JOINTS, N_PARAMS, LawWork, control_law, controller_step, project,
+                              saturate, size_bindings)
 from .friction import Friction, NoFriction, stribeck_friction
 from .models.base import RobotModel
 from .plant_parts import Actuator, PlantEvent
@@ -181,12 +182,12 @@ def event_row(t, times):
 def plant_acceleration(t, q, dq, tau, PD, P, ddq):
     """``ddq = D^-1 (tau - C dq - G - F)`` of the plant at time ``t`` (its event row); False if
     ``D(q)`` is not positive definite.  Leaves the friction torque in ``P.F``."""
-    n = q.shape[0]
+    n = N_JOINTS
     k = event_row(t, PD.event_times)
     pa = PD.params[k]
     pc = PD.constants
     F, f = P.F, P.f
-    stribeck_friction(dq, PD.friction[k], F)
+    stribeck_friction(dq, PD.friction[k], F, n)
     for i in range(n):
         f[i] = tau[i] - F[i]
     return PLANT_FORWARD(q, dq, f, pa, pc, P, ddq)
@@ -195,7 +196,7 @@ def plant_acceleration(t, q, dq, tau, PD, P, ddq):
 @higher_order
 def rigid_forward(q, dq, f, pa, pc, P, ddq):
     """``ddq = D^-1 (f - C dq - G)`` from the plant's mass, Coriolis and gravity kernels."""
-    n = q.shape[0]
+    n = N_JOINTS
     D, C, G, b = P.D, P.C, P.G, P.b
     PLANT_MASS(q, pa, pc, D)
     PLANT_CORIOLIS(q, dq, pa, pc, C)
@@ -222,6 +223,7 @@ def closed_loop_rhs(t, new_t, x, dx, PD, r, L, W, P, n, p, m):
     ``new_t`` False means ``t`` is the time of the previous call (RK4's second midpoint stage,
     and a step's first stage, which is the previous step's last), whose reference is still in
     ``P``."""
+    n, p = N_JOINTS, N_PARAMS  # compile-time constants (the arguments carry the same values)
     q = x[0:n]
     dq = x[n:2 * n]
     a_hat = x[2 * n:2 * n + p]
@@ -231,7 +233,7 @@ def closed_loop_rhs(t, new_t, x, dx, PD, r, L, W, P, n, p, m):
         REFERENCE(t, r, q_d, dq_d, ddq_d)
     control_law(q, dq, a_hat, theta, q_d, dq_d, ddq_d, L, W,
                 tau, dx[2 * n:2 * n + p], dx[2 * n + p:], P.s, P.fhat)
-    if saturate(tau, PD.torque_limit) and L.flags[F_ANTI_WINDUP] != 0:
+    if saturate(tau, PD.torque_limit, n) and L.flags[F_ANTI_WINDUP] != 0:
         for j in range(2 * n, x.shape[0]):
             dx[j] = 0.0
     for i in range(n):
@@ -289,7 +291,7 @@ def simulate_loop(x, t0, dt, nsteps, bound, PD, r, L, W, P, K, R, n, p, m):
                 return (3 if all_finite(xt) else 1), k + 1
         for j in range(nx):
             x[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-        project(x[2 * n:2 * n + p], L.a_lo, L.a_hi)
+        project(x[2 * n:2 * n + N_PARAMS], L.a_lo, L.a_hi, N_PARAMS)
         code = state_status(x, bound)
         if code != 0:
             return code, k + 1
@@ -387,7 +389,7 @@ def loop_bindings(plant: Plant, controller: Controller, reference: Trajectory) -
     return (
         ("PLANT_MASS", pk.mass), ("PLANT_CORIOLIS", pk.coriolis), ("PLANT_GRAVITY", pk.gravity),
         ("REFERENCE", reference.kernel), ("REGRESSOR", controller.model.kernels.regressor),
-    ) + forward
+    ) + forward + size_bindings(controller.model)
 
 
 def loop_function(plant: Plant, controller: Controller, reference: Trajectory):

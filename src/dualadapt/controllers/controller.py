@@ -18,7 +18,7 @@ import numpy as np
 from .._jit import instantiate, jit_enabled
 from .._validate import as_gain_matrix, as_vector
 from ..models.base import RobotModel
-from .law import F_ANTI_WINDUP, N_FLAGS, LawData, LawWork, control_law
+from .law import F_ANTI_WINDUP, N_FLAGS, LawData, LawWork, control_law, size_bindings
 from .terms import FuzzyFriction, Term, format_gain
 
 __all__ = ["Controller", "ControllerState", "ControlOutput"]
@@ -167,4 +167,5 @@ class Controller:
     def step_function(self):
         """The law with this controller's model bound: compiled when the model is, else Python."""
         compiled = self.model.compiled and jit_enabled()
-        return instantiate(control_law, (("REGRESSOR", self.model.kernels.regressor),), compiled)
+        return instantiate(control_law, (("REGRESSOR", self.model.kernels.regressor),) + size_bindings(self.model),
+                           compiled)

@@ -39,10 +39,20 @@ from .._linalg import matvec_add, tanh
 from ..friction import stribeck_friction
 from ..fuzzy import basis_weights
 
-#: bound by instantiate(): the controller model's regressor kernel
+#: bound by instantiate(): the controller model's regressor kernel, and the model's joint and
+#: parameter counts as compile-time constants (see size_bindings)
 REGRESSOR = unbound("REGRESSOR")
+N_JOINTS = unbound("N_JOINTS")
+N_PARAMS = unbound("N_PARAMS")
 
-__all__ = ["LawData", "LawWork", "control_law", "controller_step", "saturate", "project",
+
+def size_bindings(model) -> tuple:
+    """``instantiate`` bindings of a model's sizes: with the counts known when compiling, the
+    compiler unrolls every loop over joints and parameters (measured: computed torque on the
+    paper's arm 20 -> 17 ms)."""
+    return (("N_JOINTS", int(model.n_joints)), ("N_PARAMS", int(model.n_params)))
+
+__all__ = ["LawData", "LawWork", "control_law", "controller_step", "saturate", "project", "size_bindings",
            "MODEL_NONE", "MODEL_SLIDING", "MODEL_COMPUTED_TORQUE"]
 
 MODEL_NONE = 0
@@ -105,8 +115,8 @@ def control_law(q, dq, a_hat, theta, q_d, dq_d, ddq_d, L, W, tau, da, dtheta, s,
 
     ``theta`` and ``dtheta`` are the fuzzy weights flattened row by row (``theta[i*m + k]``)."""
     # (named-tuple fields are read once into locals: each read in a loop costs a refcount pair)
-    n = q.shape[0]
-    p = a_hat.shape[0]
+    n = N_JOINTS
+    p = N_PARAMS
     m = L.centres.shape[1]
     fl = L.flags
     lam, gamma = L.lam, L.gamma
@@ -118,8 +128,8 @@ def control_law(q, dq, a_hat, theta, q_d, dq_d, ddq_d, L, W, tau, da, dtheta, s,
         ddq_r[i] = ddq_d[i]
         tau[i] = 0.0
         fhat[i] = 0.0
-    matvec_add(lam, e, -1.0, dq_r)
-    matvec_add(lam, de, -1.0, ddq_r)
+    matvec_add(lam, e, -1.0, dq_r, n, n)
+    matvec_add(lam, de, -1.0, ddq_r, n, n)
     s_max = 0.0
     for i in range(n):
         s[i] = dq[i] - dq_r[i]
@@ -137,13 +147,13 @@ def control_law(q, dq, a_hat, theta, q_d, dq_d, ddq_d, L, W, tau, da, dtheta, s,
         # v = ddq_d - Kv de - Kp e, reusing ddq_r as storage
         for i in range(n):
             ddq_r[i] = ddq_d[i]
-        matvec_add(L.kv, de, -1.0, ddq_r)
-        matvec_add(L.kp, e, -1.0, ddq_r)
+        matvec_add(L.kv, de, -1.0, ddq_r, n, n)
+        matvec_add(L.kp, e, -1.0, ddq_r, n, n)
         REGRESSOR(q, dq, dq, ddq_r, L.constants, Y, y0)
     if mode != MODEL_NONE:
         for i in range(n):
             tau[i] += y0[i]
-        matvec_add(Y, a_hat, 1.0, tau)
+        matvec_add(Y, a_hat, 1.0, tau, n, p)
     if mode != MODEL_NONE and adapt_a:
         # da = -Gamma (Y^T s + sigma a^)
         sigma = L.leak[0]
@@ -196,14 +206,14 @@ def control_law(q, dq, a_hat, theta, q_d, dq_d, ddq_d, L, W, tau, da, dtheta, s,
     # known friction fed forward
     if fl[F_FRICTION] != 0:
         fc = W.fc
-        stribeck_friction(dq, L.friction, fc)
+        stribeck_friction(dq, L.friction, fc, n)
         for i in range(n):
             fhat[i] += fc[i]
 
     for i in range(n):
         tau[i] += fhat[i]
     if fl[F_FEEDBACK] != 0:
-        matvec_add(L.kd, s, -1.0, tau)
+        matvec_add(L.kd, s, -1.0, tau, n, n)
     if fl[F_ROBUST] != 0:
         w, phi = L.w, L.phi
         for i in range(n):
@@ -211,10 +221,10 @@ def control_law(q, dq, a_hat, theta, q_d, dq_d, ddq_d, L, W, tau, da, dtheta, s,
 
 
 @helper
-def saturate(tau, limit):
+def saturate(tau, limit, n=-1):
     """Clip ``tau`` to ``[-limit, limit]`` in place; True if any joint was clipped."""
     hit = False
-    for i in range(tau.shape[0]):
+    for i in range(tau.shape[0] if n < 0 else n):
         if tau[i] > limit[i]:
             tau[i] = limit[i]
             hit = True
@@ -225,9 +235,9 @@ def saturate(tau, limit):
 
 
 @helper
-def project(a, lo, hi):
+def project(a, lo, hi, p=-1):
     """Clamp ``a`` into the box ``[lo, hi]`` in place (NaN stays NaN, to be reported)."""
-    for j in range(a.shape[0]):
+    for j in range(a.shape[0] if p < 0 else p):
         if a[j] < lo[j]:
             a[j] = lo[j]
         elif a[j] > hi[j]:
@@ -243,11 +253,11 @@ def controller_step(q, dq, z, q_d, dq_d, ddq_d, L, W, period, limit, tau, z_next
     frozen while saturated when the controller has anti-windup; ``a^`` projected onto its box).
     Returns True if the torque was clipped.
     """
-    p = L.a_lo.shape[0]
+    p = N_PARAMS
     control_law(q, dq, z[:p], z[p:], q_d, dq_d, ddq_d, L, W, tau, dz[:p], dz[p:], s, fhat)
-    hit = saturate(tau, limit)
+    hit = saturate(tau, limit, N_JOINTS)
     freeze = hit and L.flags[F_ANTI_WINDUP] != 0
     for j in range(z.shape[0]):
         z_next[j] = z[j] if freeze else z[j] + period * dz[j]
-    project(z_next[:p], L.a_lo, L.a_hi)
+    project(z_next[:p], L.a_lo, L.a_hi, p)
     return hit
