@@ -78,9 +78,13 @@ def as_gain_matrix(name: str, value, n: int, *, allow_zero: bool = False) -> np.
         raise ValueError(f"{name} must be a scalar, a length-{n} vector or ({n}, {n}), got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be finite, got {arr.tolist()}")
-    if not np.allclose(arr, arr.T, rtol=1e-12, atol=1e-12):
+    diagonal = np.diag(arr)
+    if not np.any(arr - np.diag(diagonal)):  # the usual case (scalar or vector given): no eigensolver
+        eig = diagonal
+    elif not np.allclose(arr, arr.T, rtol=1e-12, atol=1e-12):
         raise ValueError(f"{name} must be symmetric, got {arr.tolist()}")
-    eig = np.linalg.eigvalsh(arr)
+    else:
+        eig = np.linalg.eigvalsh(arr)
     ok = eig.min() >= 0 if allow_zero else eig.min() > 0
     if not ok:
         what = "positive semi-definite" if allow_zero else "positive definite (every gain > 0)"

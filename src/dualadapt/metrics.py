@@ -111,8 +111,10 @@ def compute_metrics(result: SimulationResult) -> Metrics:
         return Metrics(result.controller_name, result.status.value, result.diverged_at, (empty,) * n, None, None)
     t, e, de, tau = result.t, result.e, result.de, result.tau
     T = float(t[-1])
-    half = t >= T / 2.0
-    after5 = t >= 5.0
+    # t increases: the second half and t >= 5 s are slices (views), not boolean-mask copies
+    half = slice(int(np.searchsorted(t, T / 2.0, side="left")), None)
+    i5 = int(np.searchsorted(t, 5.0, side="left"))
+    after5 = slice(i5, None)
     joints = []
     for i in range(n):
         ei = np.abs(e[:, i])
@@ -126,7 +128,7 @@ def compute_metrics(result: SimulationResult) -> Metrics:
         joints.append(JointMetrics(
             rms_error=_rms(e[:, i], t),
             rms_error_second_half=_rms(e[half, i], t[half]),
-            max_error_after_5s=float(ei[after5].max()) if after5.any() and T >= 5.0 else None,
+            max_error_after_5s=float(ei[after5].max()) if i5 < t.shape[0] and T >= 5.0 else None,
             settling_time=settling,
             rms_velocity_error=_rms(de[:, i], t),
             rms_torque=_rms(tau[:, i], t),

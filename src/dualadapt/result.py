@@ -31,6 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ._linalg import all_finite
+
 __all__ = ["Status", "SimulationResult", "DivergedError"]
 
 
@@ -97,7 +99,7 @@ class SimulationResult:
         keep = rows
         for arr in rec:
             block = arr[:keep].reshape(keep, -1)
-            if not np.isfinite(block).all():
+            if not all_finite(block.reshape(-1)):  # compiled scan, no temporary; rarely false
                 keep = int(np.argmin(np.isfinite(block).all(axis=1)))
         if keep < rows and not status.diverged:
             status = Status.NONFINITE
