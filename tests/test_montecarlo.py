@@ -249,3 +249,33 @@ def test_more_bad_specs(kwargs, match):
     _, doc = load_scenario("paper", SHORT)
     with pytest.raises(mc.StudyError, match=match):
         mc.make_spec(doc, n=2, **kwargs)
+
+
+def test_workers_keep_freed_memory_for_the_next_run():
+    """glibc would return each simulation's records to the system and fault them in again for the
+    next run (6 % of a study's wall time); the workers ask it to keep them (Linux/glibc only)."""
+    import platform
+    import subprocess
+    import sys
+
+    code = ("import resource, dualadapt as da\n"
+            "from dualadapt.montecarlo import keep_freed_memory\n"
+            "import sys\n"
+            "applied = keep_freed_memory() if sys.argv[1] == '1' else False\n"
+            "sc = da.paper_scenario(controllers=('ctc',))\n"
+            "da.compute_metrics(sc.simulate('ctc'))\n"
+            "before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt\n"
+            "for _ in range(5): da.compute_metrics(sc.simulate('ctc'))\n"
+            "print(applied, resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)\n")
+    runs = {}
+    for flag in ("0", "1"):
+        out = subprocess.run([sys.executable, "-c", code, flag], capture_output=True, text=True, check=True).stdout
+        applied, faults = out.split()
+        runs[flag] = (applied == "True", int(faults))
+    if platform.system() == "Linux" and platform.libc_ver()[0] == "glibc":
+        assert runs["1"][0]
+        # five runs of 20 s as a study makes them (records of ~3 MB, and the metrics' temporaries):
+        # kept, they are not faulted in again
+        assert runs["1"][1] < runs["0"][1] / 4, runs
+    else:
+        assert not runs["1"][0]

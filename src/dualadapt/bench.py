@@ -227,6 +227,7 @@ def _montecarlo(samples: int) -> dict:
     _, doc = load_scenario("paper")
     doc["controllers"] = [c for c in doc["controllers"] if c["name"] in ("dual", "ctc")]
     spec = mc.make_spec(doc, seed=0, n=samples, perturb=doc["montecarlo"]["perturb"])
+    mc.keep_freed_memory()  # as the command line does: the one-worker runs happen in this process
     out = {}
     for workers in (1, 2):
         with tempfile.TemporaryDirectory(prefix="dualadapt-bench-mc-") as d:

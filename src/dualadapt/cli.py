@@ -192,6 +192,8 @@ def _study_options(fn):
 def _run_study(kind, scenario, sets, controllers, out, workers, scheduler, dask_local, no_figures, quiet, make):
     from . import montecarlo as mc
 
+    mc.keep_freed_memory()  # this process is ours: with one worker, the runs happen here
+
     sc, doc = _load(scenario, sets)
     if controllers is not None:
         chosen = [c.strip() for c in controllers.split(",") if c.strip()]

@@ -351,6 +351,32 @@ def _read_done(path: Path, fields: list[str], controllers: list[str]) -> dict[in
     return done
 
 
+def keep_freed_memory() -> bool:
+    """Let this process reuse the memory of finished simulations instead of returning it to the
+    operating system (glibc ``mallopt``; Linux only, else nothing; returns whether it applied).
+
+    A simulation's records are a few MB; glibc hands blocks that large back to the system when
+    they are freed, so every run of a study page-faulted its records in again (measured, 1000
+    samples of dual + ctc: 1.6 million faults, 3.5 s of system time, 6 % of the wall time).  The
+    study's worker processes call this; so does the command line.  The process then keeps up to
+    256 MB of freed memory for reuse.
+    """
+    import ctypes
+    import ctypes.util
+
+    name = ctypes.util.find_library("c")
+    if not name or not os.uname().sysname == "Linux":
+        return False
+    try:
+        libc = ctypes.CDLL(name)
+        m_trim_threshold, m_mmap_threshold = -1, -3
+        ok = libc.mallopt(m_mmap_threshold, 32 * 1024 * 1024)  # blocks up to 32 MiB from the heap
+        ok &= libc.mallopt(m_trim_threshold, 256 * 1024 * 1024)  # keep up to 256 MiB freed
+        return bool(ok)
+    except (OSError, AttributeError):
+        return False
+
+
 class LocalPool:
     """The default executor: a process pool of ``workers`` (compiled code inherited by fork)."""
 
@@ -360,7 +386,8 @@ class LocalPool:
 
         self._cf = cf
         ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
-        self._ex = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) if workers > 1 else None
+        self._ex = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
+                                          initializer=keep_freed_memory) if workers > 1 else None
 
     def submit(self, fn, *args):
         if self._ex is None:
@@ -399,6 +426,7 @@ class DaskPool:
                 self._cluster = LocalCluster(n_workers=local_workers or 2, threads_per_worker=1, processes=True,
                                              dashboard_address=None)
                 self._client = Client(self._cluster)
+                self._client.run(keep_freed_memory)  # our own workers (not those of a shared scheduler)
         except (OSError, TimeoutError) as exc:
             raise StudyError(f"cannot reach the Dask scheduler {address or '(local cluster)'}: {exc}") from None
 
