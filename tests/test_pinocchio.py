@@ -136,7 +136,7 @@ def test_a_failure_inside_pinocchio_is_raised_not_returned_as_nan(monkeypatch):
     def broken(*args):
         raise ArithmeticError("injected")
 
-    monkeypatch.setattr(pm._py, "regressor", broken)
+    monkeypatch.setattr(pm._py, "regressor_halves", broken)
     with pytest.raises(RuntimeError, match="Pinocchio failed.*injected"):
         da.simulate(plant, c, da.Sinusoid(2), t_final=0.01, q0=[0.5, 0.5])
     state = c.initial_state()
@@ -145,6 +145,28 @@ def test_a_failure_inside_pinocchio_is_raised_not_returned_as_nan(monkeypatch):
     monkeypatch.undo()
     r = da.simulate(plant, c, da.Sinusoid(2), t_final=0.01, q0=[0.5, 0.5])  # nothing left pending
     assert r.ok and np.all(np.isfinite(r.tau))
+
+
+def test_compiled_and_python_kernels_agree(panda):
+    """The compiled kernels (callbacks on addresses, (dq +- dq_r)/2 staged in Y's memory) and the
+    Python ones (used when numba is disabled) compute the same D, C, G, regressor and ABA."""
+    py, k = panda._py, panda.kernels
+    a, c = panda.params, panda.constants
+    for q, dq, v, w in _states(panda, 3, count=4):
+        Yc, y0c, Yp, y0p = np.empty((7, 70)), np.full(7, 9.0), np.empty((7, 70)), np.full(7, 9.0)
+        k.regressor(q, dq, v, w, c, Yc, y0c)
+        py.regressor(q, dq, v, w, c, Yp, y0p)
+        np.testing.assert_allclose(Yc, Yp, rtol=1e-13, atol=1e-12)
+        assert not y0c.any() and not y0p.any()
+        ddc, ddp = np.empty(7), np.empty(7)
+        assert k.forward(q, dq, w, a, c, ddc) and py.forward(q, dq, w, a, c, ddp)
+        np.testing.assert_allclose(ddc, ddp, rtol=1e-13, atol=1e-12)
+        for name, shape, args in (("mass", (7, 7), (q, a, c)), ("coriolis", (7, 7), (q, dq, a, c)),
+                                  ("gravity", (7,), (q, a, c))):
+            oc, op = np.empty(shape), np.empty(shape)
+            getattr(k, name)(*args, oc)
+            getattr(py, name)(*args, op)
+            np.testing.assert_allclose(oc, op, rtol=1e-13, atol=1e-12)
 
 
 def test_compiled_kernels_refuse_arrays_of_the_wrong_size_or_layout():

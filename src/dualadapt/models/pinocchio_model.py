@@ -15,7 +15,11 @@ r"""Any robot described by a URDF, through Pinocchio (``pip install 'dualadapt[r
 
       D\ddot q_r + C(q,\dot q)\dot q_r + G = \Bigl[R(q, 0, \ddot q_r)
       + \tfrac14\bigl(R(q, \dot q + \dot q_r, 0) - R(q, \dot q - \dot q_r, 0)\bigr)\Bigr]\pi,
-      \qquad y_0 = 0.
+      \qquad y_0 = 0,
+
+  computed as :math:`R(q, 0, \ddot q_r) + R(q, v_+, 0) - R(q, v_-, 0)` with
+  :math:`v_\pm = (\dot q \pm \dot q_r)/2` (``R(q, v, 0) pi = C(q, v) v + G`` is quadratic in
+  ``v`` but for ``G``, which cancels in the difference), two array operations on the result;
 
 The parameters ``pi`` are the ten inertial parameters of every moving body in Pinocchio's
 ``toDynamicParameters`` order ``[m, m c_x, m c_y, m c_z, I_xx, I_xy, I_yy, I_xz, I_yz, I_zz]``
@@ -101,10 +105,7 @@ class _Kernels:
         self.data = model.createData()
         self._key = params.tobytes()
         self._alt = None  # (key, model, data) for the last other parameter vector asked for
-        n = model.nv
-        self._zero = np.zeros(n)
-        self._u = np.empty(n)
-        self._T = np.empty((n, 10 * (model.njoints - 1)))
+        self._zero = np.zeros(model.nv)
         #: the exception a callback met, raised again by the caller (see take_error)
         self.error: BaseException | None = None
         self._callbacks = None
@@ -131,16 +132,21 @@ class _Kernels:
         G[:] = self.pin.computeGeneralizedGravity(m, d, q)
 
     def regressor(self, q, dq, dq_r, ddq_r, c, Y, y0):
-        pin, m, d, zero, u, T = self.pin, self.model, self.data, self._zero, self._u, self._T
-        acc = pin.computeJointTorqueRegressor(m, d, q, zero, ddq_r)  # (Pinocchio returns copies)
-        np.add(dq, dq_r, out=u)
-        plus = pin.computeJointTorqueRegressor(m, d, q, u, zero)
-        np.subtract(dq, dq_r, out=u)
-        np.subtract(plus, pin.computeJointTorqueRegressor(m, d, q, u, zero), out=T)
-        T *= 0.25
-        np.add(acc, T, out=Y)
-        if y0 is not None:
-            y0[:] = 0.0
+        self.regressor_halves(q, 0.5 * (dq + dq_r), 0.5 * (dq - dq_r), ddq_r, Y)
+        y0[:] = 0.0
+
+    def regressor_halves(self, q, up, um, ddq_r, Y):
+        """``Y = R(q, 0, ddq_r) + R(q, up, 0) - R(q, um, 0)`` with ``up, um = (dq +- dq_r)/2``.
+
+        ``R(q, v, 0) pi = C(q, v) v + g`` is quadratic in ``v``, so the difference is
+        ``C(q, dq) dq_r`` (the module's formula, its 1/4 taken into the halves) and ``g`` cancels;
+        ``R(q, 0, ddq_r) pi = D ddq_r + g``.  ``up`` and ``um`` may live in ``Y``'s memory: both
+        are read (Pinocchio copies its arguments, and returns copies) before ``Y`` is written."""
+        pin, m, d, zero = self.pin, self.model, self.data, self._zero
+        plus = pin.computeJointTorqueRegressor(m, d, q, up, zero)
+        minus = pin.computeJointTorqueRegressor(m, d, q, um, zero)
+        np.add(pin.computeJointTorqueRegressor(m, d, q, zero, ddq_r), plus, out=Y)
+        Y -= minus
 
     def forward(self, q, dq, f, a, c, ddq):
         m, d = self._md(a)
@@ -175,7 +181,7 @@ class _Kernels:
                 mass=((vec, par, mat), lambda q, a, D: self.mass(q, a, None, D)),
                 coriolis=((vec, vec, par, mat), lambda q, dq, a, C: self.coriolis(q, dq, a, None, C)),
                 gravity=((vec, par, vec), lambda q, a, G: self.gravity(q, a, None, G)),
-                regressor=((vec, vec, vec, vec, ymat), lambda q, dq, v, w, Y: self.regressor(q, dq, v, w, None, Y, None)),
+                regressor=((vec, vec, vec, vec, ymat), lambda q, up, um, w, Y: self.regressor_halves(q, up, um, w, Y)),
                 forward=((vec, vec, vec, par, vec), lambda q, dq, f, a, ddq: self.forward(q, dq, f, a, None, ddq)),
             )
             self._callbacks = {
@@ -227,8 +233,14 @@ def regressor(q, dq, dq_r, ddq_r, c, Y, y0):
     _vec(dq_r, N)
     _vec(ddq_r, N)
     _mat(Y, N, P)
+    _vec(y0, N)
     y0[:] = 0.0
-    if CB_regressor(q.ctypes.data, dq.ctypes.data, dq_r.ctypes.data, ddq_r.ctypes.data, Y.ctypes.data) == 0:
+    # (dq +- dq_r) / 2 into the first 2 N entries of Y (P >= 10 > 2): read before Y is written
+    for i in range(N):
+        Y[i // P, i % P] = 0.5 * (dq[i] + dq_r[i])
+        Y[(N + i) // P, (N + i) % P] = 0.5 * (dq[i] - dq_r[i])
+    base = Y.ctypes.data
+    if CB_regressor(q.ctypes.data, base, base + 8 * N, ddq_r.ctypes.data, base) == 0:
         Y[:, :] = np.nan
 
 
