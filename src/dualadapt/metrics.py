@@ -22,11 +22,11 @@ Plus, where the plant and the controller share a parametrisation, the final esti
 from __future__ import annotations
 
 import math
-
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from ._jit import helper
 from .result import SimulationResult
 
 __all__ = ["JointMetrics", "Metrics", "compute_metrics", "SETTLING_TOLERANCE", "METRIC_NAMES"]
@@ -84,23 +84,64 @@ class Metrics:
         return "\n".join(rows)
 
 
-def _rms(x: np.ndarray, t: np.ndarray) -> float:
-    """Time-RMS ``sqrt(1/T int x^2 dt)`` by the trapezoid rule.
+@helper
+def joint_metrics(t, q, q_d, dq, dq_d, tau, i, t_half, tol, out):
+    """The metrics of joint ``i`` in one pass over the samples, into ``out`` (length 8, in the
+    order of :data:`METRIC_NAMES`; ``-1`` where the value does not exist).
 
-    Not the sample mean: that weights the first sample by a full step and, with the large
-    initial error of a tracking run, makes the metric depend on ``dt`` at the 1e-3 level.
+    Every RMS is the time-RMS by the trapezoid rule, :math:`\\sqrt{\\tfrac{1}{T}\\int x^2 dt}`, not
+    the sample mean: that weights the first sample by a full step and, with the large initial
+    error of a tracking run, makes the metric depend on ``dt`` at the 1e-3 level.  The second half
+    is the samples with ``t >= t_half``.
     """
-    if t.shape[0] < 2:
-        return float(abs(x[0]))
-    span = float(t[-1] - t[0])
-    steps = t.shape[0] - 1
-    if abs(span - steps * float(t[1] - t[0])) <= 1e-9 * span:
-        # evenly spaced (every simulation result is): the trapezoid rule is the sum of squares
-        # less half the end points, times dt (a Monte-Carlo study computes thousands of these;
-        # not np.dot: BLAS would start threads in every worker process and oversubscribe the cores)
-        ss = float(np.square(x).sum()) - 0.5 * float(x[0] * x[0] + x[-1] * x[-1])
-        return math.sqrt(max(ss, 0.0) / steps)
-    return float(np.sqrt(np.trapezoid(x * x, t) / span))
+    N = t.shape[0]
+    e_sq = de_sq = tau_sq = half_sq = 0.0
+    max5 = -1.0
+    last_above = -1
+    peak = 0.0
+    tv = 0.0
+    first_half = N
+    for k in range(N):
+        e = q[k, i] - q_d[k, i]
+        de = dq[k, i] - dq_d[k, i]
+        u = tau[k, i]
+        ae = abs(e)
+        if ae >= tol:
+            last_above = k
+        if t[k] >= 5.0 and ae > max5:
+            max5 = ae
+        if abs(u) > peak:
+            peak = abs(u)
+        if first_half == N and t[k] >= t_half:
+            first_half = k
+        if k + 1 < N:
+            h = 0.5 * (t[k + 1] - t[k])
+            e1 = q[k + 1, i] - q_d[k + 1, i]
+            de1 = dq[k + 1, i] - dq_d[k + 1, i]
+            u1 = tau[k + 1, i]
+            e_sq += h * (e * e + e1 * e1)
+            de_sq += h * (de * de + de1 * de1)
+            tau_sq += h * (u * u + u1 * u1)
+            if first_half < N:
+                half_sq += h * (e * e + e1 * e1)
+            tv += abs(u1 - u)
+    T = t[N - 1] - t[0]
+    if N < 2 or not T > 0.0:
+        e0 = q[0, i] - q_d[0, i]
+        out[0] = out[1] = abs(e0)
+        out[4] = abs(dq[0, i] - dq_d[0, i])
+        out[5] = abs(tau[0, i])
+        out[7] = 0.0
+    else:
+        out[0] = math.sqrt(e_sq / T)
+        span = t[N - 1] - t[first_half] if first_half < N else 0.0
+        out[1] = math.sqrt(half_sq / span) if span > 0.0 else abs(q[N - 1, i] - q_d[N - 1, i])
+        out[4] = math.sqrt(de_sq / T)
+        out[5] = math.sqrt(tau_sq / T)
+        out[7] = tv / T
+    out[2] = max5 if t[N - 1] >= 5.0 else -1.0
+    out[3] = 0.0 if last_above < 0 else (-1.0 if last_above == N - 1 else t[last_above + 1])
+    out[6] = peak
 
 
 def compute_metrics(result: SimulationResult) -> Metrics:
@@ -109,32 +150,17 @@ def compute_metrics(result: SimulationResult) -> Metrics:
     if not result.ok:
         empty = JointMetrics(*([None] * len(METRIC_NAMES)))
         return Metrics(result.controller_name, result.status.value, result.diverged_at, (empty,) * n, None, None)
-    t, e, de, tau = result.t, result.e, result.de, result.tau
+    t = result.t
     T = float(t[-1])
-    # t increases: the second half and t >= 5 s are slices (views), not boolean-mask copies
-    half = slice(int(np.searchsorted(t, T / 2.0, side="left")), None)
-    i5 = int(np.searchsorted(t, 5.0, side="left"))
-    after5 = slice(i5, None)
+    out = np.empty(len(METRIC_NAMES))
     joints = []
     for i in range(n):
-        ei = np.abs(e[:, i])
-        above = np.nonzero(ei >= SETTLING_TOLERANCE)[0]
-        if above.size == 0:
-            settling = 0.0
-        elif above[-1] == len(t) - 1:
-            settling = None
-        else:
-            settling = float(t[above[-1] + 1])
-        joints.append(JointMetrics(
-            rms_error=_rms(e[:, i], t),
-            rms_error_second_half=_rms(e[half, i], t[half]),
-            max_error_after_5s=float(ei[after5].max()) if i5 < t.shape[0] and T >= 5.0 else None,
-            settling_time=settling,
-            rms_velocity_error=_rms(de[:, i], t),
-            rms_torque=_rms(tau[:, i], t),
-            peak_torque=float(np.abs(tau[:, i]).max()),
-            torque_variation_per_s=float(np.abs(np.diff(tau[:, i])).sum() / T) if T > 0 else 0.0,
-        ))
+        joint_metrics(t, result.q, result.q_d, result.dq, result.dq_d, result.tau, i, T / 2.0, SETTLING_TOLERANCE, out)
+        values = [float(v) for v in out]
+        for k in (2, 3):  # max |e| after 5 s, settling time: -1 = does not exist
+            if values[k] < 0.0:
+                values[k] = None
+        joints.append(JointMetrics(*values))
     final = true = None
     names = result.param_names
     if names:
