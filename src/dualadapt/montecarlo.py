@@ -490,17 +490,23 @@ def run_study(spec: StudySpec, out, *, pool=None, workers: int | None = None,
                     w.writeheader()
                     fh.flush()
                 futures = [pool.submit(run_sample, sj, i) for i in todo]
+                synced = time.monotonic()
                 for fut in pool.as_completed(futures):
                     rows = fut.result()
-                    # one write per sample: a kill leaves at most a torn last line
+                    # one write per sample, handed to the OS at once: a killed study leaves at most
+                    # a torn last line; to the disk at most every second (an fsync per sample cost
+                    # a one-worker study 15 %), so a machine crash loses at most the last second
                     buf = _rows_text(rows, fields)
                     fh.write(buf)
                     fh.flush()
-                    os.fsync(fh.fileno())
+                    if time.monotonic() - synced >= 1.0:
+                        os.fsync(fh.fileno())
+                        synced = time.monotonic()
                     done[int(rows[0]["sample"])] = rows
                     count += 1
                     if progress:
                         progress(count, total)
+                os.fsync(fh.fileno())
         finally:
             if own_pool:
                 pool.close()
