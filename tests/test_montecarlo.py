@@ -279,3 +279,21 @@ def test_workers_keep_freed_memory_for_the_next_run():
         assert runs["1"][1] < runs["0"][1] / 4, runs
     else:
         assert not runs["1"][0]
+
+
+def test_one_worker_writes_each_sample_before_running_the_next(tmp_path, monkeypatch):
+    """The in-process pool runs a sample when its result is asked for: a study stopped after two
+    samples has run two (it used to run them all first, so a kill lost everything)."""
+    calls = []
+    real = mc.run_sample
+    monkeypatch.setattr(mc, "run_sample", lambda *a: calls.append(a[1]) or real(*a))
+    out = tmp_path / "study"
+
+    def stop_after_two(done, total):
+        if done == 2:
+            assert (out / "runs.csv").read_text().count("\n") == 1 + 2 * 2  # header + 2 x 2 rows, on disk
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        mc.run_study(spec(n=6), out, workers=1, progress=stop_after_two)
+    assert calls == [0, 1]

@@ -390,17 +390,24 @@ class LocalPool:
                                           initializer=keep_freed_memory) if workers > 1 else None
 
     def submit(self, fn, *args):
-        if self._ex is None:
+        if self._ex is None:  # one worker: run here, when as_completed asks for it
+            return (fn, args)
+        return self._ex.submit(fn, *args)
+
+    def as_completed(self, futures):
+        if self._ex is not None:
+            yield from self._cf.as_completed(futures)
+            return
+        # one at a time, so that each result is written before the next runs (running them all
+        # in submit, as this did, wrote nothing until every sample was done: a killed study lost
+        # all of it)
+        for fn, args in futures:
             fut = self._cf.Future()
             try:
                 fut.set_result(fn(*args))
             except BaseException as exc:  # noqa: BLE001 - handed to the caller through the future
                 fut.set_exception(exc)
-            return fut
-        return self._ex.submit(fn, *args)
-
-    def as_completed(self, futures):
-        return self._cf.as_completed(futures)
+            yield fut
 
     def close(self):
         if self._ex is not None:
