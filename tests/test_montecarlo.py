@@ -297,3 +297,13 @@ def test_one_worker_writes_each_sample_before_running_the_next(tmp_path, monkeyp
     with pytest.raises(KeyboardInterrupt):
         mc.run_study(spec(n=6), out, workers=1, progress=stop_after_two)
     assert calls == [0, 1]
+
+
+def test_overlapping_perturbation_keys_record_their_own_draws():
+    """initial.q and then initial.q.0: the initial.q column keeps its own draw."""
+    _, doc = load_scenario("paper", SHORT)
+    doc["controllers"] = [c for c in doc["controllers"] if c["name"] == "ctc"]
+    s = mc.make_spec(doc, seed=3, n=2, perturb=["initial.q=uniform:0.1:abs", "initial.q.0=uniform:0.1:abs"])
+    sample, values = s.sample_document(0)
+    assert values["initial.q"][0] != values["initial.q.0"]
+    assert sample["initial"]["q"][0] == values["initial.q.0"] and sample["initial"]["q"][1] == values["initial.q"][1]

@@ -142,9 +142,46 @@ def test_a_failure_inside_pinocchio_is_raised_not_returned_as_nan(monkeypatch):
     state = c.initial_state()
     with pytest.raises(RuntimeError, match="injected"):
         c.output(np.zeros(2), np.zeros(2), state, np.zeros(2), np.zeros(2), np.zeros(2))
+    rt = da.RealTimeController(c, 1e-3)
+    with pytest.raises(RuntimeError, match="injected"):
+        rt.step(0.0, np.zeros(2), np.zeros(2), state, np.zeros(2), np.zeros(2), np.zeros(2))
     monkeypatch.undo()
     r = da.simulate(plant, c, da.Sinusoid(2), t_final=0.01, q0=[0.5, 0.5])  # nothing left pending
     assert r.ok and np.all(np.isfinite(r.tau))
+
+
+@pytest.mark.parametrize("kernel, call", [
+    ("mass", lambda m: m.mass_matrix(np.zeros(2))),
+    ("coriolis", lambda m: m.coriolis(np.zeros(2), np.ones(2))),
+    ("gravity", lambda m: m.gravity(np.zeros(2))),
+    ("regressor_halves", lambda m: m.regressor(np.zeros(2), np.ones(2), np.ones(2), np.ones(2))),
+    ("forward", lambda m: da.simulate(da.Plant(m), da.computed_torque(m), da.Sinusoid(2), t_final=0.01)),
+])
+def test_every_kernel_failure_is_raised_where_it_happens(monkeypatch, kernel, call):
+    """Not left pending for a later, unrelated call (the models of one URDF share kernels)."""
+    pm = PinocchioModel.paper_arm()
+    other = pm.with_params(pm.params)  # same structure: the same compiled kernels
+
+    def broken(*args):
+        raise ArithmeticError(f"{kernel} injected")
+
+    monkeypatch.setattr(pm._py, kernel, broken)
+    with pytest.raises(RuntimeError, match=f"{kernel} injected"):
+        call(pm)
+    monkeypatch.undo()
+    assert np.all(np.isfinite(other.mass_matrix(np.zeros(2))))  # nothing pending
+
+
+def test_an_interrupt_inside_pinocchio_is_raised_as_it_is(monkeypatch):
+    """Ctrl-C cannot cross the C callback; it is raised unchanged once the call returns."""
+    pm = PinocchioModel.paper_arm()
+
+    def interrupted(*args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(pm._py, "mass", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        pm.mass_matrix(np.zeros(2))
 
 
 def test_compiled_and_python_kernels_agree(panda):
@@ -182,6 +219,12 @@ def test_compiled_kernels_refuse_arrays_of_the_wrong_size_or_layout():
         k.mass(np.zeros(4)[::2], a, c, D)
     with pytest.raises(ValueError, match="model's sizes"):
         k.regressor(np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(2), c, np.empty((2, 19)), np.empty(2))
+    with pytest.raises(ValueError, match="model's sizes"):
+        k.gravity(np.zeros(2, dtype=np.float32), a, c, np.empty(2))
+    ddq = np.empty(2)
+    ddq.setflags(write=False)
+    with pytest.raises(Exception):  # numba refuses to write a read-only output (TypingError)
+        k.forward(np.zeros(2), np.zeros(2), np.zeros(2), a, c, ddq)
 
 
 def test_bad_inputs_are_named():

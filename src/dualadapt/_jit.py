@@ -35,6 +35,7 @@ from contextlib import contextmanager
 from functools import lru_cache
 
 import numba as nb
+from numba.core.compiler_lock import global_compiler_lock
 from numba.core.registry import CPUDispatcher
 
 __all__ = [
@@ -65,11 +66,14 @@ class _ScalarDispatcher(CPUDispatcher):
     Every loop of the package runs over a handful of joints, parameters or fuzzy sets, with the
     count known only at run time; vectorised, each such loop gets run-time alias and trip-count
     checks and a scalar remainder that cost more than the loop (measured: the paper's closed
-    loop 41 -> 34 ms).  Scoped to this package's functions; numba's global setting, and so
-    every other jitted function of the process, is left as it is."""
+    loop 41 -> 34 ms).  Scoped to the compilations this package starts (a user's kernel first
+    compiled as part of the package's closed loop is compiled so too); numba's settings are
+    restored afterwards, for every other compilation of the process."""
 
     def compile(self, sig):
-        with _scalar_codegen():
+        # under numba's compiler lock (re-entrant), so that no other thread's compilation runs
+        # with, or restores over, these settings
+        with global_compiler_lock, _scalar_codegen():
             return super().compile(sig)
 
 

@@ -213,7 +213,9 @@ def _compiled_law_cost(controller, q0, evaluations: int = 4000) -> float:
     fn(10, *args)
     t0 = time.perf_counter()
     fn(evaluations, *args)
-    return (time.perf_counter() - t0) / evaluations * 1e6
+    cost = (time.perf_counter() - t0) / evaluations * 1e6
+    controller.model.raise_kernel_error()
+    return cost
 
 
 def _cold(cache_dir: str) -> tuple[float, float, float]:

@@ -212,7 +212,9 @@ class StudySpec:
                 rng.uniform(-p.spread, p.spread, base.shape)
             new = base * (1.0 + draw) if p.mode == "rel" else base + draw
             value = new.tolist()
-            doc = _set_in_place(doc, p.key, value)  # doc is this sample's own copy
+            # doc is this sample's own copy; the value goes in as a copy of its own, so that a later
+            # key inside it (initial.q.0 after initial.q) does not change what `values` records
+            doc = _set_in_place(doc, p.key, copy.deepcopy(value))
             values[p.key] = value
         if "sensor" in doc:  # each sample its own noise, also a function of (seed, index) only
             doc["sensor"]["seed"] = int(np.random.default_rng([self.seed, index, 1]).integers(0, 2**31 - 1))
@@ -498,22 +500,26 @@ def run_study(spec: StudySpec, out, *, pool=None, workers: int | None = None,
                     fh.flush()
                 futures = [pool.submit(run_sample, sj, i) for i in todo]
                 synced = time.monotonic()
-                for fut in pool.as_completed(futures):
-                    rows = fut.result()
-                    # one write per sample, handed to the OS at once: a killed study leaves at most
-                    # a torn last line; to the disk at most every second (an fsync per sample cost
-                    # a one-worker study 15 %), so a machine crash loses at most the last second
-                    buf = _rows_text(rows, fields)
-                    fh.write(buf)
+                try:
+                    for fut in pool.as_completed(futures):
+                        rows = fut.result()
+                        # one write per sample, handed to the OS at once: a killed study leaves at
+                        # most a torn last line.  To the disk when a second has passed since the
+                        # last sync (an fsync per sample cost a one-worker study 15 %): a machine
+                        # crash loses the samples finished since then (a second's, or one sample)
+                        buf = _rows_text(rows, fields)
+                        fh.write(buf)
+                        fh.flush()
+                        if time.monotonic() - synced >= 1.0:
+                            os.fsync(fh.fileno())
+                            synced = time.monotonic()
+                        done[int(rows[0]["sample"])] = rows
+                        count += 1
+                        if progress:
+                            progress(count, total)
+                finally:
                     fh.flush()
-                    if time.monotonic() - synced >= 1.0:
-                        os.fsync(fh.fileno())
-                        synced = time.monotonic()
-                    done[int(rows[0]["sample"])] = rows
-                    count += 1
-                    if progress:
-                        progress(count, total)
-                os.fsync(fh.fileno())
+                    os.fsync(fh.fileno())
         finally:
             if own_pool:
                 pool.close()

@@ -505,8 +505,10 @@ def simulate(
         code, rows = loop(x0.copy(), 0.0, dt, nsub, nsamples, divergence_bound, pdata, reference.data,
                           controller.law, work, pwork, np.zeros((6, x0.shape[0])), rec, sdata, n, p, m)
         step = control_period
-    plant.model.raise_kernel_error()
-    controller.model.raise_kernel_error()
+    try:
+        plant.model.raise_kernel_error()
+    finally:  # both models' errors are taken (if both raise, the plant's is the __context__)
+        controller.model.raise_kernel_error()
     return SimulationResult.from_record(
         rec, rows, Status.from_code(int(code)), dt=step, n=n, p=p, m=m,
         plant=plant, controller=controller, divergence_bound=divergence_bound,

@@ -97,18 +97,21 @@ class RobotModel(ABC):
         """Inertia matrix :math:`D(q)`, ``(n, n)``, symmetric positive definite."""
         out = np.empty((self.n_joints, self.n_joints))
         self.kernels.mass(self._q("q", q), self.params, self.constants, out)
+        self.raise_kernel_error()
         return out
 
     def coriolis(self, q, dq) -> np.ndarray:
         """Coriolis/centrifugal matrix :math:`C(q, \\dot q)`, ``(n, n)``."""
         out = np.empty((self.n_joints, self.n_joints))
         self.kernels.coriolis(self._q("q", q), self._q("dq", dq), self.params, self.constants, out)
+        self.raise_kernel_error()
         return out
 
     def gravity(self, q) -> np.ndarray:
         """Gravity torque :math:`G(q)`, ``(n,)``."""
         out = np.empty(self.n_joints)
         self.kernels.gravity(self._q("q", q), self.params, self.constants, out)
+        self.raise_kernel_error()
         return out
 
     def regressor(self, q, dq, dq_r, ddq_r) -> tuple[np.ndarray, np.ndarray]:
@@ -121,6 +124,7 @@ class RobotModel(ABC):
             self._q("q", q), self._q("dq", dq), self._q("dq_r", dq_r), self._q("ddq_r", ddq_r),
             self.constants, Y, y0,
         )
+        self.raise_kernel_error()
         return Y, y0
 
     def inverse_dynamics(self, q, dq, ddq) -> np.ndarray:
@@ -149,9 +153,9 @@ class RobotModel(ABC):
 
         Compiled code cannot carry a Python exception out of a model that calls back into Python
         (a Pinocchio model); such a kernel fills its output with NaN, so the run stops as
-        diverged, and keeps the exception for this method, which the simulator and the
-        controllers call after every compiled evaluation.  Models whose kernels cannot fail do
-        nothing."""
+        diverged, and keeps the exception for this method, which every caller of the kernels
+        (this class's methods, the simulator, the controllers, the step API) calls after the
+        evaluation.  Models whose kernels cannot fail do nothing."""
 
     def describe(self) -> str:
         """One line per parameter, for reports."""

@@ -35,6 +35,8 @@ Pinocchio is imported only when a model is built; the rest of dualadapt never im
 from __future__ import annotations
 
 import ctypes
+import threading
+import traceback
 from importlib import resources
 from pathlib import Path
 
@@ -106,8 +108,9 @@ class _Kernels:
         self._key = params.tobytes()
         self._alt = None  # (key, model, data) for the last other parameter vector asked for
         self._zero = np.zeros(model.nv)
-        #: the exception a callback met, raised again by the caller (see take_error)
-        self.error: BaseException | None = None
+        # the exception a callback met, raised again by the caller (take_error): one per thread,
+        # as the compiled code that met it runs in the caller's thread
+        self._errors = threading.local()
         self._callbacks = None
 
     def _md(self, a):
@@ -153,6 +156,14 @@ class _Kernels:
         ddq[:] = self.pin.aba(m, d, q, dq, f)
         return True
 
+    @property
+    def error(self) -> BaseException | None:
+        return getattr(self._errors, "exc", None)
+
+    @error.setter
+    def error(self, exc: BaseException | None) -> None:
+        self._errors.exc = exc
+
     def take_error(self) -> BaseException | None:
         err, self.error = self.error, None
         return err
@@ -173,7 +184,13 @@ class _Kernels:
                         fn(*views(addresses))
                         return 1
                     except BaseException as exc:  # noqa: BLE001 - handed back to the caller
-                        self.error = exc
+                        # (Ctrl-C included: it cannot cross the C frames, raise_kernel_error raises
+                        # it as it is.)  Drop the frames' locals: they are views of the caller's
+                        # buffers, which are freed when the caller returns
+                        if exc.__traceback__ is not None:
+                            traceback.clear_frames(exc.__traceback__)
+                        if self.error is None:  # keep the first
+                            self.error = exc
                         return 0
                 return call
 
@@ -193,12 +210,12 @@ class _Kernels:
 
 _KERNEL_SOURCE = """
 def _vec(x, size):
-    if x.shape[0] != size or (size > 1 and x.strides[0] != 8):
+    if x.itemsize != 8 or x.shape[0] != size or (size > 1 and x.strides[0] != 8):
         raise ValueError("Pinocchio kernels need contiguous float64 arrays of the model's sizes")
 
 
 def _mat(x, rows, cols):
-    if x.shape[0] != rows or x.shape[1] != cols or x.strides[1] != 8 or x.strides[0] != 8 * cols:
+    if x.itemsize != 8 or x.shape[0] != rows or x.shape[1] != cols or x.strides[1] != 8 or x.strides[0] != 8 * cols:
         raise ValueError("Pinocchio kernels need C-contiguous float64 arrays of the model's sizes")
 
 
@@ -250,7 +267,11 @@ def forward(q, dq, f, a, c, ddq):
     _vec(f, N)
     _vec(a, P)
     _vec(ddq, N)
-    return CB_forward(q.ctypes.data, dq.ctypes.data, f.ctypes.data, a.ctypes.data, ddq.ctypes.data) != 0
+    ddq[0] = 0.0  # (a compiled write: numba refuses a read-only ddq here rather than Pinocchio later)
+    if CB_forward(q.ctypes.data, dq.ctypes.data, f.ctypes.data, a.ctypes.data, ddq.ctypes.data) == 0:
+        ddq[:] = np.nan
+        return False
+    return True
 """
 
 
@@ -411,8 +432,11 @@ class PinocchioModel(RobotModel):
         return _jit_enabled()
 
     def raise_kernel_error(self) -> None:
-        """Raise the exception a compiled evaluation met inside Pinocchio, if any (once)."""
+        """Raise the exception a compiled evaluation met inside Pinocchio, if any (once; an
+        interrupt or exit as it is, anything else as a RuntimeError naming the robot)."""
         err = self._py.take_error()
+        if err is not None and not isinstance(err, Exception):
+            raise err
         if err is not None:
             raise RuntimeError(f"{self._name}: Pinocchio failed inside a compiled evaluation: {err!r}") from err
 
