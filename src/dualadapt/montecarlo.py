@@ -30,6 +30,7 @@ import itertools
 import json
 import math
 import os
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -366,8 +367,10 @@ def keep_freed_memory() -> bool:
     import ctypes
     import ctypes.util
 
+    if not sys.platform.startswith("linux"):
+        return False
     name = ctypes.util.find_library("c")
-    if not name or not os.uname().sysname == "Linux":
+    if not name:
         return False
     try:
         libc = ctypes.CDLL(name)
