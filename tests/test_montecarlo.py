@@ -267,6 +267,11 @@ def test_workers_keep_freed_memory_for_the_next_run():
             "before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt\n"
             "for _ in range(5): da.compute_metrics(sc.simulate('ctc'))\n"
             "print(applied, resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)\n")
+    import dualadapt as da
+
+    # compile (or load) the loop here first: a subprocess that compiles grows its heap so much
+    # that the records then fit in memory already faulted in, with or without the setting
+    da.paper_scenario(t_final=0.01, controllers=("ctc",)).simulate("ctc")
     runs = {}
     for flag in ("0", "1"):
         out = subprocess.run([sys.executable, "-c", code, flag], capture_output=True, text=True, check=True).stdout
