@@ -58,6 +58,11 @@ def as_nonnegative(name: str, value) -> float:
     return x
 
 
+def is_diagonal(arr: np.ndarray) -> bool:
+    """True if the square matrix ``arr`` has no nonzero entry off its diagonal."""
+    return not np.any(arr - np.diag(np.diag(arr)))
+
+
 def as_gain_matrix(name: str, value, n: int, *, allow_zero: bool = False) -> np.ndarray:
     """A symmetric positive definite ``(n, n)`` gain.
 
@@ -78,9 +83,8 @@ def as_gain_matrix(name: str, value, n: int, *, allow_zero: bool = False) -> np.
         raise ValueError(f"{name} must be a scalar, a length-{n} vector or ({n}, {n}), got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be finite, got {arr.tolist()}")
-    diagonal = np.diag(arr)
-    if not np.any(arr - np.diag(diagonal)):  # the usual case (scalar or vector given): no eigensolver
-        eig = diagonal
+    if is_diagonal(arr):  # the usual case (scalar or vector given): no eigensolver
+        eig = np.diag(arr)
     elif not np.allclose(arr, arr.T, rtol=1e-12, atol=1e-12):
         raise ValueError(f"{name} must be symmetric, got {arr.tolist()}")
     else:

@@ -117,7 +117,7 @@ def _solve_ivp(scenario, name: str):
 
     def rhs(t, x):
         dx = np.empty_like(x)
-        f(t, True, np.ascontiguousarray(x), dx, pdata, ref.data, c.law, work, pwork, n, p, m)
+        f(t, True, np.ascontiguousarray(x), dx, pdata, ref.data, c.law, work, pwork)
         return dx
 
     st = c.initial_state()

@@ -33,8 +33,8 @@ import numpy as np
 from ._jit import helper
 from ._validate import as_vector
 
-__all__ = ["FuzzyBasis", "fuzzy_basis", "fuzzy_basis_grid", "fuzzy_weights", "fuzzy_weights_grid", "basis_weights",
-           "evaluate_basis", "PAPER_CENTRES", "PAPER_WIDTH"]
+__all__ = ["FuzzyBasis", "fuzzy_basis", "fuzzy_weights", "fuzzy_weights_grid", "basis_weights", "evaluate_basis",
+           "PAPER_CENTRES", "PAPER_WIDTH"]
 
 PAPER_CENTRES = (-math.pi / 6, -math.pi / 12, 0.0, math.pi / 12, math.pi / 6)
 PAPER_WIDTH = math.pi / 24
@@ -127,14 +127,6 @@ def fuzzy_weights_grid(x, c0, delta, inv_delta, k2, step, out):
 
 
 @helper
-def fuzzy_basis_grid(x, c0, delta, inv_delta, k2, step, out):
-    """The normalised basis from :func:`fuzzy_weights_grid`."""
-    inv = 1.0 / fuzzy_weights_grid(x, c0, delta, inv_delta, k2, step, out)
-    for k in range(out.shape[0]):
-        out[k] *= inv
-
-
-@helper
 def memberships(x, centres, widths, out):
     """Raw memberships ``mu(x)`` of one joint (for plots; they may all underflow)."""
     for k in range(centres.shape[0]):
@@ -191,7 +183,7 @@ class FuzzyBasis:
     centres: np.ndarray
     widths: np.ndarray
     #: per joint ``[is_grid, c0, delta, sigma, 1/delta, 2 delta/sigma^2]``: evenly spaced centres
-    #: of equal width take the one-exponential path of :func:`fuzzy_basis_grid`
+    #: of equal width take the one-exponential path of :func:`fuzzy_weights_grid`
     grid: np.ndarray = field(init=False, repr=False, compare=False)
     grid_step: np.ndarray = field(init=False, repr=False, compare=False)
 
@@ -215,7 +207,7 @@ class FuzzyBasis:
             if g is not None:
                 c0, delta, sigma = g
                 grid[i] = (1.0, c0, delta, sigma, 1.0 / delta, 2.0 * delta / (sigma * sigma))
-                d2 = (g[1] / g[2]) ** 2
+                d2 = (delta / sigma) ** 2
                 step[i, 1:] = np.exp(-(2.0 * np.arange(1, c.shape[1]) - 1.0) * d2)
         object.__setattr__(self, "grid", grid)
         object.__setattr__(self, "grid_step", step)

@@ -216,14 +216,14 @@ def model_forward(q, dq, f, pa, pc, P, ddq):
 
 
 @higher_order
-def closed_loop_rhs(t, new_t, x, dx, PD, r, L, W, P, n, p, m):
+def closed_loop_rhs(t, new_t, x, dx, PD, r, L, W, P):
     """dx/dt of the continuous closed loop; returns False if the plant's D(q) is not positive
     definite.
 
     ``new_t`` False means ``t`` is the time of the previous call (RK4's second midpoint stage,
     and a step's first stage, which is the previous step's last), whose reference is still in
     ``P``."""
-    n, p = N_JOINTS, N_PARAMS  # compile-time constants (the arguments carry the same values)
+    n, p = N_JOINTS, N_PARAMS
     q = x[0:n]
     dq = x[n:2 * n]
     a_hat = x[2 * n:2 * n + p]
@@ -258,9 +258,10 @@ def _record(k, x, P, R):
 
 
 @higher_order
-def simulate_loop(x, t0, dt, nsteps, bound, PD, r, L, W, P, K, R, n, p, m):
+def simulate_loop(x, t0, dt, nsteps, bound, PD, r, L, W, P, K, R):
     """RK4 over ``nsteps`` steps from ``x`` (overwritten).  Returns ``(status, rows)``: the
     number of rows of ``R`` that hold data.  ``K`` holds five state-sized work vectors."""
+    n, p = N_JOINTS, N_PARAMS
     nx = x.shape[0]
     xt, k1, k2, k3, k4 = K[0], K[1], K[2], K[3], K[4]
     h2 = 0.5 * dt
@@ -281,7 +282,7 @@ def simulate_loop(x, t0, dt, nsteps, bound, PD, r, L, W, P, K, R, n, p, m):
                 for j in range(nx):
                     xt[j] = x[j] + c * prev[j]
             new_t = stage == 1 or stage == 3 or k == 0
-            ok = closed_loop_rhs(ts, new_t, xt, K[stage + 1], PD, r, L, W, P, n, p, m)
+            ok = closed_loop_rhs(ts, new_t, xt, K[stage + 1], PD, r, L, W, P)
             if stage == 0:
                 _record(k, x, P, R)
                 if k == nsteps:
@@ -291,7 +292,7 @@ def simulate_loop(x, t0, dt, nsteps, bound, PD, r, L, W, P, K, R, n, p, m):
                 return (3 if all_finite(xt) else 1), k + 1
         for j in range(nx):
             x[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-        project(x[2 * n:2 * n + N_PARAMS], L.a_lo, L.a_hi, N_PARAMS)
+        project(x[2 * n:2 * n + p], L.a_lo, L.a_hi, p)
         code = state_status(x, bound)
         if code != 0:
             return code, k + 1
@@ -299,7 +300,7 @@ def simulate_loop(x, t0, dt, nsteps, bound, PD, r, L, W, P, K, R, n, p, m):
 
 
 @higher_order
-def sampled_loop(x, t0, dt, nsub, nsamples, bound, PD, r, L, W, P, K, R, S, n, p, m):
+def sampled_loop(x, t0, dt, nsub, nsamples, bound, PD, r, L, W, P, K, R, S):
     """Sampled-data run: a digital controller every ``nsub * dt`` with a zero-order hold, the
     plant integrated by RK4 at ``dt`` in between.  Returns ``(status, rows)``; one row of ``R``
     per control sample.
@@ -308,6 +309,7 @@ def sampled_loop(x, t0, dt, nsub, nsamples, bound, PD, r, L, W, P, K, R, S, n, p
     measured ``dq``; 1: first-order filtered finite difference of the measured ``q``) and the
     one-sample delay flag.  ``K[0]`` holds the next controller state, ``K[1..4]`` RK4 stages.
     """
+    n = N_JOINTS
     nx = x.shape[0]
     period = nsub * dt
     z_next, k1, k2, k3, k4 = K[0], K[1], K[2], K[3], K[4]
@@ -490,7 +492,7 @@ def simulate(
         rec = Record.allocate(nsteps + 1, n, x0.shape[0])
         loop = instantiate(simulate_loop, bindings, compiled)
         code, rows = loop(x0.copy(), 0.0, dt, nsteps, divergence_bound, pdata, reference.data, controller.law,
-                          work, pwork, np.zeros((5, x0.shape[0])), rec, n, p, m)
+                          work, pwork, np.zeros((5, x0.shape[0])), rec)
         step = dt
     else:
         sensor = sensor or Sensor()
@@ -503,7 +505,7 @@ def simulate(
         rec = Record.allocate(nsamples + 1, n, x0.shape[0])
         loop = instantiate(sampled_loop, bindings, compiled)
         code, rows = loop(x0.copy(), 0.0, dt, nsub, nsamples, divergence_bound, pdata, reference.data,
-                          controller.law, work, pwork, np.zeros((6, x0.shape[0])), rec, sdata, n, p, m)
+                          controller.law, work, pwork, np.zeros((6, x0.shape[0])), rec, sdata)
         step = control_period
     try:
         plant.model.raise_kernel_error()

@@ -52,6 +52,7 @@ def size_bindings(model) -> tuple:
     paper's arm 20 -> 17 ms)."""
     return (("N_JOINTS", int(model.n_joints)), ("N_PARAMS", int(model.n_params)))
 
+
 __all__ = ["LawData", "LawWork", "control_law", "controller_step", "saturate", "project", "size_bindings",
            "MODEL_NONE", "MODEL_SLIDING", "MODEL_COMPUTED_TORQUE"]
 

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from .._validate import as_gain_matrix, as_nonnegative, as_positive_vector
+from .._validate import as_gain_matrix, as_nonnegative, as_positive_vector, is_diagonal
 from ..friction import Friction
 from ..fuzzy import FuzzyBasis
 from .law import F_ADAPT_A, F_ADAPT_THETA, F_FEEDBACK, F_FRICTION, F_FUZZY, F_GAMMA_DIAGONAL, F_MODEL, F_ROBUST
@@ -94,7 +94,7 @@ class ModelCompensation(Term):
             gamma = as_gain_matrix("gamma (adaptation gain Gamma)", self.gamma, p)
             data["gamma"] = gamma
             data["flags"][F_ADAPT_A] = 1
-            data["flags"][F_GAMMA_DIAGONAL] = int(not np.any(gamma - np.diag(np.diag(gamma))))
+            data["flags"][F_GAMMA_DIAGONAL] = int(is_diagonal(gamma))
         elif self.sigma or self.dead_zone or self.bounds is not None:
             raise ValueError("ModelCompensation: sigma, dead_zone and bounds need an adaptation gain gamma")
         data["leak"][0] = as_nonnegative("sigma (leakage of the a^ law)", self.sigma)

@@ -107,7 +107,9 @@ class _Kernels:
         self.data = model.createData()
         self._key = params.tobytes()
         self._alt = None  # (key, model, data) for the last other parameter vector asked for
-        self._zero = np.zeros(model.nv)
+        self.n = model.nv
+        self.p = 10 * (model.njoints - 1)  # ten inertial parameters per moving body
+        self._zero = np.zeros(self.n)
         # the exception a callback met, raised again by the caller (take_error): one per thread,
         # as the compiled code that met it runs in the caller's thread
         self._errors = threading.local()
@@ -172,8 +174,7 @@ class _Kernels:
         """C function pointers (ctypes) of the kernels, taking array addresses; 1 = done, 0 = the
         kernel raised (the exception is kept in :attr:`error`)."""
         if self._callbacks is None:
-            n = self.model.nv
-            p = 10 * (self.model.njoints - 1)
+            n, p = self.n, self.p
             vec, mat, ymat, par = (n,), (n, n), (n, p), (p,)
 
             def guarded(shapes, fn):
@@ -281,8 +282,7 @@ def _compiled_kernels(py: _Kernels) -> ModelKernels:
     around them, about 2 us a call.  A failed call fills its output with NaN, which the loop
     reports, and leaves the exception in ``py.error`` for the caller to raise.  Not cacheable:
     the callbacks' addresses belong to this process."""
-    n = py.model.nv
-    glb = {"np": np, "N": n, "P": 10 * (py.model.njoints - 1)}
+    glb = {"np": np, "N": py.n, "P": py.p}
     glb.update({f"CB_{k}": v for k, v in py.callbacks().items()})
     exec(compile(_KERNEL_SOURCE, f"<pinocchio kernels {id(py):x}>", "exec"), glb)  # noqa: S102
     opts = dict(JIT_OPTIONS, cache=False)
