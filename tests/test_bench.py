@@ -15,10 +15,15 @@ def test_benchmark_baselines_agree_on_the_answer():
     compiled = rows[("compiled", "dual")]["rms_error_second_half"]
     # solve_ivp at rtol 1e-8 and fixed-step RK4 at 1 ms integrate the same closed loop
     np.testing.assert_allclose(rows[("solve_ivp", "dual")]["rms_error_second_half"], compiled, rtol=1e-3)
+    # issue 2's hand-written reference loop is the same computed-torque closed loop
+    np.testing.assert_allclose(rows[("reference", "ctc")]["rms_error_second_half"],
+                               rows[("compiled", "ctc")]["rms_error_second_half"], rtol=1e-9)
+    assert data["reference"]["max_rel_error_vs_compiled_ctc"] < 1e-9
     assert rows[("compiled", "dual")]["ratio_to_baseline"] == 1.0
     assert all(r["seconds"] > 0 for r in data["rows"])
     text = format_report(data)
     assert "numpy-loop" in text and "solve_ivp" in text and "targets" in text
+    assert "reference loop" in text and "warm dual target scaled" in text
 
 
 def test_numpy_loop_baseline_is_the_same_closed_loop():
@@ -29,3 +34,21 @@ def test_numpy_loop_baseline_is_the_same_closed_loop():
     sc = da.paper_scenario(controllers=("dual",), t_final=0.2)
     res = sc.simulate("dual")
     np.testing.assert_allclose(_numpy_loop(sc, "dual", 0.2), _second_half_rms(res.t, res.e), rtol=1e-9)
+
+
+def test_reference_loop_is_the_simulators_computed_torque_loop():
+    """The calibration loop integrates the same closed loop as ``simulate`` (to round-off), and
+    refuses a scenario it does not cover instead of timing a different one."""
+    import pytest
+
+    import dualadapt as da
+    from dualadapt import bench_reference as br
+
+    sc = da.paper_scenario(controllers=("ctc",), t_final=2.0)
+    q = br.reference_ctc_loop(*br.reference_arguments(sc))
+    res = sc.simulate("ctc")
+    assert q.shape == res.q.shape
+    np.testing.assert_allclose(q, res.q, rtol=0, atol=1e-12)
+    printed = da.paper_scenario(controllers=("ctc",), coriolis_form="printed")
+    with pytest.raises(ValueError, match="paper's scenario only"):
+        br.reference_arguments(printed)

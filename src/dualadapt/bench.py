@@ -15,7 +15,11 @@ dt = 1 ms, RK4, four closed-loop evaluations a step):
   torque) on one and on two worker processes, and the time that projects to 1000 samples;
 * ``panda``: the built-in 7-joint Panda scenario, one 20 s run per controller (robots extra);
 * ``cold``: a fresh process with an empty compilation cache (import plus compilation plus one
-  run) and a second fresh process that finds the cache.
+  run) and a second fresh process that finds the cache;
+* ``reference``: issue 2's own reference loop (computed torque on the paper's arm written out by
+  hand for numba, :mod:`dualadapt.bench_reference`), warm and compiled in a fresh process: the
+  issue's targets were set on a machine where it ran in 3.4 ms and compiled in 2.8 s, so its
+  time here scales those targets to this machine.
 
 Every baseline's second-half RMS tracking error is printed next to its time, so the speed-up is
 shown on the same answer.  Timings are of this machine at this moment: compare ratios, not
@@ -36,6 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import bench_reference
 from .controllers.controller import ControllerState
 from .metrics import compute_metrics
 from .scenario import paper_scenario
@@ -218,14 +223,30 @@ def _compiled_law_cost(controller, q0, evaluations: int = 4000) -> float:
     return cost
 
 
-def _cold(cache_dir: str) -> tuple[float, float, float]:
-    """(import, first call incl. import, process wall) of a fresh interpreter using ``cache_dir``."""
+def _cold(cache_dir: str, snippet: str = _COLD_SNIPPET) -> tuple[float, float, float]:
+    """The three figures ``snippet`` prints in a fresh interpreter using ``cache_dir``; for the
+    package's: (import, first call incl. import, process wall)."""
     env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir)
     t0 = time.perf_counter()
-    out = subprocess.run([sys.executable, "-c", _COLD_SNIPPET], env=env, check=True, capture_output=True, text=True)
+    out = subprocess.run([sys.executable, "-c", snippet], env=env, check=True, capture_output=True, text=True)
     wall = time.perf_counter() - t0
-    imp, first = (float(v) for v in out.stdout.split())
-    return imp, first, wall
+    values = [float(v) for v in out.stdout.split()]
+    return values[0], values[1], values[2] if len(values) > 2 else wall
+
+
+def _reference_warm(sc, repeat: int, rows: list) -> dict:
+    """Issue 2's reference loop, warm (median of ``repeat``), and its error against the
+    package's computed-torque row (the same closed loop: the same answer to round-off)."""
+    args = bench_reference.reference_arguments(sc)
+    bench_reference.reference_ctc_loop(*args)  # compile
+    times, q = _timed(lambda: bench_reference.reference_ctc_loop(*args), repeat)
+    t = np.arange(q.shape[0]) * sc.dt
+    err = _second_half_rms(t, q - np.sin(t)[:, None])
+    ctc = next(r for r in rows if r.name == "compiled" and r.controller == "ctc")
+    rows.append(Row("reference", "ctc", statistics.median(times), err,
+                    note="issue 2's hand-written numba loop (3.4 ms on the issue's machine)"))
+    return {"warm_s": statistics.median(times), "issue_machine": dict(bench_reference.ISSUE_MACHINE),
+            "max_rel_error_vs_compiled_ctc": max(abs(a - b) / abs(b) for a, b in zip(err, ctc.rms_error_second_half))}
 
 
 def _panda_rows(base: float) -> list:
@@ -283,6 +304,7 @@ def run_benchmarks(*, repeat: int = 7, numpy_seconds: float = 2.0, cold: bool = 
                         note=f"min {min(times) * 1e3:.1f} ms of {repeat}",
                         extra={"min_s": min(times), "times_s": times}))
     base = statistics.median(warm["dual"])
+    reference = _reference_warm(sc, repeat, rows)
 
     # plain NumPy loop: a shorter horizon, scaled (it is linear in the number of steps)
     t_np = min(numpy_seconds, sc.t_final)
@@ -324,10 +346,12 @@ def run_benchmarks(*, repeat: int = 7, numpy_seconds: float = 2.0, cold: bool = 
         with tempfile.TemporaryDirectory(prefix="dualadapt-bench-cache-") as d:
             first = _cold(d)
             second = _cold(d)
+            ref_cold = _cold(d, snippet=bench_reference.cold_snippet)
         cold_info = {
             "empty_cache": {"import_s": first[0], "first_call_s": first[1], "process_s": first[2]},
             "warm_cache": {"import_s": second[0], "first_call_s": second[1], "process_s": second[2]},
         }
+        reference.update(import_s=ref_cold[0], first_call_s=ref_cold[1], compile_s=ref_cold[2])
     return {
         "scenario": "paper (20 s, dt = 1 ms, RK4)",
         "machine": {"python": sys.version.split()[0], "cpu_count": os.cpu_count()},
@@ -341,6 +365,7 @@ def run_benchmarks(*, repeat: int = 7, numpy_seconds: float = 2.0, cold: bool = 
         "montecarlo": mc_info,
         "targets": {"warm_dual_s": 0.020, "cold_first_call_s": 3.0, "step_api_us": 20.0, "panda_run_s": 3.0,
                     "montecarlo_1000_samples_2_workers_s": 30.0},
+        "reference": reference,
     }
 
 
@@ -383,6 +408,19 @@ def format_report(data: dict) -> str:
                          f"(1000 samples: {m['projected_1000_samples_s'][w_key]:.0f} s)")
         lines.append(f"  speed-up with 2 workers: {m['speedup_2_workers']:.2f}x "
                      f"(target: 1000 samples in {data['targets']['montecarlo_1000_samples_2_workers_s']:.0f} s)")
+    ref = data.get("reference")
+    if ref:
+        im = ref["issue_machine"]
+        f_warm = ref["warm_s"] / im["warm_s"]
+        lines += ["", "issue 2's reference loop (computed torque, hand-written numba; same answer as compiled ctc "
+                  f"to {ref['max_rel_error_vs_compiled_ctc']:.0e}):",
+                  f"  warm {ref['warm_s'] * 1e3:.2f} ms here, {im['warm_s'] * 1e3:.1f} ms where the targets were set: "
+                  f"this machine x{f_warm:.2f}; warm dual target scaled: {im['warm_dual_target_s'] * f_warm * 1e3:.0f} ms "
+                  f"(now {data['baseline_s'] * 1e3:.1f} ms)"]
+        if "compile_s" in ref:
+            lines.append(f"  fresh process: first result at {ref['first_call_s']:.2f} s (compile {ref['compile_s']:.2f} s; "
+                         f"{im['compile_s']:.1f} s there). Compile time follows the code more than the machine: "
+                         "the cold target is not scaled")
     t = data["targets"]
     lines += ["", f"targets: warm dual <= {t['warm_dual_s'] * 1e3:.0f} ms "
               f"(now {data['baseline_s'] * 1e3:.1f} ms); cold first call < {t['cold_first_call_s']:.0f} s"
