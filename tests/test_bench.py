@@ -52,3 +52,24 @@ def test_reference_loop_is_the_simulators_computed_torque_loop():
     printed = da.paper_scenario(controllers=("ctc",), coriolis_form="printed")
     with pytest.raises(ValueError, match="paper's scenario only"):
         br.reference_arguments(printed)
+
+
+def test_bench_json_is_written_whole_or_not_at_all(tmp_path, monkeypatch):
+    """A missing folder is refused before any timing; a failed write leaves the previous file."""
+    import pytest
+
+    from dualadapt import bench
+
+    with pytest.raises(ValueError, match="does not exist"):
+        bench.run_and_write(json_path=tmp_path / "missing" / "b.json")
+    out = tmp_path / "b.json"
+    out.write_text('{"previous": true}')
+    monkeypatch.setattr(bench, "format_report", lambda data: "report")
+    monkeypatch.setattr(bench, "run_benchmarks", lambda **kw: {"not json": object()})
+    with pytest.raises(TypeError):
+        bench.run_and_write(json_path=out)
+    assert out.read_text() == '{"previous": true}'
+    assert [p.name for p in tmp_path.iterdir()] == ["b.json"]
+    monkeypatch.setattr(bench, "run_benchmarks", lambda **kw: {"figures": [1.0]})
+    assert bench.run_and_write(json_path=out) == "report"
+    assert out.read_text().startswith("{") and '"figures"' in out.read_text()

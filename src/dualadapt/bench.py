@@ -46,7 +46,7 @@ from .metrics import compute_metrics
 from .scenario import paper_scenario
 from .simulate import simulate
 
-__all__ = ["run_benchmarks", "format_report", "main"]
+__all__ = ["run_benchmarks", "format_report", "run_and_write", "main"]
 
 
 @dataclass
@@ -432,6 +432,25 @@ def format_report(data: dict) -> str:
     return "\n".join(lines)
 
 
+def run_and_write(*, repeat: int = 7, cold: bool = True, mc_samples: int = 0, json_path: Path | None = None) -> str:
+    """Run the benchmarks, write them as JSON to ``json_path`` (if given) and return the report.
+
+    The folder of ``json_path`` is checked before minutes of timing (ValueError); the file is
+    written whole or not at all (a previous one is replaced only by a complete one)."""
+    if json_path is not None and not Path(json_path).parent.is_dir():
+        raise ValueError(f"--json: folder {Path(json_path).parent} does not exist")
+    data = run_benchmarks(repeat=repeat, cold=cold, mc_samples=mc_samples)
+    if json_path is not None:
+        json_path = Path(json_path)
+        tmp = json_path.with_name(f".{json_path.name}.{os.getpid()}.part")
+        try:
+            tmp.write_text(json.dumps(data, indent=2))
+            os.replace(tmp, json_path)
+        finally:
+            tmp.unlink(missing_ok=True)
+    return format_report(data)
+
+
 def main(argv=None) -> int:
     import argparse
 
@@ -441,10 +460,13 @@ def main(argv=None) -> int:
     ap.add_argument("--no-cold", action="store_true", help="skip the fresh-process measurements")
     ap.add_argument("--montecarlo", type=int, default=200, help="Monte-Carlo samples timed on 1 and 2 workers (0: skip)")
     args = ap.parse_args(argv)
-    data = run_benchmarks(repeat=args.repeat, cold=not args.no_cold, mc_samples=args.montecarlo)
-    print(format_report(data))
-    if args.json:
-        args.json.write_text(json.dumps(data, indent=2))
+    if args.repeat < 1:
+        ap.error(f"--repeat must be at least 1, got {args.repeat}")
+    if args.montecarlo < 0:
+        ap.error(f"--montecarlo must be 0 (skip) or a number of samples, got {args.montecarlo}")
+    if args.json is not None and not args.json.parent.is_dir():  # before minutes of timing
+        ap.error(f"--json: folder {args.json.parent} does not exist")
+    print(run_and_write(repeat=args.repeat, cold=not args.no_cold, mc_samples=args.montecarlo, json_path=args.json))
     return 0
 
 

@@ -335,14 +335,12 @@ def drift_cmd(out, t_final, seed, overwrite):
 @click.option("--montecarlo", "mc_samples", type=click.IntRange(min=0), default=200, show_default=True,
               help="Monte-Carlo samples of the paper (dual + ctc) timed on 1 and 2 workers; 0 skips.")
 def bench_cmd(repeat, json_path, no_cold, mc_samples):
-    """Time the simulator against a NumPy loop and solve_ivp, measured in the same run."""
-    import json
+    """Time the simulator against a NumPy loop, solve_ivp and issue 2's reference loop, measured in
+    the same run."""
+    from .bench import run_and_write
 
-    from .bench import format_report, run_benchmarks
-
-    data = run_benchmarks(repeat=repeat, cold=not no_cold, mc_samples=mc_samples)
-    click.echo(format_report(data))
+    if json_path is not None and not json_path.parent.is_dir():  # before minutes of timing
+        _bad_input(f"--json: folder {json_path.parent} does not exist")
+    click.echo(run_and_write(repeat=repeat, cold=not no_cold, mc_samples=mc_samples, json_path=json_path))
     if json_path:
-        tmp = json_path.with_name(f".{json_path.name}.part")
-        tmp.write_text(json.dumps(data, indent=2))
-        tmp.replace(json_path)
+        click.echo(f"wrote {json_path}")
