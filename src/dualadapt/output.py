@@ -33,11 +33,33 @@ from .scenario import Scenario
 __all__ = ["RunSummary", "write_run", "metrics_document", "staged_folder"]
 
 
+def _recover_interrupted(out: Path) -> None:
+    """Finish what a killed :func:`staged_folder` left beside ``out``.
+
+    Replacing a folder takes two renames (``out`` -> hidden ``.old``, the new one -> ``out``) and
+    then deleting the ``.old``.  Killed between the renames, ``out`` is missing and the previous
+    results sit in the ``.old``: they are put back (the interrupted replacement is rolled back).
+    Killed while deleting, the ``.old`` is a leftover of results already replaced: it is removed.
+    (``.partial`` folders are left alone: one may be another run's, still being written.)"""
+    olds = sorted(out.parent.glob(f".{out.name}.old-*"), key=lambda q: q.stat().st_mtime)
+    if not olds:
+        return
+    if not out.exists():
+        os.replace(olds.pop(), out)  # the newest: the last results that were published
+    for old in olds:
+        shutil.rmtree(old, ignore_errors=True)
+
+
 @contextmanager
 def staged_folder(out: Path, *, overwrite: bool = False):
     """Yield a hidden temporary folder beside ``out``; on success publish it as ``out`` (an
-    existing ``out`` is replaced only if ``overwrite``, and only now), on failure remove it."""
+    existing ``out`` is replaced only if ``overwrite``, and only now), on failure remove it.
+
+    A replacement killed half-way by a previous run is repaired first (see
+    :func:`_recover_interrupted`): the previous results are never left under a hidden name."""
     out = Path(out)
+    if out.parent.is_dir():
+        _recover_interrupted(out)
     if out.exists() and not overwrite:
         raise FileExistsError(f"{out} exists; pass overwrite=True to replace it")
     if out.exists() and not out.is_dir():
