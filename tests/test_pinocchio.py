@@ -225,6 +225,61 @@ def test_compiled_kernels_refuse_arrays_of_the_wrong_size_or_layout():
     ddq.setflags(write=False)
     with pytest.raises(Exception):  # numba refuses to write a read-only output (TypingError)
         k.forward(np.zeros(2), np.zeros(2), np.zeros(2), a, c, ddq)
+    # the callbacks' addresses come from c: anything but a PinocchioModel's constants is refused
+    # before an address is called
+    for bad in (np.zeros(1), np.zeros(8), np.r_[c[:-1], 1.0]):
+        with pytest.raises(ValueError, match="not a PinocchioModel's"):
+            k.mass(np.zeros(2), a, bad, D)
+
+
+def test_models_of_one_structure_share_their_callbacks_and_constants():
+    pm = PinocchioModel.paper_arm()
+    other = pm.with_params(pm.params * 1.1)
+    assert other.constants is pm.constants and other.kernels is pm.kernels
+    c = pm.constants
+    assert c.shape == (8,) and not c.flags.writeable and (c[0], c[1]) == (2, 20)
+    assert all(v > 0 and v == int(v) for v in c[2:7])  # addresses, exact
+    # whoever holds the array (a control law, a plant's data) keeps the callbacks alive
+    import gc
+    import weakref
+
+    from dualadapt.models.pinocchio_model import _constants, _Kernels
+
+    py = _Kernels(pm.pinocchio_model, pm.params)
+    held = _constants(py)
+    probe = weakref.ref(py.callbacks()["mass"])
+    del py
+    gc.collect()
+    assert probe() is not None and held[0] == 2
+    del held
+    gc.collect()
+    assert probe() is None  # and released with it
+
+
+def test_a_second_process_loads_the_urdf_closed_loop_from_the_cache(tmp_path):
+    """The machine code holds no address of this process (the kernels read the callbacks'
+    addresses from the model's constants), so the loop is cached on disk like the two-link
+    arm's, and the next process loads it instead of compiling it again (~10 s)."""
+    import os
+
+    snippet = (
+        "import dualadapt as da\n"
+        "from dualadapt.models.pinocchio_model import PinocchioModel\n"
+        "from dualadapt.simulate import loop_function\n"
+        "arm = PinocchioModel.paper_arm()\n"
+        "sc = da.paper_scenario(controllers=('dual',), t_final=0.05)\n"
+        "plant = da.Plant(arm, sc.plant.friction)\n"
+        "c = da.dual_adaptive(arm.with_params(0.7 * arm.params))\n"
+        "r = da.simulate(plant, c, sc.reference, t_final=0.05, q0=sc.q0)\n"
+        "f = loop_function(plant, c, sc.reference)\n"
+        "print(r.status.name, sum(f.stats.cache_hits.values()), sum(f.stats.cache_misses.values()), r.q[-1].tolist())\n"
+    )
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
+    runs = [subprocess.run([sys.executable, "-c", snippet], env=env, capture_output=True, text=True, check=True)
+            .stdout.split(maxsplit=3) for _ in range(2)]
+    assert runs[0][:3] == ["OK", "0", "1"]  # compiled (and saved)
+    assert runs[1][:3] == ["OK", "1", "0"]  # loaded, not compiled
+    assert runs[0][3] == runs[1][3]  # the same answer, with the second process's callbacks
 
 
 def test_bad_inputs_are_named():

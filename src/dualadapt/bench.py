@@ -260,7 +260,7 @@ def _panda_rows(base: float) -> list:
     sc, _ = load_scenario("panda")
     rows = []
     for c in sc.controllers:
-        sc.simulate(c.name, t_final=sc.dt)  # compile (URDF loops are compiled per process)
+        sc.simulate(c.name, t_final=sc.dt)  # compile or load from the cache, outside the timing
         t0 = time.perf_counter()
         res = sc.simulate(c.name)
         m = compute_metrics(res)

@@ -26,8 +26,10 @@ The parameters ``pi`` are the ten inertial parameters of every moving body in Pi
 (inertia about the body frame's origin), named ``<joint>.<name>``.  The kernels are numba
 functions that call Pinocchio through a C callback (``ctypes``) taking the arrays' addresses, about
 2 us a call (``numba.objmode``, which boxes every array, cost 10-20 us), so the compiled closed
-loop and law run around them; the plant uses Pinocchio's ABA for its forward dynamics.  Loops that
-bind them are compiled per process (the callbacks' addresses belong to the process).
+loop and law run around them; the plant uses Pinocchio's ABA for its forward dynamics.  The
+callbacks' addresses belong to the process: the kernels read them at run time from the model's
+:attr:`~PinocchioModel.constants`, so their machine code, and the loops that bind them, are cached
+on disk and loaded by the next process like the two-link arm's.
 
 Pinocchio is imported only when a model is built; the rest of dualadapt never imports it.
 """
@@ -43,7 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from .._validate import as_vector
-from .._jit import JIT_OPTIONS, njit
+from .._jit import JIT_OPTIONS, call_address, njit
 from .._jit import jit_enabled as _jit_enabled
 from .base import ModelKernels, RobotModel
 
@@ -209,7 +211,30 @@ class _Kernels:
         return self._callbacks
 
 
-_KERNEL_SOURCE = """
+# A compiled Pinocchio model's constants ``c`` (:attr:`PinocchioModel.constants`): its sizes, the
+# addresses of its five callbacks and a tag.  The addresses belong to this process: the array is
+# made per process (a PinocchioModel is not picklable) and read at run time by the kernels below,
+# so their machine code, and the loops that inline them, are the same for every robot and every
+# process and are cached on disk like the two-link arm's.
+_C_N, _C_P, _C_MASS, _C_CORIOLIS, _C_GRAVITY, _C_REGRESSOR, _C_FORWARD, _C_TAG = range(8)
+_TAG = 271828182845904.0  # < 2**53, as every user-space address: exact in a float64
+
+
+def _calls_python(fn):
+    """A compiled kernel that calls Pinocchio back through :func:`call_address` (cached on disk;
+    a loop that binds it keeps the GIL)."""
+    k = njit(fn, **dict(JIT_OPTIONS, nogil=False))
+    k._dualadapt_calls_python = True
+    return k
+
+
+def _sizes(c):
+    if c.shape[0] != _C_TAG + 1 or c[_C_TAG] != _TAG:
+        raise ValueError("a Pinocchio kernel was given constants that are not a PinocchioModel's "
+                         "(pass model.constants of this process)")
+    return int(c[_C_N]), int(c[_C_P])
+
+
 def _vec(x, size):
     if x.itemsize != 8 or x.shape[0] != size or (size > 1 and x.strides[0] != 8):
         raise ValueError("Pinocchio kernels need contiguous float64 arrays of the model's sizes")
@@ -220,80 +245,91 @@ def _mat(x, rows, cols):
         raise ValueError("Pinocchio kernels need C-contiguous float64 arrays of the model's sizes")
 
 
-def mass(q, a, c, D):
-    _vec(q, N)
-    _vec(a, P)
-    _mat(D, N, N)
-    if CB_mass(q.ctypes.data, a.ctypes.data, D.ctypes.data) == 0:
+def _mass(q, a, c, D):
+    n, p = _sizes(c)
+    _vec(q, n)
+    _vec(a, p)
+    _mat(D, n, n)
+    if call_address(np.int64(c[_C_MASS]), (q.ctypes.data, a.ctypes.data, D.ctypes.data)) == 0:
         D[:, :] = np.nan
 
 
-def coriolis(q, dq, a, c, C):
-    _vec(q, N)
-    _vec(dq, N)
-    _vec(a, P)
-    _mat(C, N, N)
-    if CB_coriolis(q.ctypes.data, dq.ctypes.data, a.ctypes.data, C.ctypes.data) == 0:
+def _coriolis(q, dq, a, c, C):
+    n, p = _sizes(c)
+    _vec(q, n)
+    _vec(dq, n)
+    _vec(a, p)
+    _mat(C, n, n)
+    if call_address(np.int64(c[_C_CORIOLIS]), (q.ctypes.data, dq.ctypes.data, a.ctypes.data, C.ctypes.data)) == 0:
         C[:, :] = np.nan
 
 
-def gravity(q, a, c, G):
-    _vec(q, N)
-    _vec(a, P)
-    _vec(G, N)
-    if CB_gravity(q.ctypes.data, a.ctypes.data, G.ctypes.data) == 0:
+def _gravity(q, a, c, G):
+    n, p = _sizes(c)
+    _vec(q, n)
+    _vec(a, p)
+    _vec(G, n)
+    if call_address(np.int64(c[_C_GRAVITY]), (q.ctypes.data, a.ctypes.data, G.ctypes.data)) == 0:
         G[:] = np.nan
 
 
-def regressor(q, dq, dq_r, ddq_r, c, Y, y0):
-    _vec(q, N)
-    _vec(dq, N)
-    _vec(dq_r, N)
-    _vec(ddq_r, N)
-    _mat(Y, N, P)
-    _vec(y0, N)
+def _regressor(q, dq, dq_r, ddq_r, c, Y, y0):
+    n, p = _sizes(c)
+    _vec(q, n)
+    _vec(dq, n)
+    _vec(dq_r, n)
+    _vec(ddq_r, n)
+    _mat(Y, n, p)
+    _vec(y0, n)
     y0[:] = 0.0
-    # (dq +- dq_r) / 2 into the first 2 N entries of Y (P >= 10 > 2): read before Y is written
-    for i in range(N):
-        Y[i // P, i % P] = 0.5 * (dq[i] + dq_r[i])
-        Y[(N + i) // P, (N + i) % P] = 0.5 * (dq[i] - dq_r[i])
+    # (dq +- dq_r) / 2 into the first 2 n entries of Y (p >= 10 > 2): read before Y is written
+    for i in range(n):
+        Y[i // p, i % p] = 0.5 * (dq[i] + dq_r[i])
+        Y[(n + i) // p, (n + i) % p] = 0.5 * (dq[i] - dq_r[i])
     base = Y.ctypes.data
-    if CB_regressor(q.ctypes.data, base, base + 8 * N, ddq_r.ctypes.data, base) == 0:
+    if call_address(np.int64(c[_C_REGRESSOR]), (q.ctypes.data, base, base + 8 * n, ddq_r.ctypes.data, base)) == 0:
         Y[:, :] = np.nan
 
 
-def forward(q, dq, f, a, c, ddq):
-    _vec(q, N)
-    _vec(dq, N)
-    _vec(f, N)
-    _vec(a, P)
-    _vec(ddq, N)
+def _forward(q, dq, f, a, c, ddq):
+    n, p = _sizes(c)
+    _vec(q, n)
+    _vec(dq, n)
+    _vec(f, n)
+    _vec(a, p)
+    _vec(ddq, n)
     ddq[0] = 0.0  # (a compiled write: numba refuses a read-only ddq here rather than Pinocchio later)
-    if CB_forward(q.ctypes.data, dq.ctypes.data, f.ctypes.data, a.ctypes.data, ddq.ctypes.data) == 0:
+    if call_address(np.int64(c[_C_FORWARD]),
+                    (q.ctypes.data, dq.ctypes.data, f.ctypes.data, a.ctypes.data, ddq.ctypes.data)) == 0:
         ddq[:] = np.nan
         return False
     return True
-"""
 
 
-def _compiled_kernels(py: _Kernels) -> ModelKernels:
-    """numba kernels that hand Pinocchio the addresses of their arrays (checked contiguous and
-    of the model's sizes) through C callbacks, so the compiled closed loop and control law run
-    around them, about 2 us a call.  A failed call fills its output with NaN, which the loop
-    reports, and leaves the exception in ``py.error`` for the caller to raise.  Not cacheable:
-    the callbacks' addresses belong to this process."""
-    glb = {"np": np, "N": py.n, "P": py.p}
-    glb.update({f"CB_{k}": v for k, v in py.callbacks().items()})
-    exec(compile(_KERNEL_SOURCE, f"<pinocchio kernels {id(py):x}>", "exec"), glb)  # noqa: S102
-    opts = dict(JIT_OPTIONS, cache=False)
-    for name in ("_vec", "_mat"):
-        glb[name] = njit(glb[name], **opts)
-    out = []
-    for name in ModelKernels._fields:
-        k = njit(glb[name], **opts)
-        k._dualadapt_nocache = True
-        out.append(k)
-    return ModelKernels(*out)
+_sizes, _vec, _mat = (njit(f, **dict(JIT_OPTIONS, nogil=False)) for f in (_sizes, _vec, _mat))
+#: numba kernels that hand Pinocchio the addresses of their arrays (checked contiguous and of the
+#: model's sizes) through the C callbacks whose addresses ``c`` holds, about 2 us a call, so the
+#: compiled closed loop and control law run around them.  A failed call fills its output with
+#: NaN, which the loop reports, and leaves the exception with the model for the caller to raise.
+COMPILED_KERNELS = ModelKernels(*(_calls_python(f) for f in (_mass, _coriolis, _gravity, _regressor, _forward)))
+
+
+class _Memory(bytearray):
+    """The memory of a constants array; it owns the callbacks whose addresses it holds, so that
+    every holder of the array (a control law, a plant's data) keeps them alive."""
+
+
+def _constants(py: _Kernels) -> np.ndarray:
+    """The constants array of the models that share ``py``: sizes, callback addresses, tag."""
+    cb = py.callbacks()
+    addresses = [ctypes.cast(cb[k], ctypes.c_void_p).value for k in ("mass", "coriolis", "gravity", "regressor", "forward")]
+    if not all(0 < v < 2 ** 53 for v in addresses):  # exact as float64 (every x86-64 / arm64 user address)
+        raise RuntimeError(f"callback addresses {addresses} cannot be held exactly in a float64 array")
+    memory = _Memory(np.array([py.n, py.p, *addresses, _TAG], dtype=np.float64).tobytes())
+    memory.callbacks = cb
+    c = np.frombuffer(memory, dtype=np.float64)
+    c.setflags(write=False)
+    return c
 
 
 def _with_inertias(pin, model, a: np.ndarray):
@@ -342,17 +378,17 @@ class PinocchioModel(RobotModel):
         self._model = model
         self._params = np.ascontiguousarray(a, dtype=np.float64)
         self._params.setflags(write=False)
-        # one set of kernels per robot structure (file or robot, locked joints, gravity), shared by
-        # every parameter vector: the compiled loops bind kernels by identity, so sharing them is
-        # what lets a second scenario, a copy with other parameters or a study sample reuse the
-        # compiled code instead of compiling again (~8 s)
+        # one Pinocchio data, set of callbacks and constants array per robot structure (file or
+        # robot, locked joints, gravity), shared by every parameter vector: a second scenario, a
+        # copy with other parameters or a study sample makes no new callbacks (the compiled
+        # kernels and loops are the same for every robot of a size, and cached on disk)
         self._source = _source
         if _shared is not None:
             self._py, self._kernels_box = _shared
         elif _source is not None and _source in _SHARED:
             self._py, self._kernels_box = _SHARED[_source]
         else:
-            self._py, self._kernels_box = _Kernels(model, self._params), [None]
+            self._py, self._kernels_box = _Kernels(model, self._params), [None, None]
             if _source is not None:
                 _SHARED[_source] = (self._py, self._kernels_box)
 
@@ -417,14 +453,21 @@ class PinocchioModel(RobotModel):
 
     @property
     def constants(self) -> np.ndarray:
-        return np.zeros(1)
+        """What the compiled kernels read besides the arrays: ``[n, p]``, the addresses of this
+        model's Pinocchio callbacks (valid in this process only) and a tag the kernels check."""
+        box = self._kernels_box
+        if box[1] is None:
+            box[1] = _constants(self._py)
+        return box[1]
 
     @property
     def kernels(self) -> ModelKernels:
+        if _jit_enabled():
+            return COMPILED_KERNELS
         box = self._kernels_box
         if box[0] is None:
-            box[0] = _compiled_kernels(self._py) if _jit_enabled() else ModelKernels(
-                self._py.mass, self._py.coriolis, self._py.gravity, self._py.regressor, self._py.forward)
+            box[0] = ModelKernels(self._py.mass, self._py.coriolis, self._py.gravity, self._py.regressor,
+                                  self._py.forward)
         return box[0]
 
     @property
