@@ -3,6 +3,8 @@ assertions: the figures are printed, not tested)."""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 
 from dualadapt.bench import format_report, run_benchmarks
@@ -49,27 +51,43 @@ def test_reference_loop_is_the_simulators_computed_torque_loop():
     res = sc.simulate("ctc")
     assert q.shape == res.q.shape
     np.testing.assert_allclose(q, res.q, rtol=0, atol=1e-12)
-    printed = da.paper_scenario(controllers=("ctc",), coriolis_form="printed")
-    with pytest.raises(ValueError, match="paper's scenario only"):
-        br.reference_arguments(printed)
+    import dataclasses
+
+    two_terms = da.SumOfSines(amplitudes=[[1, 1], [1, 1]], frequencies=[[1, 1], [1, 1]],
+                              phases=[[0, 0], [0, 0]], offset=[0, 0])  # q_d = 2 sin t: not covered
+    for bad, name in ((da.paper_scenario(controllers=("ctc",), coriolis_form="printed"), "ctc"),
+                      (dataclasses.replace(sc, reference=two_terms), "ctc"),
+                      (da.paper_scenario(controllers=("dual",)), "dual")):
+        with pytest.raises(ValueError, match="paper's scenario only"):
+            br.reference_arguments(bad, name)
 
 
 def test_bench_json_is_written_whole_or_not_at_all(tmp_path, monkeypatch):
-    """A missing folder is refused before any timing; a failed write leaves the previous file."""
+    """A path that cannot take the file is refused before any timing; a write that fails
+    part-way leaves the previous file as it was and no temporary file."""
+    from pathlib import Path
+
     import pytest
 
     from dualadapt import bench
 
     with pytest.raises(ValueError, match="does not exist"):
-        bench.run_and_write(json_path=tmp_path / "missing" / "b.json")
+        bench.check_json_path(tmp_path / "missing" / "b.json")
+    with pytest.raises(ValueError, match="is a folder"):
+        bench.check_json_path(tmp_path)
     out = tmp_path / "b.json"
     out.write_text('{"previous": true}')
-    monkeypatch.setattr(bench, "format_report", lambda data: "report")
-    monkeypatch.setattr(bench, "run_benchmarks", lambda **kw: {"not json": object()})
-    with pytest.raises(TypeError):
-        bench.run_and_write(json_path=out)
+    real_write = Path.write_text
+
+    def fails_half_way(self, text, *args, **kwargs):
+        real_write(self, text[:5], *args, **kwargs)
+        raise OSError("disk full")
+
+    monkeypatch.setattr(Path, "write_text", fails_half_way)
+    with pytest.raises(OSError, match="disk full"):
+        bench.write_json({"figures": [1.0, 2.0]}, out)
+    monkeypatch.undo()
     assert out.read_text() == '{"previous": true}'
     assert [p.name for p in tmp_path.iterdir()] == ["b.json"]
-    monkeypatch.setattr(bench, "run_benchmarks", lambda **kw: {"figures": [1.0]})
-    assert bench.run_and_write(json_path=out) == "report"
-    assert out.read_text().startswith("{") and '"figures"' in out.read_text()
+    bench.write_json({"figures": [1.0, 2.0]}, out)
+    assert json.loads(out.read_text()) == {"figures": [1.0, 2.0]}

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import sys
 
 import pytest
 
@@ -64,3 +65,62 @@ def test_a_failure_inside_publishes_nothing_and_keeps_the_previous_folder(tmp_pa
             raise RuntimeError("boom")
     assert (out / "metrics.json").read_text() == "current"
     assert _hidden(tmp_path) == []
+
+
+def test_a_half_deleted_replaced_folder_is_never_restored(tmp_path):
+    """A replaced folder is renamed to .trash before it is deleted, so a .old is always whole: a
+    kill while deleting leaves a .trash (removed), never a half-empty .old (restored)."""
+    out = tmp_path / "run"
+    _folder(tmp_path / ".run.old-00000002", "v2, complete")
+    os.utime(tmp_path / ".run.old-00000002", (1_000_000, 1_000_000))
+    _folder(tmp_path / ".run.trash-00000001", "v1, half deleted")  # newer mtime: deleting touches it
+    with pytest.raises(FileExistsError):
+        with staged_folder(out):
+            pass
+    assert (out / "metrics.json").read_text() == "v2, complete"
+    assert _hidden(tmp_path) == []
+
+
+def test_another_folder_whose_name_matches_a_glob_is_left_alone(tmp_path):
+    _folder(tmp_path / ".run1.old-00000001", "run1's results")
+    with staged_folder(tmp_path / "run[12]") as tmp:
+        (tmp / "metrics.json").write_text("new")
+    assert (tmp_path / "run[12]" / "metrics.json").read_text() == "new"
+    assert (tmp_path / ".run1.old-00000001" / "metrics.json").read_text() == "run1's results"
+
+
+def test_results_published_by_another_run_meanwhile_are_kept_and_so_are_ours(tmp_path):
+    out = tmp_path / "run"
+    with pytest.raises(FileExistsError, match="another run meanwhile") as info:
+        with staged_folder(out) as tmp:
+            (tmp / "metrics.json").write_text("ours")
+            _folder(out, "theirs")  # another run finished first
+    assert (out / "metrics.json").read_text() == "theirs"
+    kept = [p for p in tmp_path.iterdir() if p.name.startswith("run.conflict-")]
+    assert len(kept) == 1 and (kept[0] / "metrics.json").read_text() == "ours"
+    assert str(kept[0]) in str(info.value)
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="no flock on Windows")
+def test_repair_and_publish_wait_for_another_run_holding_the_folder_lock(tmp_path):
+    """Two runs writing one folder never see each other's half-done renames: the repair and the
+    publish take an exclusive lock on the parent folder."""
+    import threading
+
+    from dualadapt.output import _folder_lock
+
+    out = tmp_path / "run"
+    done = threading.Event()
+
+    def other_run():
+        with staged_folder(out) as tmp:
+            (tmp / "metrics.json").write_text("other")
+        done.set()
+
+    with _folder_lock(tmp_path):
+        worker = threading.Thread(target=other_run)
+        worker.start()
+        assert not done.wait(0.5)  # blocked on the lock
+        assert not out.exists()
+    worker.join(10)
+    assert done.is_set() and (out / "metrics.json").read_text() == "other"

@@ -239,21 +239,31 @@ def test_models_of_one_structure_share_their_callbacks_and_constants():
     c = pm.constants
     assert c.shape == (8,) and not c.flags.writeable and (c[0], c[1]) == (2, 20)
     assert all(v > 0 and v == int(v) for v in c[2:7])  # addresses, exact
-    # whoever holds the array (a control law, a plant's data) keeps the callbacks alive
+
+
+def test_constants_never_dangle_here_and_never_reach_another_process():
+    """The constants hold callback addresses: a copy stays valid in this process after its model
+    is gone (the callbacks live as long as the process), and neither the constants nor a law
+    holding them can be pickled (in another process the addresses would point anywhere)."""
     import gc
-    import weakref
+    import pickle
 
-    from dualadapt.models.pinocchio_model import _constants, _Kernels
-
-    py = _Kernels(pm.pinocchio_model, pm.params)
-    held = _constants(py)
-    probe = weakref.ref(py.callbacks()["mass"])
-    del py
+    pm = PinocchioModel(PinocchioModel.paper_arm().pinocchio_model)  # a model of its own, not shared
+    q = np.array([0.3, -0.4])
+    D_ref, a = pm.mass_matrix(q), pm.params.copy()
+    copies = (pm.constants.copy(), np.array(pm.constants))
+    law = da.dual_adaptive(pm).law
+    kernels = pm.kernels
+    del pm
     gc.collect()
-    assert probe() is not None and held[0] == 2
-    del held
-    gc.collect()
-    assert probe() is None  # and released with it
+    for c in copies:
+        D = np.empty((2, 2))
+        kernels.mass(q, a, c, D)
+        np.testing.assert_allclose(D, D_ref, rtol=1e-14)
+    for obj in (law.constants, law):
+        for protocol in range(pickle.HIGHEST_PROTOCOL + 1):
+            with pytest.raises(TypeError, match="callback addresses and cannot be pickled"):
+                pickle.dumps(obj, protocol=protocol)
 
 
 def test_a_second_process_loads_the_urdf_closed_loop_from_the_cache(tmp_path):

@@ -35,11 +35,8 @@ from contextlib import contextmanager
 from functools import lru_cache
 
 import numba as nb
-from llvmlite import ir as _ir
-from numba.core import types as _nbtypes
 from numba.core.compiler_lock import global_compiler_lock
 from numba.core.registry import CPUDispatcher
-from numba.extending import intrinsic
 
 __all__ = [
     "JIT_OPTIONS",
@@ -50,7 +47,6 @@ __all__ = [
     "unbound",
     "jit_enabled",
     "njit",
-    "call_address",
 ]
 
 @contextmanager
@@ -93,28 +89,6 @@ def njit(fn, **options):
     if cache:
         disp.enable_caching()
     return disp
-
-
-@intrinsic
-def call_address(typingctx, address, pointers):
-    """Call the C function ``int64 f(void *, ...)`` at ``address`` with the integers of the tuple
-    ``pointers`` as its pointer arguments; returns its result.
-
-    The address is a run-time value (read from an array, say), not a constant of the machine
-    code, so a function that calls back into this process (a ctypes callback) through it can be
-    cached on disk and loaded by another process, which passes its own addresses."""
-    if not isinstance(address, _nbtypes.Integer) or not isinstance(pointers, _nbtypes.BaseTuple) or \
-            not all(isinstance(t, _nbtypes.Integer) for t in pointers.types):
-        return None
-    count = len(pointers.types)
-
-    def codegen(context, builder, signature, args):
-        addr, values = args
-        vp = _ir.IntType(8).as_pointer()
-        fn = builder.inttoptr(addr, _ir.FunctionType(_ir.IntType(64), [vp] * count).as_pointer())
-        return builder.call(fn, [builder.inttoptr(builder.extract_value(values, j), vp) for j in range(count)])
-
-    return _nbtypes.int64(address, pointers), codegen
 
 
 #: Options of every compiled function.  ``_nrt=False``: the hot path allocates nothing (every
@@ -215,8 +189,8 @@ def instantiate(template, bindings: tuple, compiled: bool):
     fn.__qualname__ = f"{template.__qualname__}__{digest}"
     opts = dict(JIT_OPTIONS)
     if any(getattr(v, "_dualadapt_calls_python", False) for _, v in bindings):
-        # kernels that call back into Python (a Pinocchio model's, through call_address): the
-        # loop keeps the GIL, which also keeps two threads out of one model's Pinocchio data
+        # kernels that call back into Python (a Pinocchio model's): the loop keeps the GIL,
+        # which every callback needs anyway
         opts["nogil"] = False
     if template.__name__ not in ("simulate_loop", "sampled_loop"):
         opts["inline"] = "always"

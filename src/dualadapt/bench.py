@@ -16,7 +16,7 @@ dt = 1 ms, RK4, four closed-loop evaluations a step):
 * ``panda``: the built-in 7-joint Panda scenario, one 20 s run per controller (robots extra);
 * ``cold``: a fresh process with an empty compilation cache (import plus compilation plus one
   run) and a second fresh process that finds the cache;
-* ``reference``: issue 2's own reference loop (computed torque on the paper's arm written out by
+* ``reference``: a reconstruction of issue 2's reference loop (computed torque on the paper's arm written out by
   hand for numba, :mod:`dualadapt.bench_reference`), warm and compiled in a fresh process: the
   issue's targets were set on a machine where it ran in 3.4 ms and compiled in 2.8 s, so its
   time here scales those targets to this machine.
@@ -46,7 +46,7 @@ from .metrics import compute_metrics
 from .scenario import paper_scenario
 from .simulate import simulate
 
-__all__ = ["run_benchmarks", "format_report", "run_and_write", "main"]
+__all__ = ["run_benchmarks", "format_report", "check_json_path", "write_json", "main"]
 
 
 @dataclass
@@ -244,7 +244,7 @@ def _reference_warm(sc, repeat: int, rows: list) -> dict:
     err = _second_half_rms(t, q - np.sin(t)[:, None])
     ctc = next(r for r in rows if r.name == "compiled" and r.controller == "ctc")
     rows.append(Row("reference", "ctc", statistics.median(times), err,
-                    note="issue 2's hand-written numba loop (3.4 ms on the issue's machine)"))
+                    note="issue 2's hand-written numba loop, reconstructed (original: 3.4 ms)"))
     return {"warm_s": statistics.median(times), "issue_machine": dict(bench_reference.ISSUE_MACHINE),
             "max_rel_error_vs_compiled_ctc": max(abs(a - b) / abs(b) for a, b in zip(err, ctc.rms_error_second_half))}
 
@@ -412,7 +412,7 @@ def format_report(data: dict) -> str:
     if ref:
         im = ref["issue_machine"]
         f_warm = ref["warm_s"] / im["warm_s"]
-        lines += ["", "issue 2's reference loop (computed torque, hand-written numba; same answer as compiled ctc "
+        lines += ["", "issue 2's reference loop, reconstructed (computed torque, hand-written numba; same answer as compiled ctc "
                   f"to {ref['max_rel_error_vs_compiled_ctc']:.0e}):",
                   f"  warm {ref['warm_s'] * 1e3:.2f} ms here, {im['warm_s'] * 1e3:.1f} ms where the targets were set: "
                   f"this machine x{f_warm:.2f}; warm dual target scaled: {im['warm_dual_target_s'] * f_warm * 1e3:.0f} ms "
@@ -432,23 +432,30 @@ def format_report(data: dict) -> str:
     return "\n".join(lines)
 
 
-def run_and_write(*, repeat: int = 7, cold: bool = True, mc_samples: int = 0, json_path: Path | None = None) -> str:
-    """Run the benchmarks, write them as JSON to ``json_path`` (if given) and return the report.
+def check_json_path(path) -> Path:
+    """``path`` as a Path, or ValueError if a JSON file cannot be written there (checked before
+    minutes of timing, not after)."""
+    path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"--json: {path} is a folder; give a file name")
+    if not path.parent.is_dir():
+        raise ValueError(f"--json: folder {path.parent} does not exist")
+    if not os.access(path.parent, os.W_OK):
+        raise ValueError(f"--json: folder {path.parent} is not writable")
+    return path
 
-    The folder of ``json_path`` is checked before minutes of timing (ValueError); the file is
-    written whole or not at all (a previous one is replaced only by a complete one)."""
-    if json_path is not None and not Path(json_path).parent.is_dir():
-        raise ValueError(f"--json: folder {Path(json_path).parent} does not exist")
-    data = run_benchmarks(repeat=repeat, cold=cold, mc_samples=mc_samples)
-    if json_path is not None:
-        json_path = Path(json_path)
-        tmp = json_path.with_name(f".{json_path.name}.{os.getpid()}.part")
-        try:
-            tmp.write_text(json.dumps(data, indent=2))
-            os.replace(tmp, json_path)
-        finally:
-            tmp.unlink(missing_ok=True)
-    return format_report(data)
+
+def write_json(data: dict, path) -> Path:
+    """Write the figures as JSON, whole or not at all: a previous file is replaced only by a
+    complete one."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.part")
+    try:
+        tmp.write_text(json.dumps(data, indent=2))
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
 
 
 def main(argv=None) -> int:
@@ -464,9 +471,15 @@ def main(argv=None) -> int:
         ap.error(f"--repeat must be at least 1, got {args.repeat}")
     if args.montecarlo < 0:
         ap.error(f"--montecarlo must be 0 (skip) or a number of samples, got {args.montecarlo}")
-    if args.json is not None and not args.json.parent.is_dir():  # before minutes of timing
-        ap.error(f"--json: folder {args.json.parent} does not exist")
-    print(run_and_write(repeat=args.repeat, cold=not args.no_cold, mc_samples=args.montecarlo, json_path=args.json))
+    if args.json is not None:
+        try:
+            check_json_path(args.json)
+        except ValueError as err:
+            ap.error(str(err))
+    data = run_benchmarks(repeat=args.repeat, cold=not args.no_cold, mc_samples=args.montecarlo)
+    print(format_report(data), flush=True)  # first: a failed write below does not lose the figures
+    if args.json is not None:
+        print(f"wrote {write_json(data, args.json)}")
     return 0
 
 

@@ -1,12 +1,15 @@
-r"""The calibration loop of the benchmark: issue 2's reference measurement, rerun on this machine.
+r"""The calibration loop of the benchmark: issue 2's reference measurement, reconstructed and rerun here.
 
 Issue 2 set its speed targets (the dual controller's 20 s run in 20 ms once warm, a cold first
-call under 3 s) on a machine where *this* loop - computed torque on the paper's arm, 20 s at
-1 ms, RK4, every piece of algebra written out by hand for numba, the arm's sines shared between
-the plant and the controller, nothing generic - ran in 3.4 ms once compiled and took 2.8 s to
-compile (``shared/ECOSYSTEM-NOTES.md``).  Timing it in the same run as the package says what
-those figures mean on the machine at hand: a target scaled by the ratio of the two machines'
-times for the same loop.
+call under 3 s) on a machine where a numba-compiled loop of computed torque on the paper's arm,
+20 s at 1 ms, RK4, ran in 3.4 ms once compiled and took 2.8 s to compile
+(``shared/ECOSYSTEM-NOTES.md``, which records the figures, not the code).  This module is a
+*reconstruction* of that loop, written the way one writes it by hand for speed: every piece of
+algebra written out, the arm's sines shared between the plant and the controller, nothing
+generic.  Timing it in the same run as the package says roughly what those figures mean on the
+machine at hand: a target scaled by the ratio of the two loops' times.  (The original's exact
+code is not known; a slower reconstruction would flatter the package, so this one is the lean
+kind.)
 
 It is a throw-away baseline for :mod:`dualadapt.bench`, not a fast path: nothing in the package
 calls it, and its tracking error is checked against :func:`dualadapt.simulate`'s computed-torque
@@ -102,12 +105,15 @@ def reference_arguments(scenario, name: str = "ctc") -> tuple:
 
     Raises ValueError where the scenario is not one this hand-written loop covers (the paper's:
     two-link arm in the Christoffel form, the same viscous + Coulomb friction and scalar gains on
-    both joints, ``q_d = sin t``, no plant events)."""
+    both joints, plain computed torque, ``q_d = sin t``, no plant events or torque limits)."""
+    from .controllers.law import (F_ADAPT_A, F_FEEDBACK, F_FRICTION, F_FUZZY, F_MODEL, F_ROBUST,
+                                  MODEL_COMPUTED_TORQUE)
     from .friction import Friction
     from .models.two_link import TwoLinkArm
     from .trajectories import SumOfSines
 
     c = scenario.controller(name)
+    fl = c.law.flags
     plant, ref, f = scenario.plant, scenario.reference, scenario.plant.friction
     kp, kv = np.asarray(c.law.kp), np.asarray(c.law.kv)
     ok = (isinstance(plant.model, TwoLinkArm) and isinstance(c.model, TwoLinkArm)
@@ -116,12 +122,16 @@ def reference_arguments(scenario, name: str = "ctc") -> tuple:
           and isinstance(f, Friction) and np.array_equal(f.static, f.coulomb)
           and np.ptp(f.coulomb) == 0 and np.ptp(f.viscous) == 0
           and np.array_equal(kp, kp[0, 0] * np.eye(2)) and np.array_equal(kv, kv[0, 0] * np.eye(2))
-          and isinstance(ref, SumOfSines) and np.all(ref.amplitudes == 1) and np.all(ref.frequencies == 1)
+          and fl[F_MODEL] == MODEL_COMPUTED_TORQUE and not any(fl[k] for k in (F_ADAPT_A, F_FUZZY, F_FRICTION,
+                                                                                 F_FEEDBACK, F_ROBUST))
+          and isinstance(ref, SumOfSines) and ref.amplitudes.shape == (2, 1)
+          and np.all(ref.amplitudes == 1) and np.all(ref.frequencies == 1)
           and np.all(ref.phases == 0) and np.all(ref.offset == 0)
           and np.array_equal(plant.model.constants, c.model.constants))
     if not ok:
         raise ValueError("the reference loop covers the paper's scenario only (two-link arm, Christoffel "
-                         "form, one viscous + Coulomb friction, scalar gains, q_d = sin t, no plant events)")
+                         "form, one viscous + Coulomb friction, plain computed torque with scalar gains, "
+                         "q_d = sin t, no plant events or torque limits)")
     x0 = np.concatenate([scenario.q0, scenario.dq0]).astype(float)
     e1, e2 = (float(v) for v in plant.model.constants[:2])
     steps = int(round(scenario.t_final / scenario.dt))

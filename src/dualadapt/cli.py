@@ -337,10 +337,14 @@ def drift_cmd(out, t_final, seed, overwrite):
 def bench_cmd(repeat, json_path, no_cold, mc_samples):
     """Time the simulator against a NumPy loop, solve_ivp and issue 2's reference loop, measured in
     the same run."""
-    from .bench import run_and_write
+    from .bench import check_json_path, format_report, run_benchmarks, write_json
 
-    if json_path is not None and not json_path.parent.is_dir():  # before minutes of timing
-        _bad_input(f"--json: folder {json_path.parent} does not exist")
-    click.echo(run_and_write(repeat=repeat, cold=not no_cold, mc_samples=mc_samples, json_path=json_path))
-    if json_path:
-        click.echo(f"wrote {json_path}")
+    if json_path is not None:
+        try:
+            check_json_path(json_path)
+        except ValueError as err:
+            _bad_input(str(err))
+    data = run_benchmarks(repeat=repeat, cold=not no_cold, mc_samples=mc_samples)
+    click.echo(format_report(data))  # first: a failed write below does not lose the figures
+    if json_path is not None:
+        click.echo(f"wrote {write_json(data, json_path)}")

@@ -17,6 +17,7 @@ only when asked, and only after the new one is complete.
 from __future__ import annotations
 
 import csv
+import glob
 import json
 import os
 import shutil
@@ -33,20 +34,47 @@ from .scenario import Scenario
 __all__ = ["RunSummary", "write_run", "metrics_document", "staged_folder"]
 
 
-def _recover_interrupted(out: Path) -> None:
-    """Finish what a killed :func:`staged_folder` left beside ``out``.
-
-    Replacing a folder takes two renames (``out`` -> hidden ``.old``, the new one -> ``out``) and
-    then deleting the ``.old``.  Killed between the renames, ``out`` is missing and the previous
-    results sit in the ``.old``: they are put back (the interrupted replacement is rolled back).
-    Killed while deleting, the ``.old`` is a leftover of results already replaced: it is removed.
-    (``.partial`` folders are left alone: one may be another run's, still being written.)"""
-    olds = sorted(out.parent.glob(f".{out.name}.old-*"), key=lambda q: q.stat().st_mtime)
-    if not olds:
+@contextmanager
+def _folder_lock(parent: Path):
+    """An exclusive lock on the folder ``parent`` (POSIX ``flock`` on the folder itself) while a
+    result folder in it is repaired or published, so that two runs writing the same folder never
+    act on each other's half-done renames.  Where ``flock`` does not exist (Windows) there is no
+    lock."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - Windows
+        yield
         return
-    if not out.exists():
-        os.replace(olds.pop(), out)  # the newest: the last results that were published
-    for old in olds:
+    fd = os.open(parent, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def _recover_interrupted(out: Path) -> None:
+    """Finish what a killed :func:`staged_folder` left beside ``out`` (under the folder lock).
+
+    Replacing a folder renames ``out`` to a hidden ``.old``, the new folder to ``out``, and the
+    ``.old`` to a ``.trash``, which is then deleted; a ``.old`` is thus always a complete
+    folder.  Killed before the new folder took its place, ``out`` is missing and the previous
+    results sit in the ``.old``: they are put back (the replacement is rolled back).  Killed
+    after, the ``.old`` is a replaced folder: it goes, as do ``.trash`` leftovers.  (``.partial``
+    folders are left alone: one may be another run's, still being written.)"""
+    name = glob.escape(out.name)
+    for trash in out.parent.glob(f".{name}.trash-*"):
+        shutil.rmtree(trash, ignore_errors=True)
+    olds = []
+    for old in out.parent.glob(f".{name}.old-*"):
+        try:
+            olds.append((old.stat().st_mtime, str(old)))
+        except FileNotFoundError:
+            pass
+    olds.sort()
+    if olds and not out.exists():
+        os.replace(olds.pop()[1], out)  # the newest: the last results that were published
+    for _, old in olds:
         shutil.rmtree(old, ignore_errors=True)
 
 
@@ -55,30 +83,43 @@ def staged_folder(out: Path, *, overwrite: bool = False):
     """Yield a hidden temporary folder beside ``out``; on success publish it as ``out`` (an
     existing ``out`` is replaced only if ``overwrite``, and only now), on failure remove it.
 
-    A replacement killed half-way by a previous run is repaired first (see
-    :func:`_recover_interrupted`): the previous results are never left under a hidden name."""
+    A replacement killed half-way by an earlier run is repaired first (see
+    :func:`_recover_interrupted`): previous results are never left under a hidden name.  If
+    another run publishes ``out`` meanwhile (and ``overwrite`` is not given), this run's results
+    are kept beside it under a visible ``<name>.conflict-<id>`` name, and FileExistsError says
+    so."""
     out = Path(out)
-    if out.parent.is_dir():
-        _recover_interrupted(out)
-    if out.exists() and not overwrite:
-        raise FileExistsError(f"{out} exists; pass overwrite=True to replace it")
     if out.exists() and not out.is_dir():
         raise FileExistsError(f"{out} exists and is not a folder; it is not replaced")
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.parent / f".{out.name}.partial-{uuid.uuid4().hex[:8]}"
+    with _folder_lock(out.parent):
+        _recover_interrupted(out)
+        if out.exists() and not overwrite:
+            raise FileExistsError(f"{out} exists; pass overwrite=True to replace it")
+    tag = uuid.uuid4().hex[:8]
+    tmp = out.parent / f".{out.name}.partial-{tag}"
     tmp.mkdir()
+    trash = None
     try:
         yield tmp
-        if out.exists():
-            old = out.parent / f".{out.name}.old-{uuid.uuid4().hex[:8]}"
-            os.replace(out, old)
-            os.replace(tmp, out)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, out)
+        with _folder_lock(out.parent):
+            if out.exists() and not overwrite:
+                kept = out.parent / f"{out.name}.conflict-{tag}"
+                os.replace(tmp, kept)
+                raise FileExistsError(f"{out} was written by another run meanwhile; this run's results are in {kept}")
+            if out.exists():
+                old = out.parent / f".{out.name}.old-{tag}"
+                os.replace(out, old)
+                os.replace(tmp, out)
+                trash = out.parent / f".{out.name}.trash-{tag}"
+                os.replace(old, trash)
+            else:
+                os.replace(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+    if trash is not None:
+        shutil.rmtree(trash, ignore_errors=True)
 
 
 @dataclass(frozen=True)

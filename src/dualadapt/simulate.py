@@ -92,7 +92,7 @@ class Plant:
         return PlantData(
             np.ascontiguousarray(np.array(params)), np.ascontiguousarray(np.array(frictions)),
             np.array([ev.t for ev in self.events], dtype=np.float64),
-            np.ascontiguousarray(self.model.constants, dtype=np.float64), limits,
+            np.require(self.model.constants, np.float64, "C"), limits,
         )
 
 

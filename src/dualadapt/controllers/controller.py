@@ -91,7 +91,8 @@ class Controller:
             centres=np.zeros((n, m)), widths=np.ones((n, m)), grid=np.zeros((n, 6)), grid_step=np.zeros((n, m)),
             rate=np.zeros(n),
             w=np.zeros(n), phi=np.ones(n), friction=np.zeros((n, 4)) + [0.0, 0.0, 1.0, 0.0],
-            constants=np.ascontiguousarray(self.model.constants, dtype=np.float64),
+            # (np.require keeps the array's class: a Pinocchio model's refuses to be pickled)
+            constants=np.require(self.model.constants, np.float64, "C"),
             a_lo=np.full(p, -np.inf), a_hi=np.full(p, np.inf), leak=np.zeros(2), dead_zone=np.zeros(2),
         )
         for t in terms:
@@ -107,7 +108,7 @@ class Controller:
             raise ValueError(f"Controller name {self.name!r} must be 1-64 characters of letters, digits, '_', '.', "
                              f"'-' (it names result files)")
         object.__setattr__(self, "terms", terms)
-        object.__setattr__(self, "law", LawData(**{k: np.ascontiguousarray(v) for k, v in data.items()}))
+        object.__setattr__(self, "law", LawData(**{k: np.require(v, requirements="C") for k, v in data.items()}))
 
     # -- shapes -------------------------------------------------------------------------------
     @property

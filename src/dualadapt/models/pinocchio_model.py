@@ -43,13 +43,16 @@ from importlib import resources
 from pathlib import Path
 
 import numpy as np
+from llvmlite import ir as _ir
+from numba.core import types as _nbtypes
+from numba.extending import intrinsic
 
 from .._validate import as_vector
-from .._jit import JIT_OPTIONS, call_address, njit
+from .._jit import JIT_OPTIONS, njit
 from .._jit import jit_enabled as _jit_enabled
 from .base import ModelKernels, RobotModel
 
-__all__ = ["PinocchioModel", "PARAMETER_NAMES", "paper_urdf"]
+__all__ = ["PinocchioModel", "PinocchioConstants", "PARAMETER_NAMES", "paper_urdf"]
 
 #: Names of Pinocchio's ten dynamic parameters of a body, in order.
 PARAMETER_NAMES = ("m", "mcx", "mcy", "mcz", "Ixx", "Ixy", "Iyy", "Ixz", "Iyz", "Izz")
@@ -212,17 +215,59 @@ class _Kernels:
 
 
 # A compiled Pinocchio model's constants ``c`` (:attr:`PinocchioModel.constants`): its sizes, the
-# addresses of its five callbacks and a tag.  The addresses belong to this process: the array is
-# made per process (a PinocchioModel is not picklable) and read at run time by the kernels below,
-# so their machine code, and the loops that inline them, are the same for every robot and every
-# process and are cached on disk like the two-link arm's.
+# addresses of its five callbacks and a tag.  The addresses belong to this process and are read at
+# run time by the kernels below, so their machine code, and the loops that inline them, are the
+# same for every robot and every process and are cached on disk like the two-link arm's.
 _C_N, _C_P, _C_MASS, _C_CORIOLIS, _C_GRAVITY, _C_REGRESSOR, _C_FORWARD, _C_TAG = range(8)
 _TAG = 271828182845904.0  # < 2**53, as every user-space address: exact in a float64
 
+#: every callback set made in this process, kept for the life of the process (a few ctypes
+#: thunks per robot structure): a constants array, or any copy of one, never holds a dangling
+#: address in this process
+_KEEP_ALIVE: list = []
+
+
+class PinocchioConstants(np.ndarray):
+    """A :class:`PinocchioModel`'s constants: ``[n, p]``, the addresses of the model's Pinocchio
+    callbacks in this process, and a tag the kernels check.
+
+    Not picklable: in another process the addresses would point anywhere (build the model there
+    instead; studies do).  ``np.array(c)`` makes a plain copy, which is valid in this process only."""
+
+    def __reduce__(self):
+        raise TypeError("a PinocchioModel's constants hold this process's callback addresses and cannot be "
+                        "pickled; build the model in the other process (from its URDF or robot name)")
+
+    def __reduce_ex__(self, protocol):
+        return self.__reduce__()
+
+
+@intrinsic
+def _call_address(typingctx, address, pointers):
+    """Call the C function ``int64 f(void *, ...)`` at ``address`` with the integers of the tuple
+    ``pointers`` as its pointer arguments; returns its result.
+
+    The address is a run-time value (read from the constants array), not a constant of the
+    machine code, so the code that calls it can be cached on disk and loaded by another process,
+    which passes its own addresses.  (Here, beside its only callers, so that numba's cache of the
+    kernels, keyed by this file, sees a change of it.)"""
+    if not isinstance(address, _nbtypes.Integer) or not isinstance(pointers, _nbtypes.BaseTuple) or \
+            not all(isinstance(t, _nbtypes.Integer) for t in pointers.types):
+        return None
+    count = len(pointers.types)
+
+    def codegen(context, builder, signature, args):
+        addr, values = args
+        vp = _ir.IntType(8).as_pointer()
+        fn = builder.inttoptr(addr, _ir.FunctionType(_ir.IntType(64), [vp] * count).as_pointer())
+        return builder.call(fn, [builder.inttoptr(builder.extract_value(values, j), vp) for j in range(count)])
+
+    return _nbtypes.int64(address, pointers), codegen
+
 
 def _calls_python(fn):
-    """A compiled kernel that calls Pinocchio back through :func:`call_address` (cached on disk;
-    a loop that binds it keeps the GIL)."""
+    """A compiled kernel that calls Pinocchio back through :func:`_call_address` (cached on disk;
+    a loop that binds it keeps the GIL, which every callback needs anyway)."""
     k = njit(fn, **dict(JIT_OPTIONS, nogil=False))
     k._dualadapt_calls_python = True
     return k
@@ -250,7 +295,7 @@ def _mass(q, a, c, D):
     _vec(q, n)
     _vec(a, p)
     _mat(D, n, n)
-    if call_address(np.int64(c[_C_MASS]), (q.ctypes.data, a.ctypes.data, D.ctypes.data)) == 0:
+    if _call_address(np.int64(c[_C_MASS]), (q.ctypes.data, a.ctypes.data, D.ctypes.data)) == 0:
         D[:, :] = np.nan
 
 
@@ -260,7 +305,7 @@ def _coriolis(q, dq, a, c, C):
     _vec(dq, n)
     _vec(a, p)
     _mat(C, n, n)
-    if call_address(np.int64(c[_C_CORIOLIS]), (q.ctypes.data, dq.ctypes.data, a.ctypes.data, C.ctypes.data)) == 0:
+    if _call_address(np.int64(c[_C_CORIOLIS]), (q.ctypes.data, dq.ctypes.data, a.ctypes.data, C.ctypes.data)) == 0:
         C[:, :] = np.nan
 
 
@@ -269,7 +314,7 @@ def _gravity(q, a, c, G):
     _vec(q, n)
     _vec(a, p)
     _vec(G, n)
-    if call_address(np.int64(c[_C_GRAVITY]), (q.ctypes.data, a.ctypes.data, G.ctypes.data)) == 0:
+    if _call_address(np.int64(c[_C_GRAVITY]), (q.ctypes.data, a.ctypes.data, G.ctypes.data)) == 0:
         G[:] = np.nan
 
 
@@ -287,7 +332,7 @@ def _regressor(q, dq, dq_r, ddq_r, c, Y, y0):
         Y[i // p, i % p] = 0.5 * (dq[i] + dq_r[i])
         Y[(n + i) // p, (n + i) % p] = 0.5 * (dq[i] - dq_r[i])
     base = Y.ctypes.data
-    if call_address(np.int64(c[_C_REGRESSOR]), (q.ctypes.data, base, base + 8 * n, ddq_r.ctypes.data, base)) == 0:
+    if _call_address(np.int64(c[_C_REGRESSOR]), (q.ctypes.data, base, base + 8 * n, ddq_r.ctypes.data, base)) == 0:
         Y[:, :] = np.nan
 
 
@@ -299,7 +344,7 @@ def _forward(q, dq, f, a, c, ddq):
     _vec(a, p)
     _vec(ddq, n)
     ddq[0] = 0.0  # (a compiled write: numba refuses a read-only ddq here rather than Pinocchio later)
-    if call_address(np.int64(c[_C_FORWARD]),
+    if _call_address(np.int64(c[_C_FORWARD]),
                     (q.ctypes.data, dq.ctypes.data, f.ctypes.data, a.ctypes.data, ddq.ctypes.data)) == 0:
         ddq[:] = np.nan
         return False
@@ -314,20 +359,14 @@ _sizes, _vec, _mat = (njit(f, **dict(JIT_OPTIONS, nogil=False)) for f in (_sizes
 COMPILED_KERNELS = ModelKernels(*(_calls_python(f) for f in (_mass, _coriolis, _gravity, _regressor, _forward)))
 
 
-class _Memory(bytearray):
-    """The memory of a constants array; it owns the callbacks whose addresses it holds, so that
-    every holder of the array (a control law, a plant's data) keeps them alive."""
-
-
-def _constants(py: _Kernels) -> np.ndarray:
+def _constants(py: _Kernels) -> PinocchioConstants:
     """The constants array of the models that share ``py``: sizes, callback addresses, tag."""
     cb = py.callbacks()
+    _KEEP_ALIVE.append(cb)
     addresses = [ctypes.cast(cb[k], ctypes.c_void_p).value for k in ("mass", "coriolis", "gravity", "regressor", "forward")]
     if not all(0 < v < 2 ** 53 for v in addresses):  # exact as float64 (every x86-64 / arm64 user address)
         raise RuntimeError(f"callback addresses {addresses} cannot be held exactly in a float64 array")
-    memory = _Memory(np.array([py.n, py.p, *addresses, _TAG], dtype=np.float64).tobytes())
-    memory.callbacks = cb
-    c = np.frombuffer(memory, dtype=np.float64)
+    c = np.array([py.n, py.p, *addresses, _TAG], dtype=np.float64).view(PinocchioConstants)
     c.setflags(write=False)
     return c
 
@@ -453,8 +492,9 @@ class PinocchioModel(RobotModel):
 
     @property
     def constants(self) -> np.ndarray:
-        """What the compiled kernels read besides the arrays: ``[n, p]``, the addresses of this
-        model's Pinocchio callbacks (valid in this process only) and a tag the kernels check."""
+        """What the compiled kernels read besides the arrays (:class:`PinocchioConstants`):
+        ``[n, p]``, the addresses of this model's Pinocchio callbacks (valid in this process
+        only; not picklable) and a tag the kernels check."""
         box = self._kernels_box
         if box[1] is None:
             box[1] = _constants(self._py)
