@@ -2,4 +2,5 @@
 
 from .cli import main
 
-main(prog_name="dualadapt")
+if __name__ == "__main__":  # (not again in a worker process that imports the main module)
+    main(prog_name="dualadapt")

@@ -6,6 +6,7 @@ which and when).
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from pathlib import Path
@@ -152,7 +153,8 @@ def _figure_writers(elapsed, no_figures):
     from .report import write_report
 
     def figures_and_report(tmp, scenario, results, metrics):
-        figs = write_figures(tmp / "figures", scenario, results)
+        # drawn on every core: matplotlib takes most of a run's time (26 figures, ~0.9 s each)
+        figs = write_figures(tmp / "figures", scenario, results, workers=os.cpu_count() or 1)
         write_report(tmp / "report.html", scenario, metrics, figs, elapsed=elapsed)
 
     return [figures_and_report], ""

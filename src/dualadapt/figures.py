@@ -49,11 +49,11 @@ def _every(n_samples: int) -> slice:
     return slice(None, None, max(1, -(-n_samples // MAX_POINTS)))
 
 
-def _save(fig, folder: Path, name: str, written: dict):
+def _save(fig, folder: Path, name: str) -> Path:
     for ext in FORMATS:
         fig.savefig(folder / f"{name}.{ext}", dpi=110)
     plt.close(fig)
-    written[name] = folder / f"{name}.png"
+    return folder / f"{name}.png"
 
 
 def _joint_axes(n: int, title: str):
@@ -74,34 +74,36 @@ def _mark_divergence(ax, r: SimulationResult):
         ax.text(r.diverged_at, ax.get_ylim()[1], f" diverged at {r.diverged_at:.3g} s", va="top", fontsize=8)
 
 
-def _per_controller(folder, name, r: SimulationResult, written):
+_PER_CONTROLLER = ("position", "position-error", "velocity", "velocity-error", "torque")
+
+
+def _per_controller(folder, name, r: SimulationResult, key: str) -> Path:
     n = r.n_joints
     k = _every(len(r.t))
     t = r.t[k]
     tag = f"[{name}]" + ("" if r.ok else f" DIVERGED at t = {r.diverged_at:.3g} s")
-    specs = [
-        ("position", "position tracking", [(r.q, "q", "-"), (r.q_d, "q_d", "--")], "rad"),
-        ("position-error", "position error e = q - q_d", [(r.e, "e", "-")], "rad"),
-        ("velocity", "velocity tracking", [(r.dq, "dq", "-"), (r.dq_d, "dq_d", "--")], "rad/s"),
-        ("velocity-error", "velocity error", [(r.de, "de", "-")], "rad/s"),
-        ("torque", "control input", [(r.tau, "tau", "-")], "N m"),
-    ]
-    for key, title, series, unit in specs:
-        fig, axes = _joint_axes(n, f"{tag} {title}")
-        for i, ax in enumerate(axes):
-            for arr, label, ls in series:
-                ax.plot(t, arr[k, i], ls, lw=1.1, label=f"{label}{i + 1}")
-            ax.set_ylabel(f"joint {i + 1} [{unit}]")
-            ax.grid(alpha=0.3)
-            ax.legend(loc="upper right", fontsize=8)
-            _mark_events(ax, r)
-            _mark_divergence(ax, r)
-        axes[-1].set_xlabel("t [s]")
-        fig.tight_layout()
-        _save(fig, folder, f"{name}-{key}", written)
+    title, series, unit = {
+        "position": ("position tracking", [(r.q, "q", "-"), (r.q_d, "q_d", "--")], "rad"),
+        "position-error": ("position error e = q - q_d", [(r.e, "e", "-")], "rad"),
+        "velocity": ("velocity tracking", [(r.dq, "dq", "-"), (r.dq_d, "dq_d", "--")], "rad/s"),
+        "velocity-error": ("velocity error", [(r.de, "de", "-")], "rad/s"),
+        "torque": ("control input", [(r.tau, "tau", "-")], "N m"),
+    }[key]
+    fig, axes = _joint_axes(n, f"{tag} {title}")
+    for i, ax in enumerate(axes):
+        for arr, label, ls in series:
+            ax.plot(t, arr[k, i], ls, lw=1.1, label=f"{label}{i + 1}")
+        ax.set_ylabel(f"joint {i + 1} [{unit}]")
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper right", fontsize=8)
+        _mark_events(ax, r)
+        _mark_divergence(ax, r)
+    axes[-1].set_xlabel("t [s]")
+    fig.tight_layout()
+    return _save(fig, folder, f"{name}-{key}")
 
 
-def _memberships(folder, basis: FuzzyBasis, v_span: float, written):
+def _memberships(folder, basis: FuzzyBasis, v_span: float) -> Path:
     fig, axes = _joint_axes(basis.n_joints, "fuzzy sets on joint velocity (paper, Fig. 2)")
     v = np.linspace(-v_span, v_span, 801)
     for i, ax in enumerate(axes):
@@ -114,10 +116,10 @@ def _memberships(folder, basis: FuzzyBasis, v_span: float, written):
         ax.legend(fontsize=7, loc="center right")
     axes[-1].set_xlabel("dq [rad/s]")
     fig.tight_layout()
-    _save(fig, folder, "memberships", written)
+    return _save(fig, folder, "memberships")
 
 
-def _errors(folder, results, written):
+def _errors(folder, results) -> Path:
     n = next(iter(results.values())).n_joints
     fig, axes = _joint_axes(n, "tracking error |e| of every controller")
     colors = _colors(results)
@@ -132,10 +134,10 @@ def _errors(folder, results, written):
         ax.legend(fontsize=8, loc="upper right")
     axes[-1].set_xlabel("t [s]")
     fig.tight_layout()
-    _save(fig, folder, "errors", written)
+    return _save(fig, folder, "errors")
 
 
-def _estimates_many(folder, name, r: SimulationResult, written):
+def _estimates_many(folder, name, r: SimulationResult) -> Path:
     """Many parameters (a URDF robot): each estimate relative to its true value, on one axis."""
     fig, ax = plt.subplots(1, 1, figsize=(7.0, 4.0))
     k = _every(len(r.t))
@@ -151,13 +153,13 @@ def _estimates_many(folder, name, r: SimulationResult, written):
     ax.grid(alpha=0.3)
     _mark_events(ax, r)
     fig.tight_layout()
-    _save(fig, folder, f"estimates-{name}", written)
+    return _save(fig, folder, f"estimates-{name}")
 
 
-def _estimates(folder, name, r: SimulationResult, written):
+def _estimates(folder, name, r: SimulationResult) -> Path:
     p = r.a_hat.shape[1]
     if p > 8:
-        return _estimates_many(folder, name, r, written)
+        return _estimates_many(folder, name, r)
     fig, axes = plt.subplots(p, 1, figsize=(7.0, 1.3 + 1.2 * p), sharex=True, squeeze=False)
     fig.suptitle(f"[{name}] parameter estimates a^(t)" + ("" if r.a_true is not None else " (true values unknown)"))
     for j, ax in enumerate(axes[:, 0]):
@@ -172,10 +174,10 @@ def _estimates(folder, name, r: SimulationResult, written):
         ax.legend(fontsize=8, loc="upper right")
     axes[-1, 0].set_xlabel("t [s]")
     fig.tight_layout()
-    _save(fig, folder, f"estimates-{name}", written)
+    return _save(fig, folder, f"estimates-{name}")
 
 
-def _friction(folder, name, r: SimulationResult, basis: FuzzyBasis, plant, written):
+def _friction(folder, name, r: SimulationResult, basis: FuzzyBasis, friction) -> Path:
     n = r.n_joints
     v_span = max(1.2 * float(np.abs(r.dq).max()), float(np.abs(basis.centres).max()) * 1.5)
     v = np.linspace(-v_span, v_span, 601)
@@ -184,7 +186,7 @@ def _friction(folder, name, r: SimulationResult, basis: FuzzyBasis, plant, writt
         est = basis(i, v) @ r.theta[-1, i]
         dq = np.zeros((v.shape[0], n))
         dq[:, i] = v
-        true = np.array([plant.friction(row)[i] for row in dq]) if plant.friction is not None else 0 * v
+        true = np.array([friction(row)[i] for row in dq]) if friction is not None else 0 * v
         ax.plot(v, true, "k--", lw=1.0, label="true F(dq)")
         ax.plot(v, est, lw=1.2, label="F^(dq), t = T")
         hi = np.abs(r.dq[:, i]).max()
@@ -194,29 +196,77 @@ def _friction(folder, name, r: SimulationResult, basis: FuzzyBasis, plant, writt
         ax.legend(fontsize=8, loc="upper left")
     axes[-1].set_xlabel("dq [rad/s]")
     fig.tight_layout()
-    _save(fig, folder, f"friction-{name}", written)
+    return _save(fig, folder, f"friction-{name}")
 
 
-def write_figures(folder, scenario: Scenario, results: dict[str, SimulationResult]) -> dict[str, Path]:
-    """Write every figure (PNG and SVG) into ``folder``; returns ``{name: png path}``."""
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    written: dict[str, Path] = {}
+def _jobs(scenario: Scenario, results: dict[str, SimulationResult]) -> list:
+    """Every figure as ``(function, arguments)``, in the report's order; each writes one figure
+    (PNG and SVG) into the folder given as its first argument and returns the PNG's path."""
+    jobs = []
     fuzzy = [c for c in scenario.controllers if c.n_sets > 0 and c.name in results and c.law.flags[2]]
     if fuzzy:
         c = fuzzy[0]
         basis = FuzzyBasis(c.law.centres, c.law.widths)
         span = max(1.5 * float(np.abs(basis.centres).max()), 1.0)
-        _memberships(folder, basis, span, written)
+        jobs.append((_memberships, (basis, span)))
     for name, r in results.items():
-        _per_controller(folder, name, r, written)
-    _errors(folder, results, written)
+        jobs += [(_per_controller, (name, r, key)) for key in _PER_CONTROLLER]
+    jobs.append((_errors, (results,)))
     for c in scenario.controllers:
         r = results.get(c.name)
         if r is None:
             continue
         if c.adapts_params:
-            _estimates(folder, c.name, r, written)
+            jobs.append((_estimates, (c.name, r)))
         if c.adapts_friction:
-            _friction(folder, c.name, r, FuzzyBasis(c.law.centres, c.law.widths), scenario.plant, written)
-    return written
+            jobs.append((_friction, (c.name, r, FuzzyBasis(c.law.centres, c.law.widths), scenario.plant.friction)))
+    return jobs
+
+
+_FORKED_JOBS: list | None = None  # the jobs of the write_figures call whose workers are forked
+
+
+def _run_forked(index: int, folder: Path) -> Path:
+    fn, args = _FORKED_JOBS[index]
+    return fn(folder, *args)
+
+
+def _ignore_interrupt():
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops the pool on Ctrl-C
+
+
+def write_figures(folder, scenario: Scenario, results: dict[str, SimulationResult], *,
+                  workers: int = 1) -> dict[str, Path]:
+    """Write every figure (PNG and SVG) into ``folder``; returns ``{name: png path}`` in the
+    report's order.
+
+    ``workers > 1`` draws them in that many forked processes (matplotlib spends most of the time
+    in Python, laying out text and ticks: about 0.9 s a figure on a 2 GHz core, 26 figures for
+    the paper's four controllers).  Where processes cannot be forked (Windows) the figures are
+    drawn here, one after the other; the files are the same either way."""
+    global _FORKED_JOBS
+    import multiprocessing as mp
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    jobs = _jobs(scenario, results)
+    workers = min(int(workers), len(jobs))
+    if workers <= 1 or "fork" not in mp.get_all_start_methods():
+        paths = [fn(folder, *args) for fn, args in jobs]
+    else:
+        from concurrent.futures import ProcessPoolExecutor
+
+        _FORKED_JOBS = jobs  # inherited by the forked workers: no result is pickled
+        try:
+            with ProcessPoolExecutor(workers, mp_context=mp.get_context("fork"), initializer=_ignore_interrupt) as ex:
+                futures = [ex.submit(_run_forked, i, folder) for i in range(len(jobs))]
+                try:
+                    paths = [f.result() for f in futures]
+                except BaseException:
+                    ex.shutdown(wait=True, cancel_futures=True)
+                    raise
+        finally:
+            _FORKED_JOBS = None
+    return {p.stem: p for p in paths}
