@@ -9,8 +9,10 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from numba import njit
 
 import dualadapt as da
+from dualadapt.controllers.law import LawData, LawWork, law_views, pack_law, work_views
 from dualadapt.realtime import MeasurementError, RealTimeController
 
 ARM = da.TwoLinkArm.paper()
@@ -252,3 +254,60 @@ def test_step_api_is_finite_for_any_finite_measurement(q, dq, t):
     out = rt.step(t, q, dq, rt.initial_state())
     assert np.all(np.isfinite(out.tau)) and np.all(np.abs(out.tau) <= 200.0)
     assert np.all(np.isfinite(out.state.a_hat)) and np.all(np.isfinite(out.state.theta))
+
+
+
+@njit
+def _same(a, b):
+    if a.shape != b.shape:
+        return False
+    fa, fb = a.ravel(), b.ravel()
+    for k in range(fa.shape[0]):
+        if not (fa[k] == fb[k] or (np.isnan(fa[k]) and np.isnan(fb[k]))):
+            return False
+    return True
+
+
+@njit
+def _law_fields_match(F, I, L):
+    V = law_views(F, I)
+    return np.array([_same(V.flags, L.flags), _same(V.lam, L.lam), _same(V.kd, L.kd), _same(V.kp, L.kp),
+                     _same(V.kv, L.kv), _same(V.gamma, L.gamma), _same(V.centres, L.centres),
+                     _same(V.widths, L.widths), _same(V.grid, L.grid), _same(V.grid_step, L.grid_step),
+                     _same(V.rate, L.rate), _same(V.w, L.w), _same(V.phi, L.phi), _same(V.friction, L.friction),
+                     _same(V.constants, L.constants), _same(V.a_lo, L.a_lo), _same(V.a_hi, L.a_hi),
+                     _same(V.leak, L.leak), _same(V.dead_zone, L.dead_zone)])
+
+
+@njit
+def _work_tiles(S, n, p, m):
+    W = work_views(S, n, p, m)
+    for k in range(S.shape[0]):
+        S[k] = 0.0
+    for a in (W.e, W.de, W.dq_r, W.ddq_r, W.y0, W.xi, W.fc, W.g):
+        a += 1.0
+    W.Y.ravel()[:] += 1.0  # (a view's ravel is a view)
+
+
+def _packed_controllers():
+    sg = da.Safeguards(sigma=0.01, dead_zone=1e-3, bounds=(0.1 * ARM.params - 1, 2 * ARM.params + 1),
+                       fuzzy_sigma=0.02, fuzzy_dead_zone=2e-3, anti_windup=True)
+    out = [(name, da.CONTROLLERS[name](NOMINAL)) for name in sorted(da.CONTROLLERS)]
+    out.append(("dual+safeguards", da.dual_adaptive(NOMINAL, safeguards=sg)))
+    out.append(("ctc+friction", da.computed_torque(NOMINAL, friction=FRICTION)))
+    return out
+
+
+@pytest.mark.parametrize("name, controller", _packed_controllers(), ids=lambda v: v if isinstance(v, str) else "")
+def test_the_packed_law_is_the_law(name, controller):
+    """The step API passes the law packed in two arrays (pack_law); the compiled views of them
+    (law_views) are every field of the law, same shape, same values; the work views
+    (work_views) tile their buffer exactly."""
+    L = controller.law
+    F, I = pack_law(L)
+    assert len(LawData._fields) == 19
+    assert _law_fields_match(F, I, L).all(), name
+    n, p, m = controller.n_joints, controller.n_params, controller.n_sets
+    S = np.full(LawWork.size(n, p, m) + 3, -7.0)
+    _work_tiles(S, n, p, m)
+    assert np.all(S[:-3] == 1.0) and np.all(S[-3:] == 0.0)  # every entry once, nothing past the end

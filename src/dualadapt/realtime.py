@@ -27,7 +27,7 @@ from ._jit import higher_order, instantiate, jit_enabled, kernel, unbound
 from ._linalg import all_finite
 from ._validate import as_positive
 from .controllers.controller import Controller, ControllerState
-from .controllers.law import LawWork, controller_step, size_bindings
+from .controllers.law import LawWork, controller_step, law_views, pack_law, size_bindings, work_views
 from .plant_parts import Actuator
 from .trajectories import Trajectory
 
@@ -79,11 +79,10 @@ class RealTimeController:
         self._step = instantiate(realtime_step, (("REGRESSOR", controller.model.kernels.regressor),
                                                  ("REFERENCE", ref_kernel)) + size_bindings(controller.model),
                                  compiled)
-        self._law = controller.law
+        # the law and the scratch arrays packed: 3 arrays to unbox per call instead of 31
+        self._law_f, self._law_i = pack_law(controller.law)
+        self._scratch = np.empty(LawWork.size(n, p, m) + 2 * (p + n * m))
         self._refs = [np.zeros(n), np.zeros(n), np.zeros(n)]
-        self._work = LawWork.allocate(n, p, m)
-        self._z = np.empty(p + n * m)
-        self._dz = np.empty(p + n * m)
 
     def initial_state(self) -> ControllerState:
         return self.controller.initial_state()
@@ -132,8 +131,8 @@ class RealTimeController:
                 raise MeasurementError("pass q_d, dq_d and ddq_d (or give the RealTimeController a reference)")
             args += [vec("q_d", q_d, n), vec("dq_d", dq_d, n), vec("ddq_d", ddq_d, n)]
         buf = np.empty(3 * n + p + n * m)
-        code = self._step(t, own, self._ref_data, *args, self._law, self._work, self.control_period,
-                          self.torque_limit, buf, self._z, self._dz)
+        code = self._step(t, own, self._ref_data, *args, self._law_f, self._law_i, self._scratch,
+                          self.control_period, self.torque_limit, buf)
         self.controller.model.raise_kernel_error()
         if code < 0:
             name = _INPUTS[-code - 1]
@@ -158,10 +157,13 @@ def _no_reference(t, r, q_d, dq_d, ddq_d):
 
 
 @higher_order
-def realtime_step(t, own_reference, r, q, dq, a_hat, theta, q_d, dq_d, ddq_d, L, W, period, limit, buf, z, dz):
+def realtime_step(t, own_reference, r, q, dq, a_hat, theta, q_d, dq_d, ddq_d, F, I, S, period, limit, buf):
     """Evaluate the bound reference at ``t`` into ``q_d, dq_d, ddq_d`` if ``own_reference``; check
     every input is finite (returns -(index + 1) of the first that is not); then one
-    :func:`controller_step`; ``buf = [tau, s, fhat, z_next]``.  Returns 1 if saturated, else 0."""
+    :func:`controller_step`; ``buf = [tau, s, fhat, z_next]``.  Returns 1 if saturated, else 0.
+
+    ``F, I`` are the law packed by :func:`~dualadapt.controllers.law.pack_law`; ``S`` holds the
+    law's work arrays, then ``z`` and ``dz``."""
     if own_reference:
         REFERENCE(t, r, q_d, dq_d, ddq_d)
     if not all_finite(q):
@@ -180,6 +182,12 @@ def realtime_step(t, own_reference, r, q, dq, a_hat, theta, q_d, dq_d, ddq_d, L,
         return -7
     n = q.shape[0]
     p = a_hat.shape[0]
+    nz = p + theta.shape[0]
+    L = law_views(F, I)
+    m = L.centres.shape[1]
+    w = 6 * n + n * p + m + p  # LawWork.size
+    W = work_views(S, n, p, m)
+    z, dz = S[w:w + nz], S[w + nz:w + 2 * nz]
     for j in range(p):
         z[j] = a_hat[j]
     for j in range(theta.shape[0]):

@@ -54,6 +54,7 @@ def size_bindings(model) -> tuple:
 
 
 __all__ = ["LawData", "LawWork", "control_law", "controller_step", "saturate", "project", "size_bindings",
+           "pack_law", "law_views", "work_views",
            "MODEL_NONE", "MODEL_SLIDING", "MODEL_COMPUTED_TORQUE"]
 
 MODEL_NONE = 0
@@ -108,6 +109,72 @@ class LawWork(NamedTuple):
             np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty((n, p)), np.empty(n),
             np.empty(m), np.empty(n), np.empty(p),
         )
+
+    @staticmethod
+    def size(n: int, p: int, m: int) -> int:
+        """Entries of one buffer holding every array (see :func:`work_views`)."""
+        return 6 * n + n * p + m + p
+
+
+# -- the law across the Python / compiled boundary in two arrays ----------------------------
+# A compiled function called from Python unboxes every array it is passed (~0.15 us each on a
+# 2 GHz core): the law's 19 arrays and the work's 9 were half of a real-time step's cost.  The
+# step API passes them packed instead, and the compiled side takes views.
+
+#: LawData's float fields, in order, with the number of dimensions law_views gives each
+_LAW_FLOAT_NDIM = (("lam", 2), ("kd", 2), ("kp", 2), ("kv", 2), ("gamma", 2), ("centres", 2), ("widths", 2),
+                   ("grid", 2), ("grid_step", 2), ("rate", 1), ("w", 1), ("phi", 1), ("friction", 2),
+                   ("constants", 1), ("a_lo", 1), ("a_hi", 1), ("leak", 1), ("dead_zone", 1))
+
+
+def pack_law(L: LawData) -> tuple[np.ndarray, np.ndarray]:
+    """``(F, I)``: every float array of ``L`` in one float64 buffer ``F``, and ``I = [flags,
+    then (start, rows, cols) of each float field]`` (int64); :func:`law_views` undoes it.
+
+    The buffer is a copy (valid while this process lives: a Pinocchio model's constants are
+    callback addresses)."""
+    if tuple(LawData._fields) != ("flags",) + tuple(f for f, _ in _LAW_FLOAT_NDIM):
+        raise AssertionError("LawData's fields changed: update _LAW_FLOAT_NDIM and law_views")
+    parts, layout, start = [], [], 0
+    for name, ndim in _LAW_FLOAT_NDIM:
+        a = np.asarray(getattr(L, name), dtype=np.float64)
+        if a.ndim != ndim:
+            raise ValueError(f"LawData.{name} has {a.ndim} dimensions, law_views expects {ndim}")
+        layout += [start, a.shape[0], a.shape[1] if ndim == 2 else 0]
+        parts.append(a.ravel())
+        start += a.size
+    I = np.concatenate([np.asarray(L.flags, dtype=np.int64), np.array(layout, dtype=np.int64)])
+    return np.ascontiguousarray(np.concatenate(parts)), I
+
+
+@helper(inline=True)
+def _view1(F, I, k):
+    o = N_FLAGS + 3 * k
+    return F[I[o]:I[o] + I[o + 1]]
+
+
+@helper(inline=True)
+def _view2(F, I, k):
+    o = N_FLAGS + 3 * k
+    rows, cols = I[o + 1], I[o + 2]
+    return F[I[o]:I[o] + rows * cols].reshape((rows, cols))
+
+
+@helper(inline=True)
+def law_views(F, I):
+    """The :class:`LawData` that :func:`pack_law` packed, as views of ``F`` and ``I``."""
+    return LawData(I[:N_FLAGS], _view2(F, I, 0), _view2(F, I, 1), _view2(F, I, 2), _view2(F, I, 3),
+                   _view2(F, I, 4), _view2(F, I, 5), _view2(F, I, 6), _view2(F, I, 7), _view2(F, I, 8),
+                   _view1(F, I, 9), _view1(F, I, 10), _view1(F, I, 11), _view2(F, I, 12), _view1(F, I, 13),
+                   _view1(F, I, 14), _view1(F, I, 15), _view1(F, I, 16), _view1(F, I, 17))
+
+
+@helper(inline=True)
+def work_views(S, n, p, m):
+    """A :class:`LawWork` as views of the first :meth:`LawWork.size` entries of ``S``."""
+    return LawWork(S[0:n], S[n:2 * n], S[2 * n:3 * n], S[3 * n:4 * n], S[4 * n:4 * n + n * p].reshape((n, p)),
+                   S[4 * n + n * p:5 * n + n * p], S[5 * n + n * p:5 * n + n * p + m],
+                   S[5 * n + n * p + m:6 * n + n * p + m], S[6 * n + n * p + m:6 * n + n * p + m + p])
 
 
 @higher_order
