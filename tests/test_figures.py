@@ -12,7 +12,8 @@ pytest.importorskip("matplotlib")
 import dualadapt as da  # noqa: E402
 from dualadapt import figures  # noqa: E402
 
-needs_fork = pytest.mark.skipif(sys.platform == "win32", reason="figures are drawn in this process on Windows")
+needs_fork = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="figures are drawn in this process "
+                                "where fork is not used")
 
 
 @pytest.fixture(scope="module")
@@ -31,7 +32,8 @@ def test_figures_drawn_in_workers_are_the_files_drawn_here(tmp_path, ctc_run):
     for name in expected:
         assert workers[name].parent == tmp_path / "workers"
         assert workers[name].read_bytes() == here[name].read_bytes()
-        assert workers[name].with_suffix(".svg").stat().st_size > 0
+        svg = workers[name].with_suffix(".svg").read_bytes()
+        assert svg == here[name].with_suffix(".svg").read_bytes() and b"<dc:date>" not in svg
 
 
 @needs_fork
@@ -42,6 +44,5 @@ def test_a_figure_failing_in_a_worker_fails_the_call(tmp_path, ctc_run, monkeypa
         raise ValueError(f"cannot draw {name}-{key}")
 
     monkeypatch.setattr(figures, "_per_controller", broken)  # before the workers are forked
-    with pytest.raises(ValueError, match="cannot draw ctc-position"):
+    with pytest.raises(RuntimeError, match="figure ctc-position: ValueError: cannot draw ctc-position"):
         figures.write_figures(tmp_path / "f", sc, results, workers=2)
-    assert figures._FORKED_JOBS is None

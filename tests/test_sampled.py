@@ -287,6 +287,8 @@ def _work_tiles(S, n, p, m):
     for a in (W.e, W.de, W.dq_r, W.ddq_r, W.y0, W.xi, W.fc, W.g):
         a += 1.0
     W.Y.ravel()[:] += 1.0  # (a view's ravel is a view)
+    return (W.e.shape, W.de.shape, W.dq_r.shape, W.ddq_r.shape, W.Y.shape, W.y0.shape, W.xi.shape, W.fc.shape,
+            W.g.shape)
 
 
 def _packed_controllers():
@@ -309,5 +311,6 @@ def test_the_packed_law_is_the_law(name, controller):
     assert _law_fields_match(F, I, L).all(), name
     n, p, m = controller.n_joints, controller.n_params, controller.n_sets
     S = np.full(LawWork.size(n, p, m) + 3, -7.0)
-    _work_tiles(S, n, p, m)
+    shapes = _work_tiles(S, n, p, m)
+    assert shapes == tuple(a.shape for a in LawWork.allocate(n, p, m))  # field by field
     assert np.all(S[:-3] == 1.0) and np.all(S[-3:] == 0.0)  # every entry once, nothing past the end

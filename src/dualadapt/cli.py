@@ -6,7 +6,6 @@ which and when).
 
 from __future__ import annotations
 
-import os
 import sys
 import time
 from pathlib import Path
@@ -14,6 +13,7 @@ from pathlib import Path
 import click
 
 from . import __version__
+from ._forked import available_cpus
 
 EXIT_OK, EXIT_DIVERGED, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -24,9 +24,27 @@ def _bad_input(message: str):
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="dualadapt")
-def main():
+@click.pass_context
+def main(ctx):
     """Dual adaptive control of robot manipulators: run the paper's study, compare controllers,
     benchmark the simulator."""
+    _exit_cleanly_on_sigterm(ctx)
+
+
+def _terminated(signum, frame):
+    raise SystemExit(128 + signum)
+
+
+def _exit_cleanly_on_sigterm(ctx) -> None:
+    """``kill <pid>`` (SIGTERM) ends a command as Ctrl-C does: the result folder being written is
+    removed, a study's finished rows are kept (exit status 143).  Restored when the command ends."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return
+    previous = signal.signal(signal.SIGTERM, _terminated)
+    ctx.call_on_close(lambda: signal.signal(signal.SIGTERM, previous))
 
 
 def _load(source, sets):
@@ -153,8 +171,8 @@ def _figure_writers(elapsed, no_figures):
     from .report import write_report
 
     def figures_and_report(tmp, scenario, results, metrics):
-        # drawn on every core: matplotlib takes most of a run's time (26 figures, ~0.9 s each)
-        figs = write_figures(tmp / "figures", scenario, results, workers=os.cpu_count() or 1)
+        # drawn on every core this process may use: matplotlib takes most of a run's time
+        figs = write_figures(tmp / "figures", scenario, results, workers=min(available_cpus(), 8))
         write_report(tmp / "report.html", scenario, metrics, figs, elapsed=elapsed)
 
     return [figures_and_report], ""

@@ -50,8 +50,10 @@ def _every(n_samples: int) -> slice:
 
 
 def _save(fig, folder: Path, name: str) -> Path:
-    for ext in FORMATS:
-        fig.savefig(folder / f"{name}.{ext}", dpi=110)
+    # (reproducible files: no date in an SVG, and its element ids from a fixed salt)
+    with matplotlib.rc_context({"svg.hashsalt": "dualadapt"}):
+        for ext in FORMATS:
+            fig.savefig(folder / f"{name}.{ext}", dpi=110, metadata={"Date": None} if ext == "svg" else None)
     plt.close(fig)
     return folder / f"{name}.png"
 
@@ -223,50 +225,28 @@ def _jobs(scenario: Scenario, results: dict[str, SimulationResult]) -> list:
     return jobs
 
 
-_FORKED_JOBS: list | None = None  # the jobs of the write_figures call whose workers are forked
-
-
-def _run_forked(index: int, folder: Path) -> Path:
-    fn, args = _FORKED_JOBS[index]
-    return fn(folder, *args)
-
-
-def _ignore_interrupt():
-    import signal
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops the pool on Ctrl-C
-
-
 def write_figures(folder, scenario: Scenario, results: dict[str, SimulationResult], *,
                   workers: int = 1) -> dict[str, Path]:
     """Write every figure (PNG and SVG) into ``folder``; returns ``{name: png path}`` in the
     report's order.
 
-    ``workers > 1`` draws them in that many forked processes (matplotlib spends most of the time
-    in Python, laying out text and ticks: about 0.9 s a figure on a 2 GHz core, 26 figures for
-    the paper's four controllers).  Where processes cannot be forked (Windows) the figures are
-    drawn here, one after the other; the files are the same either way."""
-    global _FORKED_JOBS
-    import multiprocessing as mp
+    ``workers > 1`` draws them in up to that many forked processes on Linux (matplotlib spends
+    most of the time in Python, laying out text and ticks: about 0.5 s a figure on a 2 GHz core,
+    26 figures for the paper's four controllers; see :func:`dualadapt._forked.run_jobs`).
+    Elsewhere they are drawn here, one after the other.  The files are the same either way (and
+    from run to run: the SVGs carry no date and fixed ids)."""
+    from ._forked import run_jobs
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    jobs = _jobs(scenario, results)
-    workers = min(int(workers), len(jobs))
-    if workers <= 1 or "fork" not in mp.get_all_start_methods():
-        paths = [fn(folder, *args) for fn, args in jobs]
-    else:
-        from concurrent.futures import ProcessPoolExecutor
+    jobs = [(f"figure {_name(fn, args)}", fn, (folder, *args)) for fn, args in _jobs(scenario, results)]
+    return {p.stem: p for p in run_jobs(jobs, workers)}
 
-        _FORKED_JOBS = jobs  # inherited by the forked workers: no result is pickled
-        try:
-            with ProcessPoolExecutor(workers, mp_context=mp.get_context("fork"), initializer=_ignore_interrupt) as ex:
-                futures = [ex.submit(_run_forked, i, folder) for i in range(len(jobs))]
-                try:
-                    paths = [f.result() for f in futures]
-                except BaseException:
-                    ex.shutdown(wait=True, cancel_futures=True)
-                    raise
-        finally:
-            _FORKED_JOBS = None
-    return {p.stem: p for p in paths}
+
+def _name(fn, args) -> str:
+    """A job's figure name, for error messages."""
+    if fn is _per_controller:
+        return f"{args[0]}-{args[2]}"
+    if fn in (_estimates, _friction):
+        return f"{fn.__name__.strip('_')}-{args[0]}"
+    return fn.__name__.strip("_")

@@ -59,6 +59,10 @@ class RealTimeController:
         If given, :meth:`step` evaluates it at ``t``; otherwise pass ``q_d, dq_d, ddq_d``.
     torque_limit : float or array, optional
         Per-joint torque limit (default none); anti-windup follows ``controller.anti_windup``.
+
+    The controller's law is read once, here.  One instance serves one control loop: its scratch
+    buffers are reused by every :meth:`step`, so two threads must not step the same instance at
+    once (give each loop its own; the compiled step releases the GIL, so they run in parallel).
     """
 
     def __init__(self, controller: Controller, control_period: float, *, reference: Trajectory | None = None,
@@ -134,6 +138,8 @@ class RealTimeController:
         code = self._step(t, own, self._ref_data, *args, self._law_f, self._law_i, self._scratch,
                           self.control_period, self.torque_limit, buf)
         self.controller.model.raise_kernel_error()
+        if code == _BAD_BUFFERS:
+            raise RuntimeError("RealTimeController: the step's scratch buffers do not fit the controller (a bug)")
         if code < 0:
             name = _INPUTS[-code - 1]
             bad = args[-code - 1]
@@ -144,6 +150,7 @@ class RealTimeController:
 
 
 _INPUTS = ("q", "dq", "state.a_hat", "state.theta", "q_d", "dq_d", "ddq_d")
+_BAD_BUFFERS = -100
 _F64 = np.dtype(np.float64)
 
 #: bound by instantiate(): the reference's kernel (or _no_reference)
@@ -186,6 +193,8 @@ def realtime_step(t, own_reference, r, q, dq, a_hat, theta, q_d, dq_d, ddq_d, F,
     L = law_views(F, I)
     m = L.centres.shape[1]
     w = 6 * n + n * p + m + p  # LawWork.size
+    if S.shape[0] != w + 2 * nz or buf.shape[0] != 3 * n + nz:
+        return _BAD_BUFFERS  # (the views below would run past them)
     W = work_views(S, n, p, m)
     z, dz = S[w:w + nz], S[w + nz:w + 2 * nz]
     for j in range(p):

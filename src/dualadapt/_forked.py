@@ -1,0 +1,86 @@
+"""Independent jobs run in forked worker processes, for work whose inputs are large and need not
+be pickled (simulation results, figures): the workers inherit them.
+
+:func:`run_jobs` is used by the command line to draw a run's figures on every core.  Forking is
+used on Linux only (macOS's system libraries are not fork-safe, Windows has no fork); elsewhere,
+or with one worker, the jobs run in this process, one after the other, with the same results.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import traceback
+
+__all__ = ["run_jobs", "available_cpus"]
+
+#: in a worker: the jobs it inherited from the run_jobs call that forked it
+_JOBS: list | None = None
+
+
+def available_cpus() -> int:
+    """The CPUs this process may run on (its affinity, e.g. under ``taskset`` or a container's
+    cpuset), not the machine's count."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+def _die_with_parent(parent: int) -> None:
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # pragma: no cover - no prctl
+        pass
+    if os.getppid() != parent:  # the parent died before prctl took effect
+        os._exit(1)
+
+
+def _init(jobs: list, parent: int) -> None:
+    global _JOBS
+    _JOBS = jobs
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C: the parent stops the pool
+    _die_with_parent(parent)  # a killed parent leaves no orphan
+
+
+def _run(index: int):
+    label, fn, args = _JOBS[index]
+    try:
+        return fn(*args)
+    except BaseException as exc:  # noqa: BLE001 - sent back whole, whatever it is
+        # (as text: some exceptions do not survive pickling, and the label says which job failed)
+        raise RuntimeError(f"{label}: {type(exc).__name__}: {exc}\n{traceback.format_exc()}") from None
+
+
+def run_jobs(jobs: list, workers: int) -> list:
+    """``[fn(*args) for label, fn, args in jobs]``, on up to ``workers`` forked processes.
+
+    ``workers`` is capped by :func:`available_cpus` and the number of jobs.  A job that raises
+    fails the call with a RuntimeError naming its ``label`` (the remaining jobs are cancelled);
+    workers ignore Ctrl-C (the parent stops the pool) and die with the parent.  Each call has its
+    own pool and job list, so concurrent calls from several threads do not mix."""
+    workers = min(int(workers), available_cpus(), len(jobs))
+    if workers <= 1 or not sys.platform.startswith("linux"):
+        return [fn(*args) for _, fn, args in jobs]
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
+
+    # the jobs reach the workers as the initializer's arguments: with fork, inherited, not pickled
+    with ProcessPoolExecutor(workers, mp_context=mp.get_context("fork"), initializer=_init,
+                             initargs=(jobs, os.getpid())) as ex:
+        futures = [ex.submit(_run, i) for i in range(len(jobs))]
+        out = []
+        try:
+            for (label, _, _), f in zip(jobs, futures):
+                try:
+                    out.append(f.result())
+                except BrokenProcessPool as exc:
+                    raise RuntimeError(f"{label}: a worker process died ({exc})") from None
+        except BaseException:
+            ex.shutdown(wait=True, cancel_futures=True)
+            raise
+        return out
