@@ -146,7 +146,8 @@ def run_cmd(scenario, out, controllers, sets, overwrite, no_figures, quiet):
     def write_toml(tmp, *_):
         (tmp / "scenario.toml").write_text(dumps(doc))
 
-    summary = write_run(out, sc, results, elapsed=elapsed, overwrite=overwrite, extra_writers=[write_toml, *writers])
+    summary = write_run(out, sc, results, elapsed=elapsed, overwrite=overwrite, extra_writers=[write_toml, *writers],
+                        workers=_WORKERS)
     echo("")
     echo(summary.table)
     echo(f"\nwrote {out}  ({elapsed:.2f} s of simulation)")
@@ -158,6 +159,11 @@ def run_cmd(scenario, out, controllers, sets, overwrite, no_figures, quiet):
     for msg in diverged:
         click.echo(f"error: {msg}", err=True)
     sys.exit(EXIT_DIVERGED if diverged else EXIT_OK)
+
+
+#: worker processes for a run's files (time series, figures): every CPU this process may use, at
+#: most 8 (each worker holds ~90 MB)
+_WORKERS = min(available_cpus(), 8)
 
 
 def _figure_writers(elapsed, no_figures):
@@ -172,7 +178,7 @@ def _figure_writers(elapsed, no_figures):
 
     def figures_and_report(tmp, scenario, results, metrics):
         # drawn on every core this process may use: matplotlib takes most of a run's time
-        figs = write_figures(tmp / "figures", scenario, results, workers=min(available_cpus(), 8))
+        figs = write_figures(tmp / "figures", scenario, results, workers=_WORKERS)
         write_report(tmp / "report.html", scenario, metrics, figs, elapsed=elapsed)
 
     return [figures_and_report], ""

@@ -166,12 +166,16 @@ def _table(metrics: dict[str, Metrics]) -> str:
 
 
 def write_run(out, scenario: Scenario, results: dict[str, SimulationResult], *, elapsed: float | None = None,
-              overwrite: bool = False, extra_writers=()) -> RunSummary:
+              overwrite: bool = False, extra_writers=(), workers: int = 1) -> RunSummary:
     """Write ``results`` of ``scenario`` into the folder ``out`` (layout in the module docstring).
 
     ``extra_writers`` are callables ``f(tmp_folder, scenario, results, metrics)`` that add files
-    (figures, a report) before the folder is published.
+    (figures, a report) before the folder is published.  ``workers > 1`` writes the time series
+    in that many forked processes on Linux (formatting a float at full precision costs ~1 us here:
+    a 20 s Panda run's CSV is 3.7 million of them).
     """
+    from ._forked import run_jobs
+
     out = Path(out)
     metrics = {name: compute_metrics(r) for name, r in results.items()}
     with staged_folder(out, overwrite=overwrite) as tmp:
@@ -186,8 +190,8 @@ def write_run(out, scenario: Scenario, results: dict[str, SimulationResult], *, 
                     w.writerow([name, i + 1, *("" if getattr(j, k) is None else repr(getattr(j, k)) for k in METRIC_NAMES),
                                 m.status, "" if m.diverged_at is None else repr(m.diverged_at)])
         (tmp / "timeseries").mkdir()
-        for name, r in results.items():
-            r.to_csv(tmp / "timeseries" / f"{name}.csv")
+        run_jobs([(f"time series {name}", r.to_csv, (tmp / "timeseries" / f"{name}.csv",))
+                  for name, r in results.items()], workers)
         for writer in extra_writers:
             writer(tmp, scenario, results, metrics)
     return RunSummary(out, metrics, _table(metrics))
