@@ -422,8 +422,13 @@ def format_report(data: dict) -> str:
                          f"{im['compile_s']:.1f} s there). Compile time follows the code more than the machine: "
                          "the cold target is not scaled")
     t = data["targets"]
+    scaled = ""
+    if ref:
+        s_warm = t["warm_dual_s"] * ref["warm_s"] / ref["issue_machine"]["warm_s"]
+        scaled = (f"; {s_warm * 1e3:.0f} ms scaled to this machine: "
+                  f"{'met' if data['baseline_s'] <= s_warm else 'not met'}")
     lines += ["", f"targets: warm dual <= {t['warm_dual_s'] * 1e3:.0f} ms "
-              f"(now {data['baseline_s'] * 1e3:.1f} ms); cold first call < {t['cold_first_call_s']:.0f} s"
+              f"(now {data['baseline_s'] * 1e3:.1f} ms{scaled}); cold first call < {t['cold_first_call_s']:.0f} s"
               + (f" (now {c['empty_cache']['first_call_s']:.2f} s)" if c else "")]
     panda = [r for r in data["rows"] if r["name"] == "panda"]
     if panda:
