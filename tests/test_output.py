@@ -139,3 +139,22 @@ def test_time_series_written_in_workers_are_the_files_written_here(tmp_path):
         assert here.count(b"\n") == 502  # header + 501 samples
         assert (tmp_path / "workers" / "timeseries" / f"{name}.csv").read_bytes() == here
     assert sorted(p.name for p in (tmp_path / "workers" / "timeseries").iterdir()) == ["ctc.csv", "dual.csv"]
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="writers are not looked up on Windows")
+def test_partial_folders_of_writers_that_are_gone_are_removed(tmp_path):
+    import subprocess
+
+    from dualadapt.output import _HOST
+
+    done = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    dead = int(done.stdout)
+    mine = f".run.partial-{_HOST}-{os.getpid()}-aaaaaaaa"  # a live writer (this process)
+    gone = f".run.partial-{_HOST}-{dead}-bbbbbbbb"  # a writer that has ended
+    other = f".run.partial-elsewhere-{dead}-cccccccc"  # another machine's: unknown
+    for name in (mine, gone, other):
+        _folder(tmp_path / name, "partial")
+    with staged_folder(tmp_path / "run") as tmp:
+        assert tmp.name.startswith(f".run.partial-{_HOST}-{os.getpid()}-")
+        (tmp / "metrics.json").write_text("new")
+    assert _hidden(tmp_path) == sorted([mine, other])

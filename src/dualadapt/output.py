@@ -21,6 +21,7 @@ import glob
 import json
 import os
 import shutil
+import sys
 import uuid
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -60,11 +61,15 @@ def _recover_interrupted(out: Path) -> None:
     ``.old`` to a ``.trash``, which is then deleted; a ``.old`` is thus always a complete
     folder.  Killed before the new folder took its place, ``out`` is missing and the previous
     results sit in the ``.old``: they are put back (the replacement is rolled back).  Killed
-    after, the ``.old`` is a replaced folder: it goes, as do ``.trash`` leftovers.  (``.partial``
-    folders are left alone: one may be another run's, still being written.)"""
+    after, the ``.old`` is a replaced folder: it goes, as do ``.trash`` leftovers.  A
+    ``.partial`` folder goes when the process that was writing it (its name says which) no longer
+    runs on this machine; one of a live process, or of an unknown one, stays."""
     name = glob.escape(out.name)
     for trash in out.parent.glob(f".{name}.trash-*"):
         shutil.rmtree(trash, ignore_errors=True)
+    for partial in out.parent.glob(f".{name}.partial-*"):
+        if _writer_is_gone(partial.name.rsplit(".partial-", 1)[1]):
+            shutil.rmtree(partial, ignore_errors=True)
     olds = []
     for old in out.parent.glob(f".{name}.old-*"):
         try:
@@ -76,6 +81,27 @@ def _recover_interrupted(out: Path) -> None:
         os.replace(olds.pop()[1], out)  # the newest: the last results that were published
     for _, old in olds:
         shutil.rmtree(old, ignore_errors=True)
+
+
+def _writer_is_gone(tag: str) -> bool:
+    """Whether the process named in a ``.partial`` folder's ``<host>-<pid>-<id>`` tag is known
+    to have ended (False when in doubt: another machine, an unreadable tag, a live pid)."""
+    if sys.platform == "win32":  # (os.kill there terminates the process: never ask)
+        return False
+    parts = tag.split("-")
+    if len(parts) < 3 or not parts[-2].isdigit() or "-".join(parts[:-2]) != _HOST:
+        return False
+    try:
+        os.kill(int(parts[-2]), 0)
+    except ProcessLookupError:
+        return True
+    except (PermissionError, OverflowError, OSError):
+        return False
+    return False
+
+
+#: this machine's name as it appears in a .partial folder's tag (no "-" or path characters)
+_HOST = "".join(ch if ch.isalnum() else "_" for ch in os.uname().nodename) if hasattr(os, "uname") else "host"
 
 
 @contextmanager
@@ -97,7 +123,8 @@ def staged_folder(out: Path, *, overwrite: bool = False):
         if out.exists() and not overwrite:
             raise FileExistsError(f"{out} exists; pass overwrite=True to replace it")
     tag = uuid.uuid4().hex[:8]
-    tmp = out.parent / f".{out.name}.partial-{tag}"
+    # (the writer's host and pid in the name: a later run removes it once that process is gone)
+    tmp = out.parent / f".{out.name}.partial-{_HOST}-{os.getpid()}-{tag}"
     tmp.mkdir()
     trash = None
     try:
