@@ -408,25 +408,23 @@ def format_report(data: dict) -> str:
                          f"(1000 samples: {m['projected_1000_samples_s'][w_key]:.0f} s)")
         lines.append(f"  speed-up with 2 workers: {m['speedup_2_workers']:.2f}x "
                      f"(target: 1000 samples in {data['targets']['montecarlo_1000_samples_2_workers_s']:.0f} s)")
+    t = data["targets"]
     ref = data.get("reference")
+    scaled = ""
     if ref:
         im = ref["issue_machine"]
         f_warm = ref["warm_s"] / im["warm_s"]
+        s_warm = t["warm_dual_s"] * f_warm  # the warm target scaled to this machine
+        scaled = f"; {s_warm * 1e3:.0f} ms scaled to this machine: {'met' if data['baseline_s'] <= s_warm else 'not met'}"
         lines += ["", "issue 2's reference loop, reconstructed (computed torque, hand-written numba; same answer as compiled ctc "
                   f"to {ref['max_rel_error_vs_compiled_ctc']:.0e}):",
                   f"  warm {ref['warm_s'] * 1e3:.2f} ms here, {im['warm_s'] * 1e3:.1f} ms where the targets were set: "
-                  f"this machine x{f_warm:.2f}; warm dual target scaled: {im['warm_dual_target_s'] * f_warm * 1e3:.0f} ms "
+                  f"this machine x{f_warm:.2f}; warm dual target scaled: {s_warm * 1e3:.0f} ms "
                   f"(now {data['baseline_s'] * 1e3:.1f} ms)"]
         if "compile_s" in ref:
             lines.append(f"  fresh process: first result at {ref['first_call_s']:.2f} s (compile {ref['compile_s']:.2f} s; "
                          f"{im['compile_s']:.1f} s there). Compile time follows the code more than the machine: "
                          "the cold target is not scaled")
-    t = data["targets"]
-    scaled = ""
-    if ref:
-        s_warm = t["warm_dual_s"] * ref["warm_s"] / ref["issue_machine"]["warm_s"]
-        scaled = (f"; {s_warm * 1e3:.0f} ms scaled to this machine: "
-                  f"{'met' if data['baseline_s'] <= s_warm else 'not met'}")
     lines += ["", f"targets: warm dual <= {t['warm_dual_s'] * 1e3:.0f} ms "
               f"(now {data['baseline_s'] * 1e3:.1f} ms{scaled}); cold first call < {t['cold_first_call_s']:.0f} s"
               + (f" (now {c['empty_cache']['first_call_s']:.2f} s)" if c else "")]

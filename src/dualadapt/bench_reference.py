@@ -25,15 +25,15 @@ form), the plant's friction :math:`F = f_v\dot q + f_c\operatorname{sign}\dot q`
 from __future__ import annotations
 
 import math
-import time
 
 import numba
 import numpy as np
 
 __all__ = ["ISSUE_MACHINE", "reference_ctc_loop", "reference_arguments", "cold_snippet"]
 
-#: Issue 2's measurements of this loop on the machine its targets were set on.
-ISSUE_MACHINE = {"warm_s": 3.4e-3, "compile_s": 2.8, "warm_dual_target_s": 0.020, "cold_target_s": 3.0}
+#: Issue 2's measurements of this loop on the machine its targets were set on (the targets
+#: themselves are in the benchmark's ``targets``).
+ISSUE_MACHINE = {"warm_s": 3.4e-3, "compile_s": 2.8}
 
 
 @numba.njit(cache=False)

@@ -202,26 +202,28 @@ def _friction(folder, name, r: SimulationResult, basis: FuzzyBasis, friction) ->
 
 
 def _jobs(scenario: Scenario, results: dict[str, SimulationResult]) -> list:
-    """Every figure as ``(function, arguments)``, in the report's order; each writes one figure
-    (PNG and SVG) into the folder given as its first argument and returns the PNG's path."""
+    """Every figure as ``(name, function, arguments)``, in the report's order; each function
+    writes its figure (PNG and SVG) into the folder given as its first argument and returns the
+    PNG's path."""
     jobs = []
     fuzzy = [c for c in scenario.controllers if c.n_sets > 0 and c.name in results and c.law.flags[2]]
     if fuzzy:
         c = fuzzy[0]
         basis = FuzzyBasis(c.law.centres, c.law.widths)
         span = max(1.5 * float(np.abs(basis.centres).max()), 1.0)
-        jobs.append((_memberships, (basis, span)))
+        jobs.append(("memberships", _memberships, (basis, span)))
     for name, r in results.items():
-        jobs += [(_per_controller, (name, r, key)) for key in _PER_CONTROLLER]
-    jobs.append((_errors, (results,)))
+        jobs += [(f"{name}-{key}", _per_controller, (name, r, key)) for key in _PER_CONTROLLER]
+    jobs.append(("errors", _errors, (results,)))
     for c in scenario.controllers:
         r = results.get(c.name)
         if r is None:
             continue
         if c.adapts_params:
-            jobs.append((_estimates, (c.name, r)))
+            jobs.append((f"estimates-{c.name}", _estimates, (c.name, r)))
         if c.adapts_friction:
-            jobs.append((_friction, (c.name, r, FuzzyBasis(c.law.centres, c.law.widths), scenario.plant.friction)))
+            jobs.append((f"friction-{c.name}", _friction,
+                         (c.name, r, FuzzyBasis(c.law.centres, c.law.widths), scenario.plant.friction)))
     return jobs
 
 
@@ -239,14 +241,5 @@ def write_figures(folder, scenario: Scenario, results: dict[str, SimulationResul
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    jobs = [(f"figure {_name(fn, args)}", fn, (folder, *args)) for fn, args in _jobs(scenario, results)]
+    jobs = [(f"figure {name}", fn, (folder, *args)) for name, fn, args in _jobs(scenario, results)]
     return {p.stem: p for p in run_jobs(jobs, workers)}
-
-
-def _name(fn, args) -> str:
-    """A job's figure name, for error messages."""
-    if fn is _per_controller:
-        return f"{args[0]}-{args[2]}"
-    if fn in (_estimates, _friction):
-        return f"{fn.__name__.strip('_')}-{args[0]}"
-    return fn.__name__.strip("_")

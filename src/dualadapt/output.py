@@ -95,8 +95,8 @@ def _writer_is_gone(tag: str) -> bool:
         os.kill(int(parts[-2]), 0)
     except ProcessLookupError:
         return True
-    except (PermissionError, OverflowError, OSError):
-        return False
+    except (OverflowError, OSError):  # (PermissionError: alive, another user's)
+        pass
     return False
 
 
