@@ -104,7 +104,7 @@ def test_existing_folder_is_not_overwritten(tmp_path):
         (["run", "paper", "--set", "t_final=fast"], "t_final: Input should be a valid number (got 'fast')"),
         (["run", "paper", "--set", "initial.q=[0.1]"], "initial.q: needs one value or 2"),
         (["run", "paper", "--set", "controllers.pid.gains.kd=1"], "no controller 'pid'"),
-        (["run", "paper", "--set", "friction.static=0.3"], "['static'] not used by model 'viscous_coulomb'"),
+        (["run", "paper", "--set", "friction.static=0.3"], "friction.static: not a key of friction model 'viscous_coulomb' (its keys: viscous, coulomb)"),
         (["run", "paper", "--set", "reference.kind=spline"], "reference.kind: Input should be 'sinusoid', 'sum_of_sines' or 'quintic'"),
         (["run", "paper", "--set", "kd"], "expected KEY=VALUE"),
         (["show", "paper", "--set", "robot.coriolis_form=skew"], "robot.coriolis_form: Input should be 'christoffel' or 'printed'"),
@@ -175,8 +175,9 @@ def test_interrupted_write_leaves_nothing(tmp_path, monkeypatch):
         assert (tmp / "metrics.json").exists()
         raise KeyboardInterrupt
 
+    monkeypatch.setattr(output, "_figure_writer", lambda wanted: (boom, ""))
     with pytest.raises(KeyboardInterrupt):
-        output.write_run(tmp_path / "run", sc, results, extra_writers=[boom])
+        output.write_run(tmp_path / "run", sc, results)
     assert list(tmp_path.iterdir()) == []
 
 

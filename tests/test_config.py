@@ -5,13 +5,16 @@ from __future__ import annotations
 
 import copy
 import math
+import re
 
 import numpy as np
+
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from dualadapt.config import PAPER_DOCUMENT, ScenarioError, apply_set, build, dumps, resolve, validate
+from dualadapt.controllers import ModelCompensation
 
 values = st.recursive(
     st.none() | st.booleans() | st.integers(-10**6, 10**6) | st.floats(allow_nan=True, allow_infinity=True)
@@ -117,14 +120,15 @@ def test_realistic_scenario_builds_every_part():
         (["controllers.fuzzy.safeguards.sigma=0.1"], "fuzzy keeps a fixed model"),
         (["controllers.dual.safeguards.sigma=-1"], "controllers[0].safeguards.sigma"),
         (["controllers.dual.safeguards.lower.alpha=9", "controllers.dual.safeguards.upper.alpha=8"], "lower <= upper"),
-        (["controllers.dual.safeguards.lower.mass=9"], "controllers[0].safeguards.lower.mass: unknown key"),
+        (["controllers.dual.safeguards.lower.mass=9"],
+         "controllers[0] (dual).safeguards: lower: ['mass'] are not parameters of the controller's model; it has alpha"),
     ],
 )
 def test_sampled_data_sections_are_validated(sets, match):
     from dualadapt.config import load_scenario
 
     base = ["control.period=0.001"] if not sets[0].startswith(("sensor", "control")) else []
-    with pytest.raises(ScenarioError, match=match.replace("[", r"\[").replace("]", r"\]")):
+    with pytest.raises(ScenarioError, match=re.escape(match)):
         load_scenario("paper", base + sets)
 
 
@@ -133,8 +137,10 @@ def test_safeguards_reach_the_controller():
 
     sc, doc = load_scenario("paper", ["controllers.dual.safeguards.sigma=0.05", "controllers.dual.safeguards.upper.beta=4",
                                       "controllers.dual.anti_windup=true"])
-    law = sc.controller("dual").law
-    assert law.leak[0] == 0.05 and law.a_hi[1] == 4.0 and np.isinf(law.a_hi[0])
+    c = sc.controller("dual")
+    model = c.lowered_term(c.term(ModelCompensation)).values
+    assert model["sigma"] == 0.05 and model["upper"][1] == 4.0 and np.isinf(model["upper"][0])
+    assert c.law.z_hi[1] == 4.0 and np.isinf(c.law.z_hi[0])  # the box of a_hat in the controller state
     assert sc.controller("dual").anti_windup
     assert doc["controllers"][0]["safeguards"]["sigma"] == 0.05
 

@@ -52,7 +52,7 @@ def test_dual_law_matches_the_paper_term_by_term(gamma, phi):
     rng = np.random.default_rng(0)
     for _ in range(20):
         q, dq, q_d, dq_d, ddq_d = (rng.uniform(-1, 1, 2) for _ in range(5))
-        state = da.ControllerState(nominal.params + rng.normal(0, 0.3, 4), rng.normal(0, 0.5, (2, 5)))
+        state = ctrl.state(a_hat=nominal.params + rng.normal(0, 0.3, 4), theta=rng.normal(0, 0.5, (2, 5)))
         out = ctrl.output(q, dq, state, q_d, dq_d, ddq_d)
         tau, s, fhat, da_, dth = _law_by_hand(ctrl, nominal, q, dq, state, q_d, dq_d, ddq_d, gains, basis)
         np.testing.assert_allclose(out.tau, tau, rtol=1e-12, atol=1e-10)
@@ -109,9 +109,16 @@ def test_bad_gains_are_rejected_with_the_name(gains, match):
         da.dual_adaptive(MODELS["paper"], da.Gains(**gains))
 
 
-def test_two_terms_in_one_slot_are_rejected():
-    with pytest.raises(ValueError, match="more than one term for slot"):
-        da.Controller(MODELS["paper"], (da.SlidingFeedback(1.0), da.SlidingFeedback(2.0)))
+def test_terms_add_up_and_their_states_must_have_distinct_names():
+    """Two feedback terms sum (a controller is a sum of terms, any number of each); two
+    adaptive terms whose states share a name are refused, naming it."""
+    arm = MODELS["paper"]
+    twice = da.Controller(arm, (da.SlidingFeedback(20.0), da.SlidingFeedback(30.0)))
+    once = da.Controller(arm, (da.SlidingFeedback(50.0),))
+    args = ([0.3, -0.2], [0.5, 1.0], twice.initial_state(), [0.1, 0.0], [0.2, -0.1], [1.0, 2.0])
+    np.testing.assert_allclose(twice.output(*args).tau, once.output(*args).tau, rtol=1e-14)
+    with pytest.raises(ValueError, match="two states are named 'a_hat'"):
+        da.Controller(arm, (da.ModelCompensation(gamma=1.0), da.ModelCompensation(gamma=2.0)))
 
 
 def test_output_rejects_bad_measurements():
@@ -121,5 +128,9 @@ def test_output_rejects_bad_measurements():
         ctrl.output([math.nan, 0.0], [0, 0], st, [0, 0], [0, 0], [0, 0])
     with pytest.raises(ValueError, match=r"dq must have shape \(2,\)"):
         ctrl.output([0, 0], [0, 0, 0], st, [0, 0], [0, 0], [0, 0])
-    with pytest.raises(ValueError, match="state.theta"):
-        ctrl.output([0, 0], [0, 0], da.ControllerState(st.a_hat, np.zeros((2, 3))), [0, 0], [0, 0], [0, 0])
+    with pytest.raises(ValueError, match=r"state must have 14 entries \(\['a_hat', 'theta'\]\)"):
+        ctrl.output([0, 0], [0, 0], np.zeros(13), [0, 0], [0, 0], [0, 0])
+    with pytest.raises(ValueError, match="state.theta must be finite"):
+        ctrl.output([0, 0], [0, 0], st.replace(theta=np.full((2, 5), np.nan)), [0, 0], [0, 0], [0, 0])
+    with pytest.raises(ValueError, match=r"state has the states \['a_hat'\]"):
+        ctrl.output([0, 0], [0, 0], da.slotine_li(MODELS["paper"]).initial_state(), [0, 0], [0, 0], [0, 0])

@@ -20,9 +20,11 @@ def synthetic(t, e, tau, *, de=None, status=Status.OK, diverged_at=None):
     de = np.gradient(e, t, axis=0) if de is None else de
     return SimulationResult(
         t=t, q=q_d + e, dq=dq_d + de, q_d=q_d, dq_d=dq_d, ddq_d=-q_d, tau=tau, s=zeros.copy(),
-        a_hat=np.ones((len(t), 1)), theta=np.zeros((len(t), n, 1)), friction_estimate=zeros.copy(),
-        friction=zeros.copy(), status=status, dt=float(t[1] - t[0]), t_final=float(t[-1]),
-        controller_name="synthetic", param_names=("a",), a_true=np.array([2.0]), diverged_at=diverged_at,
+        friction_estimate=zeros.copy(), friction=zeros.copy(),
+        states={"a_hat": np.ones((len(t), 1)), "theta": np.zeros((len(t), n, 1))},
+        state_labels={"a_hat": ("a",), "theta": tuple(f"{i + 1}_1" for i in range(n))},
+        status=status, dt=float(t[1] - t[0]), t_final=float(t[-1]), controller_name="synthetic",
+        param_names=("a",), model_params=np.array([1.0]), a_true=np.array([2.0]), diverged_at=diverged_at,
     )
 
 

@@ -22,12 +22,10 @@ pytestmark = pytest.mark.skipif(CHROMIUM is None, reason="Chromium not installed
 def test_report_renders_with_figures_offline(tmp_path):
     from matplotlib.image import imread
 
-    from dualadapt.cli import _figure_writers
     from dualadapt.output import write_run
 
     sc = da.paper_scenario(t_final=2.0, controllers=("dual", "ctc"))
-    writers, _ = _figure_writers(0.1, False)
-    out = write_run(tmp_path / "run", sc, sc.run(), extra_writers=writers).path
+    out = write_run(tmp_path / "run", sc, sc.run(), elapsed=0.1).path
     shot = tmp_path / "shot.png"
     cmd = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
            "--disable-background-networking", "--disable-component-update", "--disable-sync",

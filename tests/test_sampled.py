@@ -3,8 +3,6 @@ real-time step API."""
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -26,7 +24,7 @@ HEAVY = da.TwoLinkArm.from_physical(m1=1, l1=1, lc1=0.5, I1=1 / 12, me=4.5, lce=
 def test_step_api_gives_the_simulator_trajectory_step_for_step(name):
     """A loop of RealTimeController.step on the simulator's own (noisy) measurements reproduces
     its torques and estimates exactly, saturation and anti-windup included."""
-    c = dataclasses.replace(da.CONTROLLERS[name](NOMINAL), anti_windup=True)
+    c = da.CONTROLLERS[name](NOMINAL, safeguards=da.Safeguards(anti_windup=True))
     plant = da.Plant(ARM, FRICTION, actuator=da.Actuator([120.0, 60.0]))
     sensor = da.Sensor(q_noise=1e-3, dq_noise=1e-2, seed=7)
     period = 2e-3
@@ -43,10 +41,14 @@ def test_step_api_gives_the_simulator_trajectory_step_for_step(name):
         saturated += out.saturated
         state = out.state
         if k + 1 < len(res.t):
-            np.testing.assert_allclose(state.a_hat, res.a_hat[k + 1], rtol=0, atol=1e-11)
-            np.testing.assert_allclose(state.theta, res.theta[k + 1], rtol=0, atol=1e-11)
+            for key in c.state_layout.names:  # every term's state, by name
+                np.testing.assert_allclose(state[key], res.states[key][k + 1], rtol=0, atol=1e-11)
     if name in ("dual", "slotine_li"):
         assert saturated > 0  # the aggressive start saturates: the freeze path was exercised
+
+
+_DUAL = da.dual_adaptive(NOMINAL)
+_STATE = _DUAL.initial_state()
 
 
 @pytest.mark.parametrize(
@@ -58,20 +60,20 @@ def test_step_api_gives_the_simulator_trajectory_step_for_step(name):
         (dict(dq="fast"), "dq must be 2 numbers"),
         (dict(t=float("nan")), "t must be a finite time"),
         (dict(state="a"), "state must be a ControllerState"),
-        (dict(state=da.ControllerState(np.full(4, np.nan), np.zeros((2, 5)))), "state.a_hat must be finite"),
-        (dict(state=da.ControllerState(np.ones(4), np.zeros((2, 4)))), r"state.theta must have shape \(2, 5\)"),
+        (dict(state=_STATE.replace(a_hat=np.full(4, np.nan))), "state.a_hat must be finite"),
+        (dict(state=_STATE.replace(theta=np.full((2, 5), np.inf))), "state.theta must be finite"),
+        (dict(state=da.slotine_li(NOMINAL).initial_state()), r"state has the states \['a_hat'\]"),
     ],
 )
 def test_bad_measurements_raise_and_leave_the_state_untouched(change, match):
-    rt = RealTimeController(da.dual_adaptive(NOMINAL), 1e-3, reference=REF)
+    rt = RealTimeController(_DUAL, 1e-3, reference=REF)
     state = rt.initial_state()
-    before = (state.a_hat.copy(), state.theta.copy())
+    before = state.vector.copy()
     kw = dict(t=0.1, q=np.array([0.1, 0.2]), dq=np.array([0.0, 0.1]), state=state)
     kw.update(change)
     with pytest.raises(MeasurementError, match=match):
         rt.step(**kw)
-    np.testing.assert_array_equal(state.a_hat, before[0])
-    np.testing.assert_array_equal(state.theta, before[1])
+    np.testing.assert_array_equal(state.vector, before)
     # the controller still works afterwards
     assert np.all(np.isfinite(rt.step(0.1, [0.1, 0.2], [0.0, 0.1], state).tau))
 
@@ -136,7 +138,7 @@ def test_torque_limits_and_anti_windup():
     plant = da.Plant(ARM, FRICTION, actuator=da.Actuator(100.0), events=(da.PlantEvent(10.0, params=HEAVY),))
     kw = dict(t_final=20.0, q0=[0.5, 0.5], control_period=1e-3)
     plain = da.simulate(plant, da.dual_adaptive(NOMINAL), REF, **kw)
-    aw = da.simulate(plant, dataclasses.replace(da.dual_adaptive(NOMINAL), anti_windup=True), REF, **kw)
+    aw = da.simulate(plant, da.dual_adaptive(NOMINAL, safeguards=da.Safeguards(anti_windup=True)), REF, **kw)
     for r in (plain, aw):
         assert np.abs(r.tau).max() <= 100.0
     sat = np.any(np.abs(aw.tau[:-1]) >= 100.0, axis=1)
@@ -228,22 +230,16 @@ def test_bad_sampling_arguments(kwargs, match):
         (lambda: da.PlantEvent(-1.0, params=HEAVY), "PlantEvent.t"),
         (lambda: da.PlantEvent(1.0), "changes nothing"),
         (lambda: da.Plant(ARM, events=(da.PlantEvent(1.0, params=[1.0, 1.0, 5.0, 0.0]),)), "not positive definite"),
-        (lambda: da.ModelCompensation(gamma=1.0, sigma=-1.0).lower(2, 4, _data()), "sigma"),
-        (lambda: da.ModelCompensation(sigma=1.0).lower(2, 4, _data()), "need an adaptation gain"),
-        (lambda: da.ModelCompensation(gamma=1.0, bounds=([1, 1, 1, 1], [0, 0, 0, 0])).lower(2, 4, _data()), "lower <= upper"),
+        (lambda: da.ModelCompensation(gamma=1.0, sigma=-1.0).lower(NOMINAL), "sigma"),
+        (lambda: da.ModelCompensation(sigma=1.0).lower(NOMINAL), "need an adaptation gain"),
+        (lambda: da.ModelCompensation(gamma=1.0, bounds=([1, 1, 1, 1], [0, 0, 0, 0])).lower(NOMINAL), "lower <= upper"),
+        (lambda: da.FuzzyFriction(anti_windup=True).lower(NOMINAL), "need a learning rate"),
         (lambda: da.Sensor(velocity="guess"), "Sensor.velocity"),
     ],
 )
 def test_bad_parts_are_rejected(build, match):
     with pytest.raises(ValueError, match=match):
         build()
-
-
-def _data():
-    from dualadapt.controllers.law import N_FLAGS
-
-    return dict(flags=np.zeros(N_FLAGS, dtype=np.int64), gamma=np.zeros((4, 4)), leak=np.zeros(2),
-                dead_zone=np.zeros(2), a_lo=np.full(4, -np.inf), a_hi=np.full(4, np.inf))
 
 
 @settings(max_examples=60, deadline=None)
@@ -271,24 +267,19 @@ def _same(a, b):
 @njit
 def _law_fields_match(F, I, L):
     V = law_views(F, I)
-    return np.array([_same(V.flags, L.flags), _same(V.lam, L.lam), _same(V.kd, L.kd), _same(V.kp, L.kp),
-                     _same(V.kv, L.kv), _same(V.gamma, L.gamma), _same(V.centres, L.centres),
-                     _same(V.widths, L.widths), _same(V.grid, L.grid), _same(V.grid_step, L.grid_step),
-                     _same(V.rate, L.rate), _same(V.w, L.w), _same(V.phi, L.phi), _same(V.friction, L.friction),
-                     _same(V.constants, L.constants), _same(V.a_lo, L.a_lo), _same(V.a_hi, L.a_hi),
-                     _same(V.leak, L.leak), _same(V.dead_zone, L.dead_zone)])
+    return np.array([_same(V.lam, L.lam), _same(V.data, L.data), _same(V.layout, L.layout),
+                     _same(V.constants, L.constants), _same(V.z_lo, L.z_lo), _same(V.z_hi, L.z_hi),
+                     _same(V.freeze, L.freeze)])
 
 
 @njit
-def _work_tiles(S, n, p, m):
-    W = work_views(S, n, p, m)
+def _work_tiles(S, n, scratch):
+    W = work_views(S, n, scratch)
     for k in range(S.shape[0]):
         S[k] = 0.0
-    for a in (W.e, W.de, W.dq_r, W.ddq_r, W.y0, W.xi, W.fc, W.g):
+    for a in (W.e, W.de, W.dq_r, W.ddq_r, W.scratch):
         a += 1.0
-    W.Y.ravel()[:] += 1.0  # (a view's ravel is a view)
-    return (W.e.shape, W.de.shape, W.dq_r.shape, W.ddq_r.shape, W.Y.shape, W.y0.shape, W.xi.shape, W.fc.shape,
-            W.g.shape)
+    return W.e.shape, W.de.shape, W.dq_r.shape, W.ddq_r.shape, W.scratch.shape
 
 
 def _packed_controllers():
@@ -307,10 +298,28 @@ def test_the_packed_law_is_the_law(name, controller):
     (work_views) tile their buffer exactly."""
     L = controller.law
     F, I = pack_law(L)
-    assert len(LawData._fields) == 19
+    assert LawData._fields == ("lam", "data", "layout", "constants", "z_lo", "z_hi", "freeze")
     assert _law_fields_match(F, I, L).all(), name
-    n, p, m = controller.n_joints, controller.n_params, controller.n_sets
-    S = np.full(LawWork.size(n, p, m) + 3, -7.0)
-    shapes = _work_tiles(S, n, p, m)
-    assert shapes == tuple(a.shape for a in LawWork.allocate(n, p, m))  # field by field
+    n, w = controller.n_joints, controller.scratch_size
+    S = np.full(LawWork.size(n, w) + 3, -7.0)
+    shapes = _work_tiles(S, n, w)
+    assert shapes == tuple(a.shape for a in LawWork.allocate(n, w))  # field by field
     assert np.all(S[:-3] == 1.0) and np.all(S[-3:] == 0.0)  # every entry once, nothing past the end
+
+
+def test_the_law_layout_places_every_term():
+    """Each term's data, state and scratch slices lie end to end, in the terms' order, and its
+    state slice is where the controller's state layout puts it."""
+    c = da.dual_adaptive(NOMINAL)
+    lay = c.law.layout.reshape(-1, 6)
+    assert lay.shape == (len(c.terms), 6)
+    d = w = 0
+    for row, lt in zip(lay, c.lowered):
+        assert (row[0], row[1]) == (d, d + lt.data.size) and (row[4], row[5]) == (w, w + lt.scratch)
+        d, w = row[1], row[5]
+        if lt.state is not None:
+            sl = c.state_layout[lt.state.name]
+            assert (row[2], row[3]) == (sl.start, sl.stop)
+        else:
+            assert row[2] == row[3]
+    assert d == c.law.data.size and w == c.scratch_size

@@ -26,13 +26,16 @@ def test_every_controller_runs_on_every_model(model, controller_name):
     c = make_controllers(model)[controller_name]
     res = da.simulate(plant, c, da.Sinusoid(2), t_final=1.0, q0=[0.5, 0.5])
     assert res.ok, res.message
-    assert res.t.shape == (1001,) and res.q.shape == (1001, 2) and res.theta.shape == (1001, 2, c.n_sets)
+    assert res.t.shape == (1001,) and res.q.shape == (1001, 2)
+    for spec in c.state_specs:  # every term's state, by name, time-major in its shape
+        assert res.states[spec.name].shape == (1001,) + spec.shape
+        np.testing.assert_array_equal(res.states[spec.name][0], spec.initial)
     for name, arr in res.columns().items():
         assert np.all(np.isfinite(arr)), name
     np.testing.assert_allclose(res.t[-1], 1.0)
     # the recorded torque is the controller's output at the recorded state
     k = 500
-    state = da.ControllerState(res.a_hat[k], res.theta[k])
+    state = c.state(**{name: res.states[name][k] for name in c.state_layout.names})
     out = c.output(res.q[k], res.dq[k], state, res.q_d[k], res.dq_d[k], res.ddq_d[k])
     np.testing.assert_allclose(out.tau, res.tau[k], rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(out.s, res.s[k], rtol=1e-12, atol=1e-12)

@@ -22,17 +22,19 @@ from .controllers import (
     FrictionFeedforward,
     FuzzyFriction,
     Gains,
+    LoweredTerm,
     Safeguards,
     ModelCompensation,
     RobustTanh,
     SlidingFeedback,
     Term,
     adaptive_fuzzy,
+    register_term,
     computed_torque,
     dual_adaptive,
     slotine_li,
 )
-from .friction import Friction, NoFriction, Stribeck, ViscousCoulomb
+from .friction import Friction, FrictionModel, NoFriction, Stribeck, ViscousCoulomb, register_friction
 from .fuzzy import FuzzyBasis
 from .metrics import JointMetrics, Metrics, compute_metrics
 from .models import RobotModel, TwoLinkArm
@@ -41,7 +43,9 @@ from .realtime import MeasurementError, RealTimeController
 from .scenario import Scenario, paper_scenario
 from .plant_parts import Actuator, PlantEvent
 from .sensors import Sensor
-from .simulate import Plant, simulate
+from .layout import StateSpec
+from .plant import Plant
+from .simulate import simulate
 from .trajectories import Quintic, Sinusoid, SumOfSines, Trajectory
 
 try:
@@ -52,10 +56,10 @@ except PackageNotFoundError:  # pragma: no cover - running from a source tree
 __all__ = [
     "__version__",
     "RobotModel", "TwoLinkArm",
-    "Friction", "ViscousCoulomb", "Stribeck", "NoFriction",
+    "FrictionModel", "register_friction", "Friction", "ViscousCoulomb", "Stribeck", "NoFriction",
     "FuzzyBasis",
     "Trajectory", "SumOfSines", "Sinusoid", "Quintic",
-    "Controller", "ControllerState", "ControlOutput", "Term",
+    "Controller", "ControllerState", "ControlOutput", "Term", "LoweredTerm", "StateSpec", "register_term",
     "ModelCompensation", "ComputedTorque", "FuzzyFriction", "FrictionFeedforward", "SlidingFeedback", "RobustTanh",
     "Gains", "DEFAULT_GAINS", "Safeguards", "CONTROLLERS",
     "dual_adaptive", "slotine_li", "adaptive_fuzzy", "computed_torque",

@@ -45,6 +45,8 @@ __all__ = [
     "higher_order",
     "instantiate",
     "unbound",
+    "bound_template",
+    "generated_template",
     "jit_enabled",
     "njit",
 ]
@@ -60,6 +62,63 @@ def _scalar_codegen():
         nb.config.LOOP_VECTORIZE, nb.config.SLP_VECTORIZE = saved
 
 
+def _linear_ir_copy():
+    """numba's ``InlineWorker.inline_ir`` with the callee's IR copied in one deep copy, or None
+    where numba's source is not the one this was written against.
+
+    numba copies an inlined callee's IR block by block, each with a deep copy of its own, and
+    every variable's deep copy takes the whole scope with it: the copy grows with blocks times
+    variables (numba issue 8989, "Spurious deep copies in inlining").  One deep copy of all the
+    blocks copies each object once and shares the scope between the blocks, as the original does
+    (``docs/performance.md`` has the figures)."""
+    import textwrap
+
+    from numba.core import inline_closurecall as icc
+
+    try:
+        src = textwrap.dedent(inspect.getsource(icc.InlineWorker.inline_ir))
+    except (OSError, TypeError):  # pragma: no cover - no source (a frozen install)
+        return None
+    old = ("        def copy_ir(the_ir):\n"
+           "            kernel_copy = the_ir.copy()\n"
+           "            kernel_copy.blocks = {}\n"
+           "            for block_label, block in the_ir.blocks.items():\n"
+           "                new_block = copy.deepcopy(the_ir.blocks[block_label])\n"
+           "                kernel_copy.blocks[block_label] = new_block\n"
+           "            return kernel_copy\n")
+    new = ("        def copy_ir(the_ir):\n"
+           "            kernel_copy = the_ir.copy()\n"
+           "            kernel_copy.blocks = copy.deepcopy(the_ir.blocks)\n"
+           "            return kernel_copy\n")
+    old, new = (textwrap.indent(textwrap.dedent(x), "    ") for x in (old, new))
+    if src.count(old) != 1:
+        return None
+    ns: dict = {}
+    exec(compile(src.replace(old, new), icc.__file__, "exec"), dict(icc.__dict__), ns)
+    return icc.InlineWorker, ns["inline_ir"]
+
+
+_IR_COPY = _linear_ir_copy()
+
+
+@contextmanager
+def _package_compilation():
+    """What every compilation this package starts runs under: no vectorisers
+    (:class:`_ScalarDispatcher`) and the linear IR copy of :func:`_linear_ir_copy`, both
+    restored afterwards."""
+    with _scalar_codegen():
+        if _IR_COPY is None:  # pragma: no cover - another numba
+            yield
+            return
+        cls, linear = _IR_COPY
+        saved = cls.__dict__["inline_ir"]
+        cls.inline_ir = linear
+        try:
+            yield
+        finally:
+            cls.inline_ir = saved
+
+
 class _ScalarDispatcher(CPUDispatcher):
     """A numba dispatcher that compiles without LLVM's vectorisers.
 
@@ -73,7 +132,7 @@ class _ScalarDispatcher(CPUDispatcher):
     def compile(self, sig):
         # under numba's compiler lock (re-entrant), so that no other thread's compilation runs
         # with, or restores over, these settings
-        with global_compiler_lock, _scalar_codegen():
+        with global_compiler_lock, _package_compilation():
             return super().compile(sig)
 
 
@@ -137,6 +196,43 @@ def higher_order(fn):
     return fn
 
 
+@lru_cache(maxsize=None)
+def _bound_template(template, bound: tuple):
+    glb = dict(template.__globals__)
+    glb.update(dict(bound))
+    fn = _pytypes.FunctionType(template.__code__, glb, template.__name__, template.__defaults__,
+                               template.__closure__)
+    digest = hashlib.sha1("|".join(f"{k}={_stamp(v)}" for k, v in bound).encode()).hexdigest()[:16]
+    fn.__qualname__ = f"{template.__qualname__}__{digest}"
+    fn.__module__ = template.__module__
+    _TEMPLATES.add(id(fn))  # (the cache keeps fn alive, so its id stays its own)
+    return fn
+
+
+def bound_template(template, **bound):
+    """A copy of the function ``template`` with the global names ``bound`` bound now (kernels,
+    other templates, integer constants), itself a template: :func:`instantiate` binds the rest.
+
+    Its name carries a hash of what it binds, so that two copies never share a cache entry.
+    The same arguments give the same copy."""
+    return _bound_template(template, tuple(sorted(bound.items())))
+
+
+def generated_template(source: str, name: str, module_globals: dict, **bound):
+    """A template compiled from ``source`` (which defines the function ``name``) in the module of
+    ``module_globals``, with the names ``bound`` bound: for templates whose shape depends on a
+    count (a controller's number of terms), written out flat rather than nested.
+
+    Its code claims the module's file, where numba keeps its cache; its stamp (the cache key of
+    what binds it) is its source."""
+    code = compile(source, module_globals["__file__"], "exec")
+    ns: dict = {}
+    exec(code, dict(module_globals), ns)
+    fn = ns[name]
+    fn.__generated_source__ = source
+    return bound_template(fn, **bound)
+
+
 @lru_cache(maxsize=1)
 def package_digest() -> str:
     """Hash of every source file of the package.
@@ -157,10 +253,12 @@ def package_digest() -> str:
 
 def _stamp(obj) -> str:
     src = getattr(obj, "py_func", obj)
-    try:
-        text = inspect.getsource(src)
-    except (OSError, TypeError):
-        text = repr(src)
+    text = getattr(src, "__generated_source__", None)  # (a function made by generated_template)
+    if text is None:
+        try:
+            text = inspect.getsource(src)
+        except (OSError, TypeError):
+            text = repr(src)
     return f"{getattr(src, '__module__', '')}.{getattr(src, '__qualname__', repr(src))}:{text}"
 
 

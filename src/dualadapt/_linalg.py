@@ -9,9 +9,55 @@ from __future__ import annotations
 
 import math
 
+from numba.core import cgutils, types
+from numba.core.imputils import impl_ret_borrowed
+from numba.extending import intrinsic, overload
+from numba.np.arrayobj import make_array, populate_array
+
 from ._jit import helper
 
-__all__ = ["cholesky_solve", "matvec_add", "all_finite", "tanh"]
+__all__ = ["cholesky_solve", "matvec_add", "all_finite", "tanh", "as_matrix"]
+
+
+def as_matrix(a, rows, cols):
+    """The first ``rows * cols`` entries of the contiguous 1-D array ``a`` as a C-ordered
+    ``(rows, cols)`` view.
+
+    In compiled code this builds the view's header directly (numba's ``reshape`` calls a C helper
+    on every use, about 60 ns here: more than a small gain matrix's arithmetic).  Like numba's
+    indexing, the compiled view is not bounds-checked: ``a`` must hold at least ``rows * cols``
+    entries (a term's kernel reads the data its own ``lower`` laid out)."""
+    return a[:rows * cols].reshape((rows, cols))
+
+
+@intrinsic
+def _matrix_view(typingctx, a, rows, cols):
+    if not (isinstance(a, types.Array) and a.ndim == 1 and a.layout == "C"):
+        return None
+    ret = types.Array(a.dtype, 2, "C", readonly=not a.mutable)
+
+    def codegen(context, builder, sig, args):
+        arr, r, c = args
+        src = make_array(sig.args[0])(context, builder, arr)
+        out = make_array(sig.return_type)(context, builder)
+        r = context.cast(builder, r, sig.args[1], types.intp)
+        c = context.cast(builder, c, sig.args[2], types.intp)
+        item = context.get_constant(types.intp, context.get_abi_sizeof(context.get_data_type(sig.args[0].dtype)))
+        populate_array(out, data=src.data, shape=cgutils.pack_array(builder, [r, c]),
+                       strides=cgutils.pack_array(builder, [builder.mul(c, item), item]), itemsize=src.itemsize,
+                       meminfo=src.meminfo, parent=src.parent)
+        # a view: it borrows the array's memory (a reference taken where reference counting is on)
+        return impl_ret_borrowed(context, builder, sig.return_type, out._getvalue())
+
+    return ret(a, rows, cols), codegen
+
+
+@overload(as_matrix, inline="always", jit_options={"_nrt": True})
+def _as_matrix_compiled(a, rows, cols):
+    def impl(a, rows, cols):
+        return _matrix_view(a, rows, cols)
+
+    return impl
 
 
 @helper

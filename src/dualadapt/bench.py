@@ -41,7 +41,6 @@ from pathlib import Path
 import numpy as np
 
 from . import bench_reference
-from .controllers.controller import ControllerState
 from .metrics import compute_metrics
 from .scenario import paper_scenario
 from .simulate import simulate
@@ -73,19 +72,18 @@ def _numpy_loop(scenario, name: str, t_final: float):
     """Plain RK4 over the public, per-call API: what a user would write without the simulator."""
     c = scenario.controller(name)
     plant, ref = scenario.plant, scenario.reference
-    n, p, m = c.n_joints, c.n_params, c.n_sets
+    n, layout = c.n_joints, c.state_layout
     dt = scenario.dt
     steps = int(round(t_final / dt))
 
     def rhs(t, x):
         q, dq = x[:n], x[n:2 * n]
-        state = ControllerState(x[2 * n:2 * n + p], x[2 * n + p:].reshape(n, m))
-        out = c.output(q, dq, state, *ref(t))
+        out = c.output(q, dq, x[2 * n:], *ref(t))
         ddq = plant.model.forward_dynamics(q, dq, out.tau, friction=plant.friction)
-        return np.concatenate([dq, ddq, out.state_derivative.a_hat, out.state_derivative.theta.ravel()])
+        return np.concatenate([dq, ddq, out.state_derivative.vector])
 
-    st = c.initial_state()
-    x = np.concatenate([scenario.q0, scenario.dq0, st.a_hat, st.theta.ravel()])
+    x = np.concatenate([scenario.q0, scenario.dq0, c.initial_state().vector])
+    assert layout.size == x.shape[0] - 2 * n
     t_arr = np.arange(steps + 1) * dt
     e = np.empty((steps + 1, n))
     for k in range(steps + 1):
@@ -111,13 +109,15 @@ def _solve_ivp(scenario, name: str):
 
     from ._jit import instantiate
     from .controllers.law import LawWork
-    from .simulate import PlantWork, closed_loop_rhs, loop_bindings
+    from .plant import PlantWork
+    from .simulate import closed_loop_rhs, loop_bindings
 
     c = scenario.controller(name)
     plant, ref = scenario.plant, scenario.reference
-    n, p, m = c.n_joints, c.n_params, c.n_sets
+    n = c.n_joints
     f = instantiate(closed_loop_rhs, loop_bindings(plant, c, ref), True)
-    work, pwork = LawWork.allocate(n, p, m), PlantWork.allocate(n)
+    work = LawWork.allocate(n, c.scratch_size)
+    pwork = PlantWork.allocate(n, sum(s.size for s in plant.state_specs))
     pdata = plant.data()
 
     def rhs(t, x):
@@ -125,8 +125,8 @@ def _solve_ivp(scenario, name: str):
         f(t, True, np.ascontiguousarray(x), dx, pdata, ref.data, c.law, work, pwork)
         return dx
 
-    st = c.initial_state()
-    x0 = np.concatenate([scenario.q0, scenario.dq0, st.a_hat, st.theta.ravel()])
+    zp0 = [s.initial.reshape(-1) for s in plant.state_specs]
+    x0 = np.concatenate([scenario.q0, scenario.dq0, *zp0, c.initial_state().vector])
     t_eval = np.arange(int(round(scenario.t_final / scenario.dt)) + 1) * scenario.dt
     rhs(0.0, x0)  # compile outside the timing
 
@@ -202,19 +202,19 @@ def _compiled_law_cost(controller, q0, evaluations: int = 4000) -> float:
     from .controllers.law import LawWork
 
     law = controller.step_function()
-    n, p, m = controller.n_joints, controller.n_params, controller.n_sets
+    n = controller.n_joints
     q0_first = float(q0[0])
 
-    def drive(count, q, dq, a, th, qd, dqd, ddqd, L, W, tau, da, dth, s, fh):  # (law, q0_first: closure)
+    def drive(count, q, dq, z, qd, dqd, ddqd, L, W, tau, dz, s, fh):  # (law, q0_first: closure)
         for k in range(count):
             q[0] = q0_first + 1e-6 * k  # a new state every call
-            law(q, dq, a, th, qd, dqd, ddqd, L, W, tau, da, dth, s, fh)
+            law(q, dq, z, qd, dqd, ddqd, L, W, tau, dz, s, fh)
 
     fn = njit(drive, **dict(JIT_OPTIONS, cache=False))
-    st = controller.initial_state()
-    args = (np.array(q0, dtype=float), np.full(n, 0.1), st.a_hat.copy(), st.theta.ravel().copy(),
-            np.array(q0, dtype=float), np.zeros(n), np.zeros(n), controller.law, LawWork.allocate(n, p, m),
-            np.empty(n), np.empty(p), np.empty(n * m), np.empty(n), np.empty(n))
+    args = (np.array(q0, dtype=float), np.full(n, 0.1), controller.initial_state().vector.copy(),
+            np.array(q0, dtype=float), np.zeros(n), np.zeros(n), controller.law,
+            LawWork.allocate(n, controller.scratch_size), np.empty(n), np.empty(controller.n_states),
+            np.empty(n), np.empty(n))
     fn(10, *args)
     t0 = time.perf_counter()
     fn(evaluations, *args)

@@ -106,24 +106,21 @@ def reference_arguments(scenario, name: str = "ctc") -> tuple:
     Raises ValueError where the scenario is not one this hand-written loop covers (the paper's:
     two-link arm in the Christoffel form, the same viscous + Coulomb friction and scalar gains on
     both joints, plain computed torque, ``q_d = sin t``, no plant events or torque limits)."""
-    from .controllers.law import (F_ADAPT_A, F_FEEDBACK, F_FRICTION, F_FUZZY, F_MODEL, F_ROBUST,
-                                  MODEL_COMPUTED_TORQUE)
+    from .controllers import ComputedTorque
     from .friction import Friction
     from .models.two_link import TwoLinkArm
     from .trajectories import SumOfSines
 
     c = scenario.controller(name)
-    fl = c.law.flags
     plant, ref, f = scenario.plant, scenario.reference, scenario.plant.friction
-    kp, kv = np.asarray(c.law.kp), np.asarray(c.law.kv)
-    ok = (isinstance(plant.model, TwoLinkArm) and isinstance(c.model, TwoLinkArm)
+    plain_ct = len(c.terms) == 1 and isinstance(c.terms[0], ComputedTorque)
+    kp, kv = (np.asarray(c.lowered[0].values[k]) for k in ("kp", "kv")) if plain_ct else (np.zeros((2, 2)),) * 2
+    ok = (plain_ct and isinstance(plant.model, TwoLinkArm) and isinstance(c.model, TwoLinkArm)
           and plant.model.coriolis_form == c.model.coriolis_form == "christoffel"
           and not plant.events and plant.actuator is None
           and isinstance(f, Friction) and np.array_equal(f.static, f.coulomb)
           and np.ptp(f.coulomb) == 0 and np.ptp(f.viscous) == 0
           and np.array_equal(kp, kp[0, 0] * np.eye(2)) and np.array_equal(kv, kv[0, 0] * np.eye(2))
-          and fl[F_MODEL] == MODEL_COMPUTED_TORQUE and not any(fl[k] for k in (F_ADAPT_A, F_FUZZY, F_FRICTION,
-                                                                                 F_FEEDBACK, F_ROBUST))
           and isinstance(ref, SumOfSines) and ref.amplitudes.shape == (2, 1)
           and np.all(ref.amplitudes == 1) and np.all(ref.frequencies == 1)
           and np.all(ref.phases == 0) and np.all(ref.offset == 0)

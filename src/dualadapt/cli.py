@@ -111,7 +111,6 @@ def run_cmd(scenario, out, controllers, sets, overwrite, no_figures, quiet):
 
     Exit status: 0 done, 2 bad input (nothing run), 1 a simulation diverged.
     """
-    from .config import dumps
     from .output import write_run
 
     sc, doc = _load(scenario, sets)
@@ -139,22 +138,17 @@ def run_cmd(scenario, out, controllers, sets, overwrite, no_figures, quiet):
         for name in bar:
             results[name] = sc.simulate(name)
     elapsed = time.perf_counter() - t0
-    writers, skipped = _figure_writers(elapsed, no_figures)
-    if writers and not quiet:
+    if not no_figures and not quiet:
         click.echo("drawing figures and the report ...", err=True)
-
-    def write_toml(tmp, *_):
-        (tmp / "scenario.toml").write_text(dumps(doc))
-
-    summary = write_run(out, sc, results, elapsed=elapsed, overwrite=overwrite, extra_writers=[write_toml, *writers],
-                        workers=_WORKERS)
+    summary = write_run(out, sc, results, document=doc, figures=not no_figures, elapsed=elapsed,
+                        overwrite=overwrite, workers=_WORKERS)
     echo("")
     echo(summary.table)
     echo(f"\nwrote {out}  ({elapsed:.2f} s of simulation)")
-    if skipped:
-        echo(skipped)
-    elif writers:
-        echo(f"report: {out / 'report.html'}")
+    if summary.skipped:
+        echo(summary.skipped)
+    elif summary.report is not None:
+        echo(f"report: {summary.report}")
     diverged = [r.message for r in results.values() if not r.ok]
     for msg in diverged:
         click.echo(f"error: {msg}", err=True)
@@ -164,24 +158,6 @@ def run_cmd(scenario, out, controllers, sets, overwrite, no_figures, quiet):
 #: worker processes for a run's files (time series, figures): every CPU this process may use, at
 #: most 8 (each worker holds ~90 MB)
 _WORKERS = min(available_cpus(), 8)
-
-
-def _figure_writers(elapsed, no_figures):
-    """Figure and report writers for write_run, or why they are skipped."""
-    if no_figures:
-        return [], ""
-    try:
-        from .figures import write_figures
-    except ImportError:
-        return [], "figures and report.html skipped: they need matplotlib (pip install 'dualadapt[plot]')"
-    from .report import write_report
-
-    def figures_and_report(tmp, scenario, results, metrics):
-        # drawn on every core this process may use: matplotlib takes most of a run's time
-        figs = write_figures(tmp / "figures", scenario, results, workers=_WORKERS)
-        write_report(tmp / "report.html", scenario, metrics, figs, elapsed=elapsed)
-
-    return [figures_and_report], ""
 
 
 class _Null:
@@ -242,7 +218,7 @@ def _run_study(kind, scenario, sets, controllers, out, workers, scheduler, dask_
     try:
         if scheduler or dask_local:
             pool = mc.DaskPool(scheduler, dask_local)
-    except mc.StudyError as exc:
+    except (mc.StudyError, mc.PoolError) as exc:
         _bad_input(str(exc))
     t0 = time.perf_counter()
     bar = None
@@ -275,10 +251,14 @@ def _run_study(kind, scenario, sets, controllers, out, workers, scheduler, dask_
     summary = mc.summarize(table, n_joints)
     if not no_figures:
         try:
-            figs = mc.write_study_figures(out, table, spec, n_joints)
-            mc.write_study_report(out, spec, summary, figs, n_joints, elapsed)
+            from .study_figures import write_study_figures
         except ImportError:
             click.echo("figures and report.html skipped: they need matplotlib (pip install 'dualadapt[plot]')", err=True)
+        else:
+            from .study_report import write_study_report
+
+            figs = write_study_figures(out, table, spec, n_joints)
+            write_study_report(out, spec, summary, figs, n_joints, elapsed)
     if not quiet:
         click.echo(mc.format_summary(summary, n_joints))
         click.echo(f"\n{spec.n_samples} samples x {len(doc['controllers'])} controllers in {out}  ({elapsed:.1f} s)")

@@ -65,32 +65,38 @@ def check_model(model: RobotModel, *, seed: int = 0, count: int = 20, scale: flo
 def check_controller(controller: Controller, *, seed: int = 0, count: int = 10, scale: float = 2.0) -> None:
     """Raise ``AssertionError`` naming the first property ``controller`` violates.
 
-    Checks the initial state's shapes, that :meth:`Controller.output` returns finite outputs of
-    the right shapes, is deterministic, and modifies neither its inputs nor the state, and that a
-    non-adaptive controller reports a zero state derivative.
+    Checks the initial state's layout (every term's state, by name, in its shape), that
+    :meth:`Controller.output` returns finite outputs of the right shapes, is deterministic, and
+    modifies neither its inputs nor the state, lays the state derivative out as the state, and
+    that ``s = de + Lambda e``.
     """
-    n, p, m = controller.n_joints, controller.n_params, controller.n_sets
+    n = controller.n_joints
     st = controller.initial_state()
-    assert st.a_hat.shape == (p,), f"a_hat(0) has shape {st.a_hat.shape}, expected {(p,)}"
-    assert st.theta.shape == (n, m), f"theta(0) has shape {st.theta.shape}, expected {(n, m)}"
+    layout = controller.state_layout
+    assert st.vector.shape == (controller.n_states,), f"initial state has {st.vector.shape}, expected {controller.n_states}"
+    for spec in controller.state_specs:
+        assert st[spec.name].shape == spec.shape, f"state {spec.name} has shape {st[spec.name].shape}, not {spec.shape}"
+        np.testing.assert_array_equal(st[spec.name], spec.initial, err_msg=f"state {spec.name} is not its initial value")
     rng = np.random.default_rng(seed)
     for q, dq, q_d, dq_d in _states(rng, n, count, scale):
         ddq_d = rng.uniform(-scale, scale, n)
-        state = ControllerState(st.a_hat + rng.normal(0, 0.1, p), st.theta + rng.normal(0, 0.1, (n, m)))
-        before = [a.copy() for a in (q, dq, q_d, dq_d, ddq_d, state.a_hat, state.theta)]
+        state = ControllerState(layout, st.vector + rng.normal(0, 0.1, st.vector.shape))
+        z_before = state.vector.copy()
+        before = [a.copy() for a in (q, dq, q_d, dq_d, ddq_d)]
         out = controller.output(q, dq, state, q_d, dq_d, ddq_d)
-        after = (q, dq, q_d, dq_d, ddq_d, state.a_hat, state.theta)
+        after = (q, dq, q_d, dq_d, ddq_d)
         assert all(np.array_equal(a, b) for a, b in zip(before, after)), "output() modified its inputs"
-        for name, arr, shape in (("tau", out.tau, (n,)), ("s", out.s, (n,)), ("friction_estimate", out.friction_estimate, (n,)),
-                                 ("d a_hat", out.state_derivative.a_hat, (p,)), ("d theta", out.state_derivative.theta, (n, m))):
+        assert np.array_equal(state.vector, z_before), "output() modified the state"
+        for name, arr, shape in (("tau", out.tau, (n,)), ("s", out.s, (n,)),
+                                 ("friction_estimate", out.friction_estimate, (n,)),
+                                 ("state derivative", out.state_derivative.vector, (controller.n_states,))):
             assert arr.shape == shape, f"{name} has shape {arr.shape}, expected {shape}"
             assert np.all(np.isfinite(arr)), f"{name} is not finite"
+        assert out.state_derivative.layout == layout, "the state derivative is not laid out as the state"
         again = controller.output(q, dq, state, q_d, dq_d, ddq_d)
         assert all(np.array_equal(a, b) for a, b in zip(out[:3], again[:3])), "output() is not deterministic"
+        assert np.array_equal(out.state_derivative.vector, again.state_derivative.vector), \
+            "output() is not deterministic"
         lam = controller.law.lam
         np.testing.assert_allclose(out.s, (dq - dq_d) + lam @ (q - q_d), rtol=1e-12, atol=1e-12,
                                    err_msg="s != de + Lambda e")
-        if not controller.adapts_params:
-            assert not np.any(out.state_derivative.a_hat), "non-adaptive controller changes a_hat"
-        if not controller.adapts_friction:
-            assert not np.any(out.state_derivative.theta), "non-adaptive controller changes theta"

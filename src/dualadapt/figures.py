@@ -25,11 +25,12 @@ try:
 except ImportError as exc:  # pragma: no cover - depends on the environment
     raise ImportError("figures need matplotlib: pip install 'dualadapt[plot]'") from exc
 
+from .controllers import FuzzyFriction
 from .fuzzy import FuzzyBasis
 from .result import SimulationResult
 from .scenario import Scenario
 
-__all__ = ["write_figures", "FORMATS"]
+__all__ = ["write_figures", "save_figure", "FORMATS"]
 
 FORMATS = ("png", "svg")
 _COLORS = {"dual": "C0", "slotine_li": "C2", "fuzzy": "C4", "ctc": "C3"}
@@ -49,7 +50,8 @@ def _every(n_samples: int) -> slice:
     return slice(None, None, max(1, -(-n_samples // MAX_POINTS)))
 
 
-def _save(fig, folder: Path, name: str) -> Path:
+def save_figure(fig, folder: Path, name: str) -> Path:
+    """Write ``fig`` as ``<name>.png`` and ``.svg`` in ``folder`` and close it; returns the PNG."""
     # (reproducible files: no date in an SVG, and its element ids from a fixed salt)
     with matplotlib.rc_context({"svg.hashsalt": "dualadapt"}):
         for ext in FORMATS:
@@ -102,7 +104,7 @@ def _per_controller(folder, name, r: SimulationResult, key: str) -> Path:
         _mark_divergence(ax, r)
     axes[-1].set_xlabel("t [s]")
     fig.tight_layout()
-    return _save(fig, folder, f"{name}-{key}")
+    return save_figure(fig, folder, f"{name}-{key}")
 
 
 def _memberships(folder, basis: FuzzyBasis, v_span: float) -> Path:
@@ -118,7 +120,7 @@ def _memberships(folder, basis: FuzzyBasis, v_span: float) -> Path:
         ax.legend(fontsize=7, loc="center right")
     axes[-1].set_xlabel("dq [rad/s]")
     fig.tight_layout()
-    return _save(fig, folder, "memberships")
+    return save_figure(fig, folder, "memberships")
 
 
 def _errors(folder, results) -> Path:
@@ -136,7 +138,7 @@ def _errors(folder, results) -> Path:
         ax.legend(fontsize=8, loc="upper right")
     axes[-1].set_xlabel("t [s]")
     fig.tight_layout()
-    return _save(fig, folder, "errors")
+    return save_figure(fig, folder, "errors")
 
 
 def _estimates_many(folder, name, r: SimulationResult) -> Path:
@@ -155,7 +157,7 @@ def _estimates_many(folder, name, r: SimulationResult) -> Path:
     ax.grid(alpha=0.3)
     _mark_events(ax, r)
     fig.tight_layout()
-    return _save(fig, folder, f"estimates-{name}")
+    return save_figure(fig, folder, f"estimates-{name}")
 
 
 def _estimates(folder, name, r: SimulationResult) -> Path:
@@ -176,7 +178,7 @@ def _estimates(folder, name, r: SimulationResult) -> Path:
         ax.legend(fontsize=8, loc="upper right")
     axes[-1, 0].set_xlabel("t [s]")
     fig.tight_layout()
-    return _save(fig, folder, f"estimates-{name}")
+    return save_figure(fig, folder, f"estimates-{name}")
 
 
 def _friction(folder, name, r: SimulationResult, basis: FuzzyBasis, friction) -> Path:
@@ -188,7 +190,7 @@ def _friction(folder, name, r: SimulationResult, basis: FuzzyBasis, friction) ->
         est = basis(i, v) @ r.theta[-1, i]
         dq = np.zeros((v.shape[0], n))
         dq[:, i] = v
-        true = np.array([friction(row)[i] for row in dq]) if friction is not None else 0 * v
+        true = np.array([friction.steady_state(row)[i] for row in dq]) if friction is not None else 0 * v
         ax.plot(v, true, "k--", lw=1.0, label="true F(dq)")
         ax.plot(v, est, lw=1.2, label="F^(dq), t = T")
         hi = np.abs(r.dq[:, i]).max()
@@ -198,18 +200,25 @@ def _friction(folder, name, r: SimulationResult, basis: FuzzyBasis, friction) ->
         ax.legend(fontsize=8, loc="upper left")
     axes[-1].set_xlabel("dq [rad/s]")
     fig.tight_layout()
-    return _save(fig, folder, f"friction-{name}")
+    return save_figure(fig, folder, f"friction-{name}")
+
+
+def _fuzzy_basis(controller) -> FuzzyBasis | None:
+    """The fuzzy sets of a controller's fuzzy friction term, if it has one."""
+    term = controller.term(FuzzyFriction)
+    return None if term is None else controller.lowered_term(term).values["basis"]
 
 
 def _jobs(scenario: Scenario, results: dict[str, SimulationResult]) -> list:
     """Every figure as ``(name, function, arguments)``, in the report's order; each function
     writes its figure (PNG and SVG) into the folder given as its first argument and returns the
-    PNG's path."""
+    PNG's path.  What a result shows is found by name: ``a_hat`` gives the estimates figure,
+    ``theta`` (the state of a fuzzy friction term) the learnt friction curve."""
     jobs = []
-    fuzzy = [c for c in scenario.controllers if c.n_sets > 0 and c.name in results and c.law.flags[2]]
-    if fuzzy:
-        c = fuzzy[0]
-        basis = FuzzyBasis(c.law.centres, c.law.widths)
+    bases = [_fuzzy_basis(c) for c in scenario.controllers if c.name in results]
+    bases = [b for b in bases if b is not None]
+    if bases:
+        basis = bases[0]
         span = max(1.5 * float(np.abs(basis.centres).max()), 1.0)
         jobs.append(("memberships", _memberships, (basis, span)))
     for name, r in results.items():
@@ -219,11 +228,11 @@ def _jobs(scenario: Scenario, results: dict[str, SimulationResult]) -> list:
         r = results.get(c.name)
         if r is None:
             continue
-        if c.adapts_params:
+        if "a_hat" in r.states:
             jobs.append((f"estimates-{c.name}", _estimates, (c.name, r)))
-        if c.adapts_friction:
+        if "theta" in r.states and isinstance(c.state_owner("theta"), FuzzyFriction):
             jobs.append((f"friction-{c.name}", _friction,
-                         (c.name, r, FuzzyBasis(c.law.centres, c.law.widths), scenario.plant.friction)))
+                         (c.name, r, _fuzzy_basis(c), scenario.plant.friction)))
     return jobs
 
 

@@ -164,7 +164,7 @@ def compute_metrics(result: SimulationResult) -> Metrics:
     final = true = None
     names = result.param_names
     if names:
-        final = {k: float(v) for k, v in zip(names, result.a_hat[-1])}
+        final = {k: float(v) for k, v in zip(names, result.final_params)}
         if result.a_true is not None:
             true = {k: float(v) for k, v in zip(names, result.a_true)}
     return Metrics(result.controller_name, result.status.value, None, tuple(joints), final, true)

@@ -38,110 +38,14 @@ from typing import Callable, Iterable
 
 import numpy as np
 
-from .config import ScenarioError, _parse_value, apply_set, build, resolve, validate
+from .config import ScenarioError, apply_set, build, parse_value, validate
+from .perturbations import StudyError, Perturbation, get_key, has_key, parse_perturbation, parse_sweep, set_key, set_key_in_place
+from .pools import DaskPool, LocalPool, PoolError, keep_freed_memory
 from .metrics import METRIC_NAMES, compute_metrics
 
-__all__ = ["Perturbation", "parse_perturbation", "parse_sweep", "StudySpec", "run_study", "summarize",
-           "StudyError"]
+__all__ = ["Perturbation", "parse_perturbation", "parse_sweep", "StudySpec", "make_spec", "run_study", "run_sample",
+           "summarize", "format_summary", "StudyError", "LocalPool", "DaskPool", "PoolError", "keep_freed_memory"]
 
-
-class StudyError(ValueError):
-    """A bad perturbation or sweep specification, or an output folder that holds another study."""
-
-
-@dataclass(frozen=True)
-class Perturbation:
-    key: str
-    dist: str  # "normal" or "uniform"
-    spread: float
-    mode: str  # "rel" or "abs"
-
-    def text(self) -> str:
-        return f"{self.key}={self.dist}:{self.spread:g}:{self.mode}"
-
-
-def parse_perturbation(text: str) -> Perturbation:
-    """``KEY=DIST:SPREAD[:rel|abs]`` (see the module docstring)."""
-    if "=" not in text:
-        raise StudyError(f"perturbation {text!r}: expected KEY=DIST:SPREAD[:rel|abs], e.g. robot.params.alpha=normal:0.1:rel")
-    key, spec = (p.strip() for p in text.split("=", 1))
-    parts = spec.split(":")
-    if not key or len(parts) not in (2, 3):
-        raise StudyError(f"perturbation {text!r}: expected KEY=DIST:SPREAD[:rel|abs], e.g. robot.params.alpha=normal:0.1:rel")
-    dist, spread = parts[0].strip(), parts[1].strip()
-    mode = parts[2].strip() if len(parts) == 3 else "rel"
-    if dist not in ("normal", "uniform"):
-        raise StudyError(f"perturbation {text!r}: distribution {dist!r} unknown; allowed: normal, uniform")
-    if mode not in ("rel", "abs"):
-        raise StudyError(f"perturbation {text!r}: mode {mode!r} unknown; allowed: rel, abs")
-    try:
-        value = float(spread)
-    except ValueError:
-        raise StudyError(f"perturbation {text!r}: spread {spread!r} is not a number") from None
-    if not (math.isfinite(value) and value > 0):
-        raise StudyError(f"perturbation {text!r}: spread must be a finite number > 0, got {spread}")
-    return Perturbation(key, dist, value, mode)
-
-
-def parse_sweep(text: str) -> tuple[str, list]:
-    """``KEY=V1,V2,...``: the key and its values (TOML values; at least one)."""
-    if "=" not in text:
-        raise StudyError(f"--vary {text!r}: expected KEY=V1,V2,..., e.g. controllers.dual.gains.kd=20,50,100")
-    key, values = (p.strip() for p in text.split("=", 1))
-    if values.startswith("["):
-        raise StudyError(f"--vary {text!r}: give the values separated by commas, not as a list")
-    vals = [_parse_value(v.strip()) for v in values.split(",") if v.strip()]
-    if not key or not vals:
-        raise StudyError(f"--vary {text!r}: expected KEY=V1,V2,...")
-    return key, vals
-
-
-def _get(doc: dict, key: str):
-    node = doc
-    for part in key.split("."):
-        if isinstance(node, list):
-            hit = [c for c in node if isinstance(c, dict) and c.get("name") == part]
-            if hit:
-                node = hit[0]
-            elif part.isdigit() and int(part) < len(node):
-                node = node[int(part)]
-            else:
-                raise KeyError(part)
-        elif isinstance(node, dict) and part in node:
-            node = node[part]
-        else:
-            raise KeyError(part)
-    return node
-
-
-def _set(doc: dict, key: str, value) -> dict:
-    """``doc`` with the value at dotted ``key`` replaced (the key must exist, as for _get)."""
-    return _set_in_place(copy.deepcopy(doc), key, value)
-
-
-def _set_in_place(doc: dict, key: str, value) -> dict:
-    parts = key.split(".")
-    parent = _get(doc, ".".join(parts[:-1])) if len(parts) > 1 else doc
-    last = parts[-1]
-    if isinstance(parent, list):
-        hit = [i for i, c in enumerate(parent) if isinstance(c, dict) and c.get("name") == last]
-        idx = hit[0] if hit else (int(last) if last.isdigit() and int(last) < len(parent) else None)
-        if idx is None:
-            raise KeyError(last)
-        parent[idx] = value
-    elif isinstance(parent, dict):
-        parent[last] = value
-    else:
-        raise KeyError(last)
-    return doc
-
-
-def _has(doc: dict, key: str) -> bool:
-    try:
-        _get(doc, key)
-        return True
-    except KeyError:
-        return False
 
 
 def _pin_controller_models(doc: dict) -> dict:
@@ -202,20 +106,20 @@ class StudySpec:
         if self.grid:
             combo = list(itertools.product(*[v for _, v in self.grid]))[index]
             for (key, _), v in zip(self.grid, combo):
-                doc = apply_set(doc, f"{key}=0") if not _has(doc, key) else doc
-                doc = _set(doc, key, v)
+                doc = apply_set(doc, f"{key}=0") if not has_key(doc, key) else doc
+                doc = set_key(doc, key, v)
                 values[key] = v
             return doc, values
         rng = np.random.default_rng([self.seed, index])
         for p in self.perturbations:
-            base = np.asarray(_get(doc, p.key), dtype=float)
+            base = np.asarray(get_key(doc, p.key), dtype=float)
             draw = rng.standard_normal(base.shape) * p.spread if p.dist == "normal" else \
                 rng.uniform(-p.spread, p.spread, base.shape)
             new = base * (1.0 + draw) if p.mode == "rel" else base + draw
             value = new.tolist()
             # doc is this sample's own copy; the value goes in as a copy of its own, so that a later
             # key inside it (initial.q.0 after initial.q) does not change what `values` records
-            doc = _set_in_place(doc, p.key, copy.deepcopy(value))
+            doc = set_key_in_place(doc, p.key, copy.deepcopy(value))
             values[p.key] = value
         if "sensor" in doc:  # each sample its own noise, also a function of (seed, index) only
             doc["sensor"]["seed"] = int(np.random.default_rng([self.seed, index, 1]).integers(0, 2**31 - 1))
@@ -246,7 +150,7 @@ def make_spec(document: dict, *, seed: int = 0, n: int = 0, perturb: Iterable[st
             raise StudyError(f"perturbation {p.text()}: perturb the true arm (robot, friction, initial, events), "
                              f"not {p.key!r}; use a sweep (--vary) for gains and settings")
         try:
-            value = _get(doc, p.key)
+            value = get_key(doc, p.key)
         except KeyError:
             raise StudyError(f"perturbation {p.text()}: the scenario has no value at {p.key!r} "
                              f"(see `dualadapt show`)") from None
@@ -352,106 +256,6 @@ def _read_done(path: Path, fields: list[str], controllers: list[str]) -> dict[in
     if kept != len(lines) - 1:
         _write_csv(path, fields, [r for i in sorted(done) for r in done[i]])
     return done
-
-
-def keep_freed_memory() -> bool:
-    """Let this process reuse the memory of finished simulations instead of returning it to the
-    operating system (glibc ``mallopt``; Linux only, else nothing; returns whether it applied).
-
-    A simulation's records are a few MB; glibc hands blocks that large back to the system when
-    they are freed, so every run of a study page-faulted its records in again (measured, 1000
-    samples of dual + ctc: 1.6 million faults, 3.5 s of system time, 6 % of the wall time).  The
-    study's worker processes call this; so does the command line.  The process then keeps up to
-    256 MB of freed memory for reuse.
-    """
-    import ctypes
-    import ctypes.util
-
-    if not sys.platform.startswith("linux"):
-        return False
-    name = ctypes.util.find_library("c")
-    if not name:
-        return False
-    try:
-        libc = ctypes.CDLL(name)
-        m_trim_threshold, m_mmap_threshold = -1, -3
-        ok = libc.mallopt(m_mmap_threshold, 32 * 1024 * 1024)  # blocks up to 32 MiB from the heap
-        ok &= libc.mallopt(m_trim_threshold, 256 * 1024 * 1024)  # keep up to 256 MiB freed
-        return bool(ok)
-    except (OSError, AttributeError):
-        return False
-
-
-class LocalPool:
-    """The default executor: a process pool of ``workers`` (compiled code inherited by fork)."""
-
-    def __init__(self, workers: int):
-        import concurrent.futures as cf
-        import multiprocessing as mp
-
-        self._cf = cf
-        ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
-        self._ex = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
-                                          initializer=keep_freed_memory) if workers > 1 else None
-
-    def submit(self, fn, *args):
-        if self._ex is None:  # one worker: run here, when as_completed asks for it
-            return (fn, args)
-        return self._ex.submit(fn, *args)
-
-    def as_completed(self, futures):
-        if self._ex is not None:
-            yield from self._cf.as_completed(futures)
-            return
-        # one at a time, so that each result is written before the next runs (running them all
-        # in submit, as this did, wrote nothing until every sample was done: a killed study lost
-        # all of it)
-        for fn, args in futures:
-            fut = self._cf.Future()
-            try:
-                fut.set_result(fn(*args))
-            except BaseException as exc:  # noqa: BLE001 - handed to the caller through the future
-                fut.set_exception(exc)
-            yield fut
-
-    def close(self):
-        if self._ex is not None:
-            self._ex.shutdown(cancel_futures=True)
-
-
-class DaskPool:
-    """A Dask cluster: ``address`` of a running scheduler, or a local cluster of ``n`` workers."""
-
-    def __init__(self, address: str | None = None, local_workers: int | None = None):
-        try:
-            from distributed import Client, LocalCluster
-        except ImportError:
-            raise StudyError("Dask is not installed: pip install 'dualadapt[dask]'") from None
-        from distributed import as_completed
-
-        self._as_completed = as_completed
-        self._cluster = None
-        try:
-            if address:
-                self._client = Client(address, timeout="20s")
-            else:
-                self._cluster = LocalCluster(n_workers=local_workers or 2, threads_per_worker=1, processes=True,
-                                             dashboard_address=None)
-                self._client = Client(self._cluster)
-                self._client.run(keep_freed_memory)  # our own workers (not those of a shared scheduler)
-        except (OSError, TimeoutError) as exc:
-            raise StudyError(f"cannot reach the Dask scheduler {address or '(local cluster)'}: {exc}") from None
-
-    def submit(self, fn, *args):
-        return self._client.submit(fn, *args, pure=False)
-
-    def as_completed(self, futures):
-        return self._as_completed(futures)
-
-    def close(self):
-        self._client.close()
-        if self._cluster is not None:
-            self._cluster.close()
 
 
 def run_study(spec: StudySpec, out, *, pool=None, workers: int | None = None,
@@ -613,101 +417,3 @@ def wall_clock_estimate(start: float, done: int, new_done: int, total: int) -> f
         return None
     rate = (time.perf_counter() - start) / new_done
     return rate * (total - done)
-
-
-def write_study_figures(out, table: list[dict], spec: StudySpec, n_joints: int) -> dict[str, Path]:
-    """Distributions of the main metrics per controller, and each metric against each perturbed
-    (or swept) quantity; PNG and SVG in ``out/figures``.  Needs matplotlib."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    folder = Path(out) / "figures"
-    folder.mkdir(parents=True, exist_ok=True)
-    names = list(dict.fromkeys(r["controller"] for r in table))
-    ok = [r for r in table if r["status"] == "ok"]
-    written = {}
-
-    def save(fig, name):
-        fig.tight_layout()
-        for ext in ("png", "svg"):
-            fig.savefig(folder / f"{name}.{ext}", dpi=100)
-        plt.close(fig)
-        written[name] = folder / f"{name}.png"
-
-    metrics = ("rms_error_second_half", "max_error_after_5s", "peak_torque", "torque_variation_per_s")
-    for k in metrics:
-        fig, axes = plt.subplots(1, n_joints, figsize=(4.0 * n_joints, 3.6), squeeze=False)
-        for j, ax in enumerate(axes[0]):
-            data = [[float(r[f"{k}_{j + 1}"]) for r in ok if r["controller"] == c and r[f"{k}_{j + 1}"] != ""]
-                    for c in names]
-            ax.boxplot([d if d else [np.nan] for d in data], tick_labels=names, whis=(5, 95), showfliers=True)
-            if k != "torque_variation_per_s" and all(d for d in data) and min(min(d) for d in data) > 0:
-                ax.set_yscale("log")
-            ax.set_title(f"{k}, joint {j + 1}", fontsize=9)
-            ax.grid(alpha=0.3)
-            ax.tick_params(axis="x", labelsize=8, rotation=20)
-        fig.suptitle(f"{k} over {spec.n_samples} samples (whiskers 5-95 %)", fontsize=10)
-        save(fig, f"distribution-{k}")
-    for key in spec.columns:
-        fig, axes = plt.subplots(1, n_joints, figsize=(4.0 * n_joints, 3.6), squeeze=False)
-        for j, ax in enumerate(axes[0]):
-            for ci, c in enumerate(names):
-                xs, ys = [], []
-                for r in ok:
-                    if r["controller"] == c and r[f"rms_error_second_half_{j + 1}"] != "":
-                        v = json.loads(r[key])
-                        xs.append(float(np.mean(v)) if isinstance(v, list) else float(v))
-                        ys.append(float(r[f"rms_error_second_half_{j + 1}"]))
-                ax.semilogy(xs, ys, "o", ms=3, alpha=0.6, color=f"C{ci}", label=c)
-            ax.set_xlabel(key + (" (mean over joints)" if isinstance(json.loads(ok[0][key]), list) else "") if ok else key,
-                          fontsize=8)
-            ax.set_ylabel(f"RMS e, 2nd half, joint {j + 1} [rad]", fontsize=8)
-            ax.grid(alpha=0.3)
-        axes[0][0].legend(fontsize=7)
-        save(fig, f"against-{key}")
-    return written
-
-
-def write_study_report(out, spec: StudySpec, summary: list[dict], figures: dict[str, Path], n_joints: int,
-                       elapsed: float | None) -> Path:
-    """``report.html``: the study's definition, its summary table and figures, self-contained."""
-    import base64
-    import html
-
-    from . import __version__
-    from .report import _CSS
-
-    rows = []
-    for e in summary:
-        cells = []
-        for j in range(n_joints):
-            for m in ("rms_error_second_half", "max_error_after_5s", "peak_torque"):
-                md, lo, hi = (e[f"{m}_{j + 1}_{s}"] for s in ("median", "p5", "p95"))
-                cells.append("<td>-</td>" if md == "" else f"<td>{float(md):.3g} [{float(lo):.3g}, {float(hi):.3g}]</td>")
-        rows.append(f"<tr><td class='name'>{html.escape(e['controller'])}</td><td>{e['runs']}</td>"
-                    f"<td>{e['diverged']}</td><td>{e['invalid']}</td>{''.join(cells)}</tr>")
-    head = "".join(f"<th>{m}, joint {j + 1}<br>median [p5, p95]</th>" for j in range(n_joints)
-                   for m in ("RMS e 2nd half [rad]", "max |e| t&gt;5 s [rad]", "peak |tau| [N m]"))
-    figs = "".join(
-        f"<figure><img alt='{html.escape(k)}' src='data:image/png;base64,{base64.b64encode(p.read_bytes()).decode()}'>"
-        f"<figcaption>{html.escape(k)}</figcaption></figure>" for k, p in figures.items())
-    kind = f"sweep over {', '.join(k for k, _ in spec.grid)}" if spec.grid else f"Monte-Carlo, seed {spec.seed}"
-    what = "\n".join([p.text() for p in spec.perturbations] + [f"{k} = {list(v)}" for k, v in spec.grid])
-    page = f"""<!DOCTYPE html>
-<html lang="en"><head><meta charset="utf-8"><title>dualadapt study: {html.escape(spec.document.get('name', ''))}</title>
-<style>{_CSS}</style></head><body>
-<h1>dualadapt study: <code>{html.escape(spec.document.get('name', ''))}</code>, {spec.n_samples} samples ({html.escape(kind)})</h1>
-<p>dualadapt {__version__}{'' if elapsed is None else f', this invocation took {elapsed:.1f} s'}.</p>
-<h2>What varies</h2><pre>{html.escape(what)}</pre>
-<h2>Summary</h2><table><tr><th>controller</th><th>runs</th><th>diverged</th><th>invalid arm</th>{head}</tr>{''.join(rows)}</table>
-<h2>Figures</h2>{figs}
-<h2>Scenario (every controller keeps this model)</h2><pre>{html.escape(json.dumps(spec.document, indent=1))}</pre>
-</body></html>
-"""
-    path = Path(out) / "report.html"
-    tmp = path.with_name(".report.html.part")
-    tmp.write_text(page, encoding="utf-8")
-    tmp.replace(path)
-    return path

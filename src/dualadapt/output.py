@@ -154,6 +154,9 @@ class RunSummary:
     path: Path
     metrics: dict[str, Metrics]
     table: str
+    #: why the figures and report were not written ("" when they were, or were not asked for)
+    skipped: str = ""
+    report: Path | None = None
 
 
 def metrics_document(scenario: Scenario, metrics: dict[str, Metrics], elapsed: float | None = None) -> dict:
@@ -192,21 +195,29 @@ def _table(metrics: dict[str, Metrics]) -> str:
     return "\n".join(lines)
 
 
-def write_run(out, scenario: Scenario, results: dict[str, SimulationResult], *, elapsed: float | None = None,
-              overwrite: bool = False, extra_writers=(), workers: int = 1) -> RunSummary:
+def write_run(out, scenario: Scenario, results: dict[str, SimulationResult], *, document: dict | None = None,
+              figures: bool = True, elapsed: float | None = None, overwrite: bool = False,
+              workers: int = 1) -> RunSummary:
     """Write ``results`` of ``scenario`` into the folder ``out`` (layout in the module docstring).
 
-    ``extra_writers`` are callables ``f(tmp_folder, scenario, results, metrics)`` that add files
-    (figures, a report) before the folder is published.  ``workers > 1`` writes the time series
-    in that many forked processes on Linux (formatting a float at full precision costs ~1 us here:
-    a 20 s Panda run's CSV is 3.7 million of them).
+    ``document``: the resolved scenario document, written as ``scenario.toml`` (re-runs to the
+    same numbers).  ``figures``: also the figures and ``report.html`` (needs matplotlib; without
+    it they are skipped and :attr:`RunSummary.skipped` says why).  ``workers > 1`` writes the
+    time series and draws the figures in that many forked processes on Linux (formatting a float
+    at full precision costs ~1 us, and matplotlib lays out text in Python:
+    ``docs/performance.md``).
     """
     from ._forked import run_jobs
 
     out = Path(out)
     metrics = {name: compute_metrics(r) for name, r in results.items()}
+    draw, skipped = _figure_writer(figures)
     with staged_folder(out, overwrite=overwrite) as tmp:
         (tmp / "scenario.txt").write_text(scenario.describe() + "\n")
+        if document is not None:
+            from .config import dumps
+
+            (tmp / "scenario.toml").write_text(dumps(document))
         doc = metrics_document(scenario, metrics, elapsed)
         (tmp / "metrics.json").write_text(json.dumps(doc, indent=2) + "\n")
         with open(tmp / "metrics.csv", "w", newline="") as fh:
@@ -219,6 +230,23 @@ def write_run(out, scenario: Scenario, results: dict[str, SimulationResult], *, 
         (tmp / "timeseries").mkdir()
         run_jobs([(f"time series {name}", r.to_csv, (tmp / "timeseries" / f"{name}.csv",))
                   for name, r in results.items()], workers)
-        for writer in extra_writers:
-            writer(tmp, scenario, results, metrics)
-    return RunSummary(out, metrics, _table(metrics))
+        if draw is not None:
+            draw(tmp, scenario, results, metrics, elapsed, workers)
+    return RunSummary(out, metrics, _table(metrics), skipped, out / "report.html" if draw is not None else None)
+
+
+def _figure_writer(wanted: bool):
+    """``(draw, why skipped)``: the function that writes the figures and the report, or None."""
+    if not wanted:
+        return None, ""
+    try:
+        from .figures import write_figures
+    except ImportError:
+        return None, "figures and report.html skipped: they need matplotlib (pip install 'dualadapt[plot]')"
+    from .report import write_report
+
+    def draw(tmp, scenario, results, metrics, elapsed, workers):
+        figs = write_figures(tmp / "figures", scenario, results, workers=workers)
+        write_report(tmp / "report.html", scenario, metrics, figs, elapsed=elapsed)
+
+    return draw, ""

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._validate import as_vector
-from .friction import Friction
+from .friction import FrictionModel
 
 __all__ = ["Actuator", "PlantEvent"]
 
@@ -38,7 +38,7 @@ class PlantEvent:
 
     t: float
     params: object = None
-    friction: Friction | None = None
+    friction: FrictionModel | None = None
     label: str = ""
 
     def __post_init__(self):

@@ -9,8 +9,8 @@
 ...     state = out.state
 
 Each step evaluates the law at the measured ``(q, dq)`` and returns the torque (clipped to
-``torque_limit``) and the next controller state ``z + T dz/dt`` (forward Euler of eqs. 5 and 12,
-with the controller's safeguards and anti-windup): the very function the sampled-data simulator
+``torque_limit``) and the next controller state ``z + T dz/dt`` (forward Euler of every term's
+law, e.g. eqs. 5 and 12, with the terms' safeguards and anti-windup): the very function the sampled-data simulator
 runs (:func:`dualadapt.controllers.law.controller_step`), so ``simulate(..., control_period=T)``
 and a loop of ``step`` give the same trajectory.  The state is passed in and returned, never
 stored; a bad measurement raises :class:`MeasurementError` and returns nothing.
@@ -27,7 +27,7 @@ from ._jit import higher_order, instantiate, jit_enabled, kernel, unbound
 from ._linalg import all_finite
 from ._validate import as_positive
 from .controllers.controller import Controller, ControllerState
-from .controllers.law import LawWork, controller_step, law_views, pack_law, size_bindings, work_views
+from .controllers.law import LawWork, controller_step, law_views, pack_law, work_views
 from .plant_parts import Actuator
 from .trajectories import Trajectory
 
@@ -58,7 +58,8 @@ class RealTimeController:
     reference : Trajectory, optional
         If given, :meth:`step` evaluates it at ``t``; otherwise pass ``q_d, dq_d, ddq_d``.
     torque_limit : float or array, optional
-        Per-joint torque limit (default none); anti-windup follows ``controller.anti_windup``.
+        Per-joint torque limit (default none); the states of terms with anti-windup hold while
+        it clips.
 
     The controller's law is read once, here.  One instance serves one control loop: its scratch
     buffers are reused by every :meth:`step`, so two threads must not step the same instance at
@@ -71,21 +72,20 @@ class RealTimeController:
             raise TypeError(f"controller must be a Controller, got {type(controller).__name__}")
         self.controller = controller
         self.control_period = as_positive("control_period", control_period)
-        n, p, m = controller.n_joints, controller.n_params, controller.n_sets
+        n, nz = controller.n_joints, controller.n_states
         if reference is not None and reference.n_joints != n:
             raise ValueError(f"reference has {reference.n_joints} joints, the controller {n}")
         self.reference = reference
         self.torque_limit = Actuator(math.inf if torque_limit is None else torque_limit).limits(n)
-        self._n, self._p, self._m = n, p, m
+        self._n, self._nz = n, nz
+        self._layout = controller.state_layout
         compiled = controller.model.compiled and jit_enabled()
         ref_kernel = _no_reference if reference is None else reference.kernel
         self._ref_data = np.zeros(1) if reference is None else reference.data
-        self._step = instantiate(realtime_step, (("REGRESSOR", controller.model.kernels.regressor),
-                                                 ("REFERENCE", ref_kernel)) + size_bindings(controller.model),
-                                 compiled)
-        # the law and the scratch arrays packed: 3 arrays to unbox per call instead of 31
+        self._step = instantiate(realtime_step, controller.bindings() + (("REFERENCE", ref_kernel),), compiled)
+        # the law and the scratch arrays packed: a few arrays to unbox per call instead of dozens
         self._law_f, self._law_i = pack_law(controller.law)
-        self._scratch = np.empty(LawWork.size(n, p, m) + 2 * (p + n * m))
+        self._scratch = np.empty(LawWork.size(n, controller.scratch_size) + nz)
         self._refs = [np.zeros(n), np.zeros(n), np.zeros(n)]
 
     def initial_state(self) -> ControllerState:
@@ -105,7 +105,7 @@ class RealTimeController:
 
     def step(self, t: float, q, dq, state: ControllerState, q_d=None, dq_d=None, ddq_d=None) -> StepOutput:
         """One sample at time ``t`` from the measured ``q, dq`` and the current ``state``."""
-        n, p, m = self._n, self._p, self._m
+        n = self._n
         try:
             t = float(t)
         except (TypeError, ValueError):
@@ -114,17 +114,16 @@ class RealTimeController:
             raise MeasurementError(f"t must be a finite time, got {t!r}")
         if not isinstance(state, ControllerState):
             raise MeasurementError(f"state must be a ControllerState, got {type(state).__name__}")
+        if state.layout is not self._layout and state.layout != self._layout:
+            raise MeasurementError(f"state has the states {list(state.names)}; this controller's are "
+                                   f"{list(self._layout.names)}")
+        z = state.vector
+        # (one compiled signature for the state: C-contiguous read-only float64, as every state is)
+        if not (type(z) is np.ndarray and z.dtype is _F64 and z.flags.c_contiguous and not z.flags.writeable):
+            z = np.array(z, dtype=np.float64, order="C")
+            z.flags.writeable = False
         vec = self._vector
-        args = [vec("q", q, n), vec("dq", dq, n), vec("state.a_hat", state.a_hat, p)]
-        theta = state.theta
-        if not (type(theta) is np.ndarray and theta.dtype is _F64 and theta.flags.carray):
-            try:
-                theta = np.array(theta, dtype=np.float64, order="C")
-            except (TypeError, ValueError):
-                raise MeasurementError(f"state.theta must be an ({n}, {m}) array, got {theta!r}") from None
-        if theta.shape != (n, m):
-            raise MeasurementError(f"state.theta must have shape {(n, m)}, got {theta.shape}")
-        args.append(theta.reshape(-1))
+        args = [vec("q", q, n), vec("dq", dq, n), z]
         own = self.reference is not None
         if own:
             if q_d is not None or dq_d is not None or ddq_d is not None:
@@ -134,22 +133,25 @@ class RealTimeController:
             if q_d is None or dq_d is None or ddq_d is None:
                 raise MeasurementError("pass q_d, dq_d and ddq_d (or give the RealTimeController a reference)")
             args += [vec("q_d", q_d, n), vec("dq_d", dq_d, n), vec("ddq_d", ddq_d, n)]
-        buf = np.empty(3 * n + p + n * m)
+        buf = np.empty(3 * n + self._nz)
         code = self._step(t, own, self._ref_data, *args, self._law_f, self._law_i, self._scratch,
                           self.control_period, self.torque_limit, buf)
         self.controller.model.raise_kernel_error()
         if code == _BAD_BUFFERS:
             raise RuntimeError("RealTimeController: the step's scratch buffers do not fit the controller (a bug)")
         if code < 0:
+            if code == -3:
+                bad = next(k for k in self._layout.names if not np.all(np.isfinite(state[k])))
+                raise MeasurementError(f"state.{bad} must be finite, got {state[bad].tolist()}")
             name = _INPUTS[-code - 1]
-            bad = args[-code - 1]
-            raise MeasurementError(f"{name} must be finite, got {bad.tolist()}")
+            raise MeasurementError(f"{name} must be finite, got {args[-code - 1].tolist()}")
         z_next = buf[3 * n:]
-        new = ControllerState(z_next[:p], z_next[p:].reshape(n, m))
-        return StepOutput(buf[:n], new, buf[n:2 * n], buf[2 * n:3 * n], code == 1)
+        z_next.flags.writeable = False
+        return StepOutput(buf[:n], ControllerState._wrap(self._layout, z_next), buf[n:2 * n], buf[2 * n:3 * n],
+                          code == 1)
 
 
-_INPUTS = ("q", "dq", "state.a_hat", "state.theta", "q_d", "dq_d", "ddq_d")
+_INPUTS = ("q", "dq", "state", "q_d", "dq_d", "ddq_d")
 _BAD_BUFFERS = -100
 _F64 = np.dtype(np.float64)
 
@@ -164,43 +166,35 @@ def _no_reference(t, r, q_d, dq_d, ddq_d):
 
 
 @higher_order
-def realtime_step(t, own_reference, r, q, dq, a_hat, theta, q_d, dq_d, ddq_d, F, I, S, period, limit, buf):
+def realtime_step(t, own_reference, r, q, dq, z, q_d, dq_d, ddq_d, F, I, S, period, limit, buf):
     """Evaluate the bound reference at ``t`` into ``q_d, dq_d, ddq_d`` if ``own_reference``; check
     every input is finite (returns -(index + 1) of the first that is not); then one
     :func:`controller_step`; ``buf = [tau, s, fhat, z_next]``.  Returns 1 if saturated, else 0.
 
     ``F, I`` are the law packed by :func:`~dualadapt.controllers.law.pack_law`; ``S`` holds the
-    law's work arrays, then ``z`` and ``dz``."""
+    law's work arrays, then the state derivative."""
     if own_reference:
         REFERENCE(t, r, q_d, dq_d, ddq_d)
     if not all_finite(q):
         return -1
     if not all_finite(dq):
         return -2
-    if not all_finite(a_hat):
+    if not all_finite(z):
         return -3
-    if not all_finite(theta):
-        return -4
     if not all_finite(q_d):
-        return -5
+        return -4
     if not all_finite(dq_d):
-        return -6
+        return -5
     if not all_finite(ddq_d):
-        return -7
+        return -6
     n = q.shape[0]
-    p = a_hat.shape[0]
-    nz = p + theta.shape[0]
+    nz = z.shape[0]
     L = law_views(F, I)
-    m = L.centres.shape[1]
-    w = 6 * n + n * p + m + p  # LawWork.size
-    if S.shape[0] != w + 2 * nz or buf.shape[0] != 3 * n + nz:
+    nw = S.shape[0] - 4 * n - nz  # the terms' scratch
+    if nw < 0 or L.z_lo.shape[0] != nz or buf.shape[0] != 3 * n + nz:
         return _BAD_BUFFERS  # (the views below would run past them)
-    W = work_views(S, n, p, m)
-    z, dz = S[w:w + nz], S[w + nz:w + 2 * nz]
-    for j in range(p):
-        z[j] = a_hat[j]
-    for j in range(theta.shape[0]):
-        z[p + j] = theta[j]
+    W = work_views(S, n, nw)
+    dz = S[4 * n + nw:4 * n + nw + nz]
     hit = controller_step(q, dq, z, q_d, dq_d, ddq_d, L, W, period, limit,
                           buf[:n], buf[3 * n:], buf[n:2 * n], buf[2 * n:3 * n], dz)
     return 1 if hit else 0

@@ -14,9 +14,9 @@ from . import __version__
 from .metrics import METRIC_NAMES, Metrics
 from .scenario import Scenario
 
-__all__ = ["render_report", "write_report"]
+__all__ = ["render_report", "write_report", "figure_html", "CSS"]
 
-_CSS = """
+CSS = """
 body { font-family: system-ui, sans-serif; max-width: 1100px; margin: 2em auto; padding: 0 1em; color: #222; }
 h1 { font-size: 1.5em; } h2 { font-size: 1.2em; margin-top: 2em; border-bottom: 1px solid #ccc; }
 pre { background: #f6f6f6; padding: 0.8em; white-space: pre-wrap; font-size: 0.85em; }
@@ -68,6 +68,13 @@ def _params_table(metrics: dict[str, Metrics]) -> str:
     return "<h2>Model parameters at t = T (a^(T) for adaptive controllers, the fixed model otherwise)</h2><table>" + "".join(rows) + "</table>"
 
 
+def figure_html(name: str, path, caption: str | None = None) -> str:
+    """A ``<figure>`` with the PNG at ``path`` embedded as a data URI."""
+    data = base64.b64encode(Path(path).read_bytes()).decode("ascii")
+    return (f"<figure><img alt='{html.escape(name)}' src='data:image/png;base64,{data}'>"
+            f"<figcaption>{html.escape(caption or name)}</figcaption></figure>")
+
+
 def render_report(scenario: Scenario, metrics: dict[str, Metrics], figures: dict[str, Path], *,
                   elapsed: float | None = None) -> str:
     """The report page as a string; ``figures`` maps a name to a PNG file to embed."""
@@ -77,15 +84,11 @@ def render_report(scenario: Scenario, metrics: dict[str, Metrics], figures: dict
         f"{'' if m.diverged_at is None else f' at t = {m.diverged_at:.4g} s'}; its metrics are not shown.</p>"
         for m in diverged
     )
-    figs = []
-    for name, path in figures.items():
-        data = base64.b64encode(Path(path).read_bytes()).decode("ascii")
-        figs.append(f"<figure><img alt='{html.escape(name)}' src='data:image/png;base64,{data}'>"
-                    f"<figcaption>{html.escape(name)}</figcaption></figure>")
+    figs = [figure_html(name, path) for name, path in figures.items()]
     took = "" if elapsed is None else f", simulation took {elapsed:.2f} s"
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>dualadapt: {html.escape(scenario.name)}</title>
-<style>{_CSS}</style></head><body>
+<style>{CSS}</style></head><body>
 <h1>dualadapt run: scenario <code>{html.escape(scenario.name)}</code></h1>
 <p>dualadapt {__version__}, Python {platform.python_version()}, written {time.strftime('%Y-%m-%d %H:%M:%S')}{took}.</p>
 {warn}

@@ -11,10 +11,14 @@ attribute                   shape         meaning
 ``e, de``                   ``(N, n)``    ``q - q_d`` and ``dq - dq_d``
 ``tau``                     ``(N, n)``    control torque, N m
 ``s``                       ``(N, n)``    sliding variable ``de + Lambda e``
-``a_hat``                   ``(N, p)``    parameter estimates
-``theta``                   ``(N, n, m)`` fuzzy weights
 ``friction_estimate``       ``(N, n)``    the controller's friction compensation, N m
 ``friction``                ``(N, n)``    the plant's true friction, N m
+``states[name]``            ``(N, ...)``  every state of the closed loop beyond ``q, dq``,
+                                          by name: the plant's parts' (a friction state),
+                                          then the controller's terms' (``a_hat (N, p)``
+                                          parameter estimates, ``theta (N, n, m)`` fuzzy
+                                          weights, any other term's); also attributes
+                                          (``result.a_hat``)
 ==========================  ============  ============================================
 
 Row ``k`` is the state at ``t[k]`` and the torque the controller applies there.  A run that
@@ -69,15 +73,19 @@ class SimulationResult:
     ddq_d: np.ndarray
     tau: np.ndarray
     s: np.ndarray
-    a_hat: np.ndarray
-    theta: np.ndarray
     friction_estimate: np.ndarray
     friction: np.ndarray
+    #: every state beyond ``q, dq`` by name, time-major in its shape (plant parts' first)
+    states: dict
+    #: each state's entry labels (column names ``<name>_<label>``)
+    state_labels: dict
     status: Status
     dt: float
     t_final: float
     controller_name: str
     param_names: tuple[str, ...]
+    #: the controller model's parameters (its fixed model, or a_hat(0) when it adapts)
+    model_params: np.ndarray
     a_true: np.ndarray | None
     diverged_at: float | None = None
     message: str = ""
@@ -86,14 +94,27 @@ class SimulationResult:
     #: ``(t, a)``: the plant's true parameters from each time on (one entry without events);
     #: ``a_true`` is the last, in force at the end of the run
     a_true_history: tuple = ()
+    #: the names in ``states`` that belong to the plant's parts
+    plant_states: tuple[str, ...] = ()
 
     def __post_init__(self):
-        for name in ("t", "q", "dq", "q_d", "dq_d", "ddq_d", "tau", "s", "a_hat", "theta",
-                     "friction_estimate", "friction"):
+        for name in ("t", "q", "dq", "q_d", "dq_d", "ddq_d", "tau", "s", "friction_estimate", "friction"):
             getattr(self, name).setflags(write=False)
+        for arr in self.states.values():
+            arr.setflags(write=False)
+
+    def __getattr__(self, name: str):
+        # only for names that are not fields: a state by name (result.a_hat)
+        if name.startswith("__"):
+            raise AttributeError(name)
+        states = self.__dict__.get("states")
+        if states is not None and name in states:
+            return states[name]
+        raise AttributeError(f"{type(self).__name__} has no attribute or state {name!r}"
+                             + (f"; its states are {list(states)}" if states is not None else ""))
 
     @classmethod
-    def from_record(cls, rec, rows, status, *, dt, n, p, m, plant, controller, divergence_bound):
+    def from_record(cls, rec, rows, status, *, dt, layout, plant, controller, divergence_bound):
         nsteps = rec.x.shape[0] - 1
         # rows holds the recorded samples; as a last guard, never keep a row with a non-finite value
         keep = rows
@@ -104,6 +125,7 @@ class SimulationResult:
         if keep < rows and not status.diverged:
             status = Status.NONFINITE
         keep = max(keep, 1)
+        n = layout.n
         x = rec.x[:keep]
         t = np.arange(keep) * dt
         a_true = None
@@ -124,21 +146,28 @@ class SimulationResult:
                 f"(bound {divergence_bound:g}); data kept up to t = {t[-1]:.4g} s"
             )
         cut = lambda a: a[:keep]  # noqa: E731  (views of the freshly allocated record: no copy)
+        named = layout.states
         return cls(
             t=t,
             q=x[:, :n],
             dq=x[:, n:2 * n],
             q_d=cut(rec.q_d), dq_d=cut(rec.dq_d), ddq_d=cut(rec.ddq_d),
             tau=cut(rec.tau), s=cut(rec.s),
-            a_hat=x[:, 2 * n:2 * n + p],
-            theta=x[:, 2 * n + p:].reshape(keep, n, m),
             friction_estimate=cut(rec.fhat), friction=cut(rec.f),
+            states=named.split(x), state_labels={sl.name: sl.labels for sl in named.slices},
             status=status, dt=dt, t_final=nsteps * dt, controller_name=controller.name,
-            param_names=tuple(controller.model.param_names), a_true=a_true,
-            diverged_at=diverged_at, message=message,
+            param_names=tuple(controller.model.param_names), model_params=np.asarray(controller.model.params),
+            a_true=a_true, diverged_at=diverged_at, message=message,
             events=tuple((ev.t, ev.label or "plant change") for ev in plant.events if ev.t <= nsteps * dt),
-            a_true_history=history,
+            a_true_history=history, plant_states=layout.plant.names,
         )
+
+    @property
+    def final_params(self) -> np.ndarray:
+        """The controller's model parameters at the end: ``a_hat(T)`` where it adapts them, its
+        fixed model otherwise."""
+        a = self.states.get("a_hat")
+        return np.asarray(a[-1]) if a is not None else np.asarray(self.model_params)
 
     # -- derived --------------------------------------------------------------------------
     @property
@@ -167,18 +196,18 @@ class SimulationResult:
 
     # -- export ---------------------------------------------------------------------------
     def columns(self) -> dict[str, np.ndarray]:
-        """Flat, named columns (one per joint / parameter / weight), for tables and CSV."""
+        """Flat, named columns (one per joint, and one per entry of every state:
+        ``a_hat_<parameter>``, ``theta_<joint>_<set>``, ...), for tables and CSV."""
         n = self.n_joints
         cols: dict[str, np.ndarray] = {"t": self.t}
         for name in ("q", "dq", "q_d", "dq_d", "ddq_d", "e", "de", "tau", "s", "friction_estimate", "friction"):
             arr = getattr(self, name)
             for i in range(n):
                 cols[f"{name}_{i + 1}"] = arr[:, i]
-        for j, pname in enumerate(self.param_names):
-            cols[f"a_hat_{pname}"] = self.a_hat[:, j]
-        for i in range(n):
-            for k in range(self.theta.shape[2]):
-                cols[f"theta_{i + 1}_{k + 1}"] = self.theta[:, i, k]
+        for name, arr in self.states.items():
+            flat = arr.reshape(arr.shape[0], -1)
+            for j, label in enumerate(self.state_labels[name]):
+                cols[f"{name}_{label}"] = flat[:, j]
         return cols
 
     def to_pandas(self):

@@ -1,7 +1,8 @@
 """Scenarios: a plant, a reference, an initial state, a horizon and the controllers to compare.
 
-:func:`paper_scenario` is the paper's simulation study (section VI) with the project's
-defaults for everything the paper leaves out, stated here once and printed with every result
+:func:`paper_scenario` is the paper's simulation study (section VI), the built-in ``paper`` scenario
+(defined once, in :mod:`dualadapt.config.builtin`) with the project's defaults for everything the
+paper leaves out, printed with every result
 (:meth:`Scenario.describe`):
 
 * plant: :meth:`TwoLinkArm.paper` (``a = [6.7333, 3.4, 3, 0]``, ``e1 = -7/12``, ``e2 = 9.81``)
@@ -20,14 +21,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .controllers import CONTROLLERS, DEFAULT_GAINS, Controller, Gains
-from .friction import ViscousCoulomb
+from .controllers import DEFAULT_GAINS, Controller, Gains
 from .fuzzy import FuzzyBasis
-from .models import TwoLinkArm
+from .plant import Plant
 from .result import SimulationResult
 from .sensors import Sensor
-from .simulate import Plant, simulate
-from .trajectories import Sinusoid, Trajectory
+from .simulate import simulate
+from .trajectories import Trajectory
 from ._validate import as_positive, as_vector
 
 __all__ = ["Scenario", "paper_scenario", "PAPER_ESTIMATE_SCALE"]
@@ -98,10 +98,7 @@ class Scenario:
         ]
         f = self.plant.friction
         if f is not None:
-            lines.append(
-                "  friction per joint: "
-                + "; ".join(f"Fv={fv:g} Fc={fc:g} Fs={fs:g} vs={vs:g}" for fc, fs, vs, fv in f.table)
-            )
+            lines.append(f"  friction: {f.describe()}")
         lines.append(f"  reference: {self.reference.describe()}")
         lines.append(f"  initial state: q0 = {self.q0.tolist()}, dq0 = {self.dq0.tolist()}")
         if self.plant.actuator is not None:
@@ -111,7 +108,7 @@ class Scenario:
             if ev.params is not None:
                 what.append("params " + ", ".join(f"{k}={v:.6g}" for k, v in zip(m.param_names, ev.params)))
             if ev.friction is not None:
-                what.append("friction " + "; ".join(f"Fv={fv:g} Fc={fc:g}" for fc, _, _, fv in ev.friction.table))
+                what.append(f"friction {ev.friction.describe()}")
             lines.append(f"  event at t = {ev.t:g} s{f' ({ev.label})' if ev.label else ''}: " + "; ".join(what))
         lines.append(f"  T = {self.t_final:g} s, RK4, dt = {self.dt:g} s")
         if self.control_period is None:
@@ -142,31 +139,38 @@ def paper_scenario(
     dt: float = 1e-3,
     controllers=("dual", "slotine_li", "fuzzy", "ctc"),
 ) -> Scenario:
-    """The paper's simulation study (section VI); defaults in the module docstring.
+    """The paper's simulation study (section VI): the built-in ``paper`` scenario
+    (:data:`dualadapt.config.PAPER_DOCUMENT`, defaults in the module docstring), with these
+    values changed.
 
-    ``coriolis_form="printed"`` reproduces the paper's (non-skew) Coriolis matrix in every model.
+    ``coriolis_form="printed"`` reproduces the paper's (non-skew) Coriolis matrix in every model;
+    ``basis`` must hold the same sets on every joint (a scenario document states them once).
     """
-    arm = TwoLinkArm.paper(coriolis_form=coriolis_form)
-    nominal = arm.with_params(estimate_scale * arm.params)
-    plant = Plant(arm, ViscousCoulomb(viscous=0.5, coulomb=0.2, n=2))
-    built = []
-    for name in controllers:
-        if name not in CONTROLLERS:
-            raise ValueError(f"unknown controller {name!r}; built-in: {sorted(CONTROLLERS)}")
-        kwargs = {"basis": basis} if name in ("dual", "fuzzy") else {}
-        built.append(CONTROLLERS[name](nominal, gains, **kwargs))
-    return Scenario(
-        name="paper",
-        plant=plant,
-        reference=Sinusoid(n_joints=2),
-        controllers=tuple(built),
-        q0=np.array([0.5, 0.5]),
-        dq0=np.zeros(2),
-        t_final=t_final,
-        dt=dt,
-        notes=(
-            f"a_hat(0) = {estimate_scale:g} a_true; Theta(0) = 0; Coriolis form: {coriolis_form}",
-            "gains are the project's defaults (the paper gives none)",
-        ),
-    )
+    import copy
 
+    from .config import GAINS_USED, PAPER_DOCUMENT, ScenarioError, build, validate
+
+    doc = copy.deepcopy(PAPER_DOCUMENT)
+    doc.update(t_final=float(t_final), dt=float(dt))
+    doc["robot"]["coriolis_form"] = coriolis_form
+    unknown = [c for c in controllers if c not in GAINS_USED]
+    if unknown:
+        raise ValueError(f"unknown controller {unknown[0]!r}; built-in: {sorted(GAINS_USED)}")
+    fuzzy = None
+    if basis is not None:
+        c = np.asarray(basis.centres)
+        w = np.asarray(basis.widths)
+        if not (np.all(c == c[0]) and np.all(w == w[0])):
+            raise ValueError("paper_scenario: basis must hold the same sets on every joint")
+        fuzzy = {"centres": c[0].tolist(), "width": w[0].tolist()}
+    doc["controllers"] = []
+    for name in controllers:
+        entry = {"name": name, "kind": name, "model_scale": float(estimate_scale),
+                 "gains": {k: np.asarray(getattr(gains, k), dtype=float).tolist() for k in GAINS_USED[name]}}
+        if fuzzy is not None and name in ("dual", "fuzzy"):
+            entry["fuzzy"] = fuzzy
+        doc["controllers"].append(entry)
+    try:
+        return build(validate(doc, "paper_scenario"))
+    except ScenarioError as exc:
+        raise ValueError(str(exc)) from None

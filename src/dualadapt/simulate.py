@@ -1,18 +1,20 @@
 r"""Closed-loop simulation of a plant and a controller: :func:`simulate`.
 
-The closed-loop state is :math:`x = [q, \dot q, \hat a, \operatorname{vec}\Theta]` and
+The closed-loop state is :math:`x = [q, \dot q, z_{\text{plant}}, z_{\text{controller}}]`
+(:mod:`dualadapt.layout`: the plant's friction state, if any, then every controller term's
+state, ``a_hat`` and ``vec Theta`` for the paper's law), and
 
 .. math::
 
-    \dot q = \dot q,\qquad
-    \ddot q = D(q)^{-1}\bigl(\tau - C(q,\dot q)\dot q - G(q) - F(\dot q)\bigr),\qquad
-    \dot{\hat a} = -\Gamma Y^T s,\qquad \dot\Theta_i = -\lambda_i^{-1} s_i\,\xi(\dot q_i),
+    \ddot q = D(q)^{-1}\bigl(\tau - C(q,\dot q)\dot q - G(q) - F(q, \dot q, z_F)\bigr),\qquad
+    \dot z_F = f_F(q, \dot q, z_F),\qquad \dot z_k = f_k(\ldots)\ \text{(each term's law)},
 
+e.g. :math:`\dot{\hat a} = -\Gamma Y^T s` and :math:`\dot\Theta_i = -\lambda_i^{-1} s_i\,\xi(\dot q_i)`,
 with :math:`\tau` from the controller evaluated at every stage (a continuous-time loop, as in
 the paper), integrated by fixed-step classical Runge-Kutta (RK4).  ``D, C, G, F`` are the
-**plant's**; the controller sees only its own model.  The loop is compiled once (numba) for
-every compiled model, controller and trajectory; models that are not compiled (e.g. a URDF
-robot) run the very same loop source as Python.
+**plant's** (:mod:`dualadapt.plant`); the controller sees only its own model.  The loop is
+compiled (numba) for every compiled plant, controller and trajectory, with every kernel inlined,
+and cached on disk; models that are not compiled run the very same loop source as Python.
 
 The run stops at the first step whose state is not finite, exceeds ``divergence_bound`` in
 absolute value, or whose plant inertia matrix is not positive definite; the result then keeps
@@ -22,108 +24,22 @@ the data up to the last good step and says why and when (see :class:`SimulationR
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 
 from ._jit import helper, higher_order, instantiate, jit_enabled, unbound
-from ._linalg import all_finite, cholesky_solve
+from ._linalg import all_finite
 from ._validate import as_positive, as_vector
 from .controllers.controller import Controller, ControllerState
-from .controllers.law import (F_ANTI_WINDUP, N_JOINTS, N_PARAMS, LawWork, control_law, controller_step, project,
-                              saturate, size_bindings)
-from .friction import Friction, NoFriction, stribeck_friction
-from .models.base import RobotModel
-from .plant_parts import Actuator, PlantEvent
-from .sensors import Sensor
+from .controllers.law import N_JOINTS, LawWork, control_law, controller_step, freeze, project, saturate
+from .layout import closed_loop_layout
+from .plant import Plant, PlantWork, plant_acceleration, plant_bindings, plant_friction
 from .result import SimulationResult, Status
+from .sensors import Sensor
 from .trajectories import Trajectory
 
 __all__ = ["Plant", "simulate"]
-
-
-@dataclass(frozen=True)
-class Plant:
-    """The true arm: a rigid-body model with its true parameters, joint friction, actuators and
-    events.
-
-    ``friction=None`` means frictionless; ``actuator=None`` means no torque limits; ``events``
-    change the parameters or the friction at given times (a payload picked up, say).
-    """
-
-    model: RobotModel
-    friction: Friction | None = None
-    actuator: Actuator | None = None
-    events: tuple[PlantEvent, ...] = ()
-
-    def __post_init__(self):
-        if not isinstance(self.model, RobotModel):
-            raise TypeError(f"Plant.model must be a RobotModel, got {type(self.model).__name__}")
-        n = self.model.n_joints
-        if self.friction is not None and self.friction.n_joints != n:
-            raise ValueError(f"Plant friction has {self.friction.n_joints} joints, the model has {n}")
-        events = tuple(sorted(self.events, key=lambda e: e.t))
-        for ev in events:
-            if not isinstance(ev, PlantEvent):
-                raise TypeError(f"Plant.events must be PlantEvent objects, got {type(ev).__name__}")
-            if ev.params is not None:
-                self.model.with_params(ev.params)  # validates length and physical consistency
-            if ev.friction is not None and ev.friction.n_joints != n:
-                raise ValueError(f"PlantEvent at t = {ev.t:g}: friction has {ev.friction.n_joints} joints, the model {n}")
-        object.__setattr__(self, "events", events)
-
-    @property
-    def n_joints(self) -> int:
-        return self.model.n_joints
-
-    @property
-    def friction_table(self) -> np.ndarray:
-        return (self.friction or NoFriction(self.n_joints)).table
-
-    def data(self) -> "PlantData":
-        """The arrays the compiled loop reads (one row per event interval)."""
-        params = [np.asarray(self.model.params, dtype=np.float64)]
-        frictions = [self.friction_table]
-        for ev in self.events:
-            params.append(params[-1] if ev.params is None else ev.params)
-            frictions.append(frictions[-1] if ev.friction is None else ev.friction.table)
-        limits = (self.actuator or Actuator()).limits(self.n_joints)
-        return PlantData(
-            np.ascontiguousarray(np.array(params)), np.ascontiguousarray(np.array(frictions)),
-            np.array([ev.t for ev in self.events], dtype=np.float64),
-            np.require(self.model.constants, np.float64, "C"), limits,
-        )
-
-
-class PlantData(NamedTuple):
-    params: np.ndarray  # (E + 1, p): the parameters in force before the first event, after each
-    friction: np.ndarray  # (E + 1, n, 4)
-    event_times: np.ndarray  # (E,), increasing
-    constants: np.ndarray
-    torque_limit: np.ndarray  # (n,)
-
-
-class PlantWork(NamedTuple):
-    q_d: np.ndarray
-    dq_d: np.ndarray
-    ddq_d: np.ndarray
-    tau: np.ndarray
-    s: np.ndarray
-    fhat: np.ndarray
-    D: np.ndarray
-    C: np.ndarray
-    G: np.ndarray
-    F: np.ndarray
-    b: np.ndarray
-    L: np.ndarray
-    f: np.ndarray  # tau - F(dq), the torque left for the rigid body
-
-    @staticmethod
-    def allocate(n: int) -> "PlantWork":
-        v = lambda: np.zeros(n)  # noqa: E731
-        return PlantWork(v(), v(), v(), v(), v(), v(), np.zeros((n, n)), np.zeros((n, n)), v(), v(), v(),
-                         np.zeros((n, n)), v())
 
 
 class Record(NamedTuple):
@@ -144,13 +60,8 @@ class Record(NamedTuple):
         return Record(np.empty((rows, nx)), z(), z(), z(), z(), z(), z(), z())
 
 
-# bound by instantiate(): the plant model's kernels and the reference trajectory's kernel
-PLANT_MASS = unbound("PLANT_MASS")
-PLANT_CORIOLIS = unbound("PLANT_CORIOLIS")
-PLANT_GRAVITY = unbound("PLANT_GRAVITY")
+# bound by instantiate(): the reference trajectory's kernel
 REFERENCE = unbound("REFERENCE")
-PLANT_FORWARD = unbound("PLANT_FORWARD")
-MODEL_FORWARD = unbound("MODEL_FORWARD")
 
 
 @helper
@@ -168,77 +79,28 @@ def state_status(x, bound):
     return 0
 
 
-@helper
-def event_row(t, times):
-    """Index of the parameter row in force at time ``t``."""
-    k = 0
-    for j in range(times.shape[0]):
-        if t >= times[j]:
-            k = j + 1
-    return k
-
-
-@higher_order
-def plant_acceleration(t, q, dq, tau, PD, P, ddq):
-    """``ddq = D^-1 (tau - C dq - G - F)`` of the plant at time ``t`` (its event row); False if
-    ``D(q)`` is not positive definite.  Leaves the friction torque in ``P.F``."""
-    n = N_JOINTS
-    k = event_row(t, PD.event_times)
-    pa = PD.params[k]
-    pc = PD.constants
-    F, f = P.F, P.f
-    stribeck_friction(dq, PD.friction[k], F, n)
-    for i in range(n):
-        f[i] = tau[i] - F[i]
-    return PLANT_FORWARD(q, dq, f, pa, pc, P, ddq)
-
-
-@higher_order
-def rigid_forward(q, dq, f, pa, pc, P, ddq):
-    """``ddq = D^-1 (f - C dq - G)`` from the plant's mass, Coriolis and gravity kernels."""
-    n = N_JOINTS
-    D, C, G, b = P.D, P.C, P.G, P.b
-    PLANT_MASS(q, pa, pc, D)
-    PLANT_CORIOLIS(q, dq, pa, pc, C)
-    PLANT_GRAVITY(q, pa, pc, G)
-    for i in range(n):
-        acc = f[i] - G[i]
-        for j in range(n):
-            acc -= C[i, j] * dq[j]
-        b[i] = acc
-    return cholesky_solve(D, b, P.L, ddq)
-
-
-@higher_order
-def model_forward(q, dq, f, pa, pc, P, ddq):
-    """The plant model's own forward-dynamics kernel."""
-    return MODEL_FORWARD(q, dq, f, pa, pc, ddq)
-
-
 @higher_order
 def closed_loop_rhs(t, new_t, x, dx, PD, r, L, W, P):
-    """dx/dt of the continuous closed loop; returns False if the plant's D(q) is not positive
-    definite.
+    """dx/dt of the continuous closed loop (``x`` laid out as in :mod:`dualadapt.layout`);
+    returns False if the plant's D(q) is not positive definite.
 
     ``new_t`` False means ``t`` is the time of the previous call (RK4's second midpoint stage,
     and a step's first stage, which is the previous step's last), whose reference is still in
     ``P``."""
-    n, p = N_JOINTS, N_PARAMS
+    n = N_JOINTS
+    pe = x.shape[0] - L.z_lo.shape[0]  # end of the plant's part [q, dq, plant states]
     q = x[0:n]
     dq = x[n:2 * n]
-    a_hat = x[2 * n:2 * n + p]
-    theta = x[2 * n + p:]
     q_d, dq_d, ddq_d, tau = P.q_d, P.dq_d, P.ddq_d, P.tau
     if new_t:
         REFERENCE(t, r, q_d, dq_d, ddq_d)
-    control_law(q, dq, a_hat, theta, q_d, dq_d, ddq_d, L, W,
-                tau, dx[2 * n:2 * n + p], dx[2 * n + p:], P.s, P.fhat)
-    if saturate(tau, PD.torque_limit, n) and L.flags[F_ANTI_WINDUP] != 0:
-        for j in range(2 * n, x.shape[0]):
-            dx[j] = 0.0
+    dz = dx[pe:]
+    control_law(q, dq, x[pe:], q_d, dq_d, ddq_d, L, W, tau, dz, P.s, P.fhat)
+    if saturate(tau, PD.torque_limit, n):
+        freeze(dz, L.freeze)
     for i in range(n):
         dx[i] = dq[i]
-    return plant_acceleration(t, q, dq, tau, PD, P, dx[n:2 * n])
+    return plant_acceleration(t, q, dq, x[2 * n:pe], tau, PD, P, dx[n:2 * n], dx[2 * n:pe])
 
 
 @helper
@@ -261,8 +123,9 @@ def _record(k, x, P, R):
 def simulate_loop(x, t0, dt, nsteps, bound, PD, r, L, W, P, K, R):
     """RK4 over ``nsteps`` steps from ``x`` (overwritten).  Returns ``(status, rows)``: the
     number of rows of ``R`` that hold data.  ``K`` holds five state-sized work vectors."""
-    n, p = N_JOINTS, N_PARAMS
+    n = N_JOINTS
     nx = x.shape[0]
+    pe = nx - L.z_lo.shape[0]
     xt, k1, k2, k3, k4 = K[0], K[1], K[2], K[3], K[4]
     h2 = 0.5 * dt
     for k in range(nsteps + 1):
@@ -292,7 +155,8 @@ def simulate_loop(x, t0, dt, nsteps, bound, PD, r, L, W, P, K, R):
                 return (3 if all_finite(xt) else 1), k + 1
         for j in range(nx):
             x[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-        project(x[2 * n:2 * n + p], L.a_lo, L.a_hi, p)
+        project(x[2 * n:pe], PD.z_lo, PD.z_hi)
+        project(x[pe:], L.z_lo, L.z_hi)
         code = state_status(x, bound)
         if code != 0:
             return code, k + 1
@@ -302,8 +166,8 @@ def simulate_loop(x, t0, dt, nsteps, bound, PD, r, L, W, P, K, R):
 @higher_order
 def sampled_loop(x, t0, dt, nsub, nsamples, bound, PD, r, L, W, P, K, R, S):
     """Sampled-data run: a digital controller every ``nsub * dt`` with a zero-order hold, the
-    plant integrated by RK4 at ``dt`` in between.  Returns ``(status, rows)``; one row of ``R``
-    per control sample.
+    plant (``q, dq`` and its parts' states) integrated by RK4 at ``dt`` in between.  Returns
+    ``(status, rows)``; one row of ``R`` per control sample.
 
     ``S`` (SensorData) holds the measurement noise of every sample, the velocity mode (0:
     measured ``dq``; 1: first-order filtered finite difference of the measured ``q``) and the
@@ -311,6 +175,7 @@ def sampled_loop(x, t0, dt, nsub, nsamples, bound, PD, r, L, W, P, K, R, S):
     """
     n = N_JOINTS
     nx = x.shape[0]
+    pe = nx - L.z_lo.shape[0]
     period = nsub * dt
     z_next, k1, k2, k3, k4 = K[0], K[1], K[2], K[3], K[4]
     xt = K[5]
@@ -333,39 +198,41 @@ def sampled_loop(x, t0, dt, nsub, nsamples, bound, PD, r, L, W, P, K, R, S):
         for i in range(n):
             qprev[i] = qm[i]
         REFERENCE(t, r, P.q_d, P.dq_d, P.ddq_d)
-        controller_step(qm, dqm, x[2 * n:], P.q_d, P.dq_d, P.ddq_d, L, W, period, PD.torque_limit,
+        controller_step(qm, dqm, x[pe:], P.q_d, P.dq_d, P.ddq_d, L, W, period, PD.torque_limit,
                         P.tau, z_next, P.s, P.fhat, dz)
         if delayed:
             for i in range(n):
                 v = held[i]
                 held[i] = P.tau[i]
                 P.tau[i] = v if k > 0 else 0.0
-        stribeck_friction(x[n:2 * n], PD.friction[event_row(t, PD.event_times)], P.F)
+        plant_friction(t, x[0:n], x[n:2 * n], x[2 * n:pe], PD, P.F, P.dzp)
         _record(k, x, P, R)
         if k == nsamples:
             return 0, k + 1
-        for j in range(2 * n, nx):
-            x[j] = z_next[j - 2 * n]
+        for j in range(pe, nx):
+            x[j] = z_next[j - pe]
         # plant between samples, torque held
         for sub in range(nsub):
             ts = t + sub * dt
             for stage in range(4):
                 if stage == 0:
                     c = 0.0
-                    for j in range(2 * n):
+                    for j in range(pe):
                         xt[j] = x[j]
                 else:
                     c = dt if stage == 3 else 0.5 * dt
                     prev = K[stage]
-                    for j in range(2 * n):
+                    for j in range(pe):
                         xt[j] = x[j] + c * prev[j]
                 kk = K[stage + 1]
                 for i in range(n):
                     kk[i] = xt[n + i]
-                if not plant_acceleration(ts + c, xt[:n], xt[n:2 * n], P.tau, PD, P, kk[n:2 * n]):
-                    return (3 if all_finite(xt[:2 * n]) else 1), k + 1
-            for j in range(2 * n):
+                if not plant_acceleration(ts + c, xt[:n], xt[n:2 * n], xt[2 * n:pe], P.tau, PD, P, kk[n:2 * n],
+                                          kk[2 * n:pe]):
+                    return (3 if all_finite(xt[:pe]) else 1), k + 1
+            for j in range(pe):
                 x[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+            project(x[2 * n:pe], PD.z_lo, PD.z_hi)
         code = state_status(x, bound)
         if code != 0:
             return code, k + 1
@@ -385,13 +252,7 @@ class SensorData(NamedTuple):
 
 def loop_bindings(plant: Plant, controller: Controller, reference: Trajectory) -> tuple:
     """The kernels the closed-loop templates call, as ``instantiate`` bindings."""
-    pk = plant.model.kernels
-    forward = (("PLANT_FORWARD", rigid_forward),) if pk.forward is None else \
-        (("PLANT_FORWARD", model_forward), ("MODEL_FORWARD", pk.forward))
-    return (
-        ("PLANT_MASS", pk.mass), ("PLANT_CORIOLIS", pk.coriolis), ("PLANT_GRAVITY", pk.gravity),
-        ("REFERENCE", reference.kernel), ("REGRESSOR", controller.model.kernels.regressor),
-    ) + forward + size_bindings(controller.model)
+    return plant_bindings(plant) + (("REFERENCE", reference.kernel),) + controller.bindings()
 
 
 def loop_function(plant: Plant, controller: Controller, reference: Trajectory):
@@ -473,45 +334,46 @@ def simulate(
     q_ref0, _, _ = reference(0.0)
     q0 = q_ref0 if q0 is None else as_vector("q0", q0, n)
     dq0 = np.zeros(n) if dq0 is None else as_vector("dq0", dq0, n)
-    state = controller.initial_state() if state0 is None else state0
-    p, m = controller.n_params, controller.n_sets
-    a_hat0 = as_vector("state0.a_hat", state.a_hat, p)
-    if np.any(a_hat0 < controller.law.a_lo) or np.any(a_hat0 > controller.law.a_hi):
-        raise ValueError("state0.a_hat lies outside the controller's projection bounds")
-    theta0 = np.asarray(state.theta, dtype=np.float64)
-    if theta0.shape != (n, m) or not np.all(np.isfinite(theta0)):
-        raise ValueError(f"state0.theta must be finite with shape {(n, m)}, got {theta0.shape}")
-    x0 = np.ascontiguousarray(np.concatenate([q0, dq0, a_hat0, theta0.ravel()]))
+    layout = closed_loop_layout(n, plant.state_specs, controller.state_specs)
+    z0 = controller.state_vector(controller.initial_state() if state0 is None else state0, "state0")
+    law = controller.law
+    outside = [name for name in controller.state_layout.names
+               if np.any((controller.state_layout.view(z0, name) < controller.state_layout.view(law.z_lo, name))
+                         | (controller.state_layout.view(z0, name) > controller.state_layout.view(law.z_hi, name)))]
+    if outside:
+        raise ValueError(f"state0.{outside[0]} lies outside the controller's projection bounds")
+    zp0 = [s.initial.reshape(-1) for s in plant.state_specs]
+    x0 = np.ascontiguousarray(np.concatenate([q0, dq0, *zp0, z0]))
 
-    work = LawWork.allocate(n, p, m)
-    pwork = PlantWork.allocate(n)
+    work = LawWork.allocate(n, controller.scratch_size)
+    pwork = PlantWork.allocate(n, layout.plant.size)
     pdata = plant.data()
     bindings = loop_bindings(plant, controller, reference)
     compiled = plant.model.compiled and controller.model.compiled and jit_enabled()
     if not sampled:
         rec = Record.allocate(nsteps + 1, n, x0.shape[0])
         loop = instantiate(simulate_loop, bindings, compiled)
-        code, rows = loop(x0.copy(), 0.0, dt, nsteps, divergence_bound, pdata, reference.data, controller.law,
+        code, rows = loop(x0.copy(), 0.0, dt, nsteps, divergence_bound, pdata, reference.data, law,
                           work, pwork, np.zeros((5, x0.shape[0])), rec)
         step = dt
     else:
         sensor = sensor or Sensor()
-        z = np.zeros(x0.shape[0] - 2 * n)
         sdata = SensorData(
             sensor.noise(nsamples + 1, n),
             np.array([int(sensor.velocity == "filtered_difference"), int(bool(delay))], dtype=np.int64),
-            np.array([sensor.alpha(control_period)]), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n), z.copy(),
+            np.array([sensor.alpha(control_period)]), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n),
+            np.zeros(controller.n_states),
         )
         rec = Record.allocate(nsamples + 1, n, x0.shape[0])
         loop = instantiate(sampled_loop, bindings, compiled)
         code, rows = loop(x0.copy(), 0.0, dt, nsub, nsamples, divergence_bound, pdata, reference.data,
-                          controller.law, work, pwork, np.zeros((6, x0.shape[0])), rec, sdata)
+                          law, work, pwork, np.zeros((6, x0.shape[0])), rec, sdata)
         step = control_period
     try:
         plant.model.raise_kernel_error()
     finally:  # both models' errors are taken (if both raise, the plant's is the __context__)
         controller.model.raise_kernel_error()
     return SimulationResult.from_record(
-        rec, rows, Status.from_code(int(code)), dt=step, n=n, p=p, m=m,
+        rec, rows, Status.from_code(int(code)), dt=step, layout=layout,
         plant=plant, controller=controller, divergence_bound=divergence_bound,
     )

@@ -23,7 +23,8 @@ from .models import TwoLinkArm
 from .output import staged_folder
 from .plant_parts import Actuator
 from .sensors import Sensor
-from .simulate import Plant, simulate
+from .plant import Plant
+from .simulate import simulate
 from .trajectories import Sinusoid
 
 __all__ = ["DriftCase", "drift_cases", "run_drift_study"]

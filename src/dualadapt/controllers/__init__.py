@@ -1,4 +1,4 @@
-"""Controllers: a nominal model, Lambda and a sum of terms."""
+"""Controllers: a nominal model, Lambda and a sum of terms that each own their piece of the law."""
 
 from .controller import Controller, ControllerState, ControlOutput
 from .presets import (
@@ -11,6 +11,7 @@ from .presets import (
     dual_adaptive,
     slotine_li,
 )
+from .term import BuildContext, LoweredTerm, Term, register_term, term_class, term_kinds
 from .terms import (
     ComputedTorque,
     FrictionFeedforward,
@@ -18,7 +19,6 @@ from .terms import (
     ModelCompensation,
     RobustTanh,
     SlidingFeedback,
-    Term,
 )
 
 __all__ = [
@@ -26,6 +26,11 @@ __all__ = [
     "ControllerState",
     "ControlOutput",
     "Term",
+    "LoweredTerm",
+    "BuildContext",
+    "register_term",
+    "term_kinds",
+    "term_class",
     "ModelCompensation",
     "ComputedTorque",
     "FuzzyFriction",

@@ -1,15 +1,14 @@
 """A controller: its own nominal model, the sliding-variable gain Lambda and a sum of terms.
 
-The controller holds parameters only.  Its adaptive estimates live in a
-:class:`ControllerState` ``(a_hat, theta)`` that the caller passes in and gets the time
-derivative of back, so the same object serves a simulation (where the integrator carries the
-state with ``q`` and ``dq``), many simulations at once, or a user's own real-time loop.
+The controller holds parameters only.  Its adaptive estimates live in a :class:`ControllerState`
+(the named states of its terms, end to end in one vector) that the caller passes in and gets the
+time derivative of back, so the same object serves a simulation (where the integrator carries
+the state with ``q`` and ``dq``), many simulations at once, or a user's own real-time loop.
 """
 
 from __future__ import annotations
 
 import re
-
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
@@ -17,18 +16,80 @@ import numpy as np
 
 from .._jit import instantiate, jit_enabled
 from .._validate import as_gain_matrix, as_vector
+from ..layout import StateLayout
 from ..models.base import RobotModel
-from .law import F_ANTI_WINDUP, N_FLAGS, LawData, LawWork, control_law, size_bindings
-from .terms import FuzzyFriction, Term, format_gain
+from .law import LAYOUT_WIDTH, LawData, LawWork, control_law, size_bindings, term_chain
+from .term import LoweredTerm, Term, format_gain
 
 __all__ = ["Controller", "ControllerState", "ControlOutput"]
 
 
-class ControllerState(NamedTuple):
-    """Adaptive estimates: ``a_hat (p,)`` model parameters and ``theta (n, m)`` fuzzy weights."""
+class ControllerState:
+    """A controller's state: the named states of its terms (``a_hat``, ``theta``, ...), end to end
+    in one read-only vector.  ``state.a_hat`` (or ``state["a_hat"]``) is a slice in its shape;
+    :meth:`replace` gives a new state with some slices changed."""
 
-    a_hat: np.ndarray
-    theta: np.ndarray
+    __slots__ = ("_layout", "_vector")
+
+    def __init__(self, layout: StateLayout, vector):
+        v = np.array(vector, dtype=np.float64).reshape(-1)
+        if v.shape != (layout.size,):
+            raise ValueError(f"a controller state with states {list(layout.names)} has {layout.size} entries, "
+                             f"got {v.shape[0]}")
+        v.setflags(write=False)
+        object.__setattr__(self, "_layout", layout)
+        object.__setattr__(self, "_vector", v)
+
+    @classmethod
+    def _wrap(cls, layout: StateLayout, vector: np.ndarray) -> "ControllerState":
+        # (the step API's fresh buffers: no copy, no checks)
+        obj = cls.__new__(cls)
+        object.__setattr__(obj, "_layout", layout)
+        object.__setattr__(obj, "_vector", vector)
+        return obj
+
+    @property
+    def layout(self) -> StateLayout:
+        return self._layout
+
+    @property
+    def vector(self) -> np.ndarray:
+        """Every state, end to end (the layout says where each lies)."""
+        return self._vector
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return self._layout.names
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self._layout.view(self._vector, name)
+
+    def __getattr__(self, name: str) -> np.ndarray:
+        if name.startswith("_"):
+            raise AttributeError(name)
+        if name not in self._layout:
+            raise AttributeError(f"this controller has no state {name!r}; its states are {list(self._layout.names)}")
+        return self._layout.view(self._vector, name)
+
+    def __setattr__(self, name, value):
+        raise AttributeError("a ControllerState is immutable: use replace()")
+
+    def replace(self, **slices) -> "ControllerState":
+        """A new state with the named slices replaced (each in its shape)."""
+        v = self._vector.copy()
+        for name, value in slices.items():
+            sl = self._layout[name]
+            arr = np.asarray(value, dtype=np.float64)
+            if arr.shape != sl.shape:
+                raise ValueError(f"state {name!r} has shape {sl.shape}, got {arr.shape}")
+            v[sl.start:sl.stop] = arr.reshape(-1)
+        return ControllerState(self._layout, v)
+
+    def __repr__(self):
+        return "ControllerState(" + ", ".join(f"{k}={self[k].tolist()}" for k in self.names) + ")"
+
+    def __reduce__(self):
+        return ControllerState, (self._layout, self._vector)
 
 
 class ControlOutput(NamedTuple):
@@ -37,7 +98,7 @@ class ControlOutput(NamedTuple):
     tau: np.ndarray  #: torque (n,)
     s: np.ndarray  #: sliding variable (n,)
     friction_estimate: np.ndarray  #: the controller's friction compensation (n,)
-    state_derivative: ControllerState  #: (d a_hat/dt, d theta/dt)
+    state_derivative: ControllerState  #: the time derivative of every state, by name
 
 
 _NAME = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
@@ -53,64 +114,65 @@ class Controller:
         The controller's model.  Its parameters are the initial estimate ``a_hat(0)`` (and the
         fixed model of non-adaptive controllers); it is never the plant.
     terms : tuple of Term
-        At most one term per slot (model, fuzzy, friction, feedback, robust).
+        The terms, evaluated and summed in this order; each owns its data and its state.
     lam : float, vector or (n, n) matrix
         :math:`\\Lambda` of :math:`s = \\dot e + \\Lambda e` (symmetric positive definite).
     name : str
         Short name used in results and reports.
-    anti_windup : bool
-        Freeze both adaptive laws while the actuator clips any joint's torque (a plant with an
-        :class:`~dualadapt.Actuator`, or the real-time step API's ``torque_limit``).
     """
 
     model: RobotModel
     terms: tuple[Term, ...]
     lam: Any = 5.0
     name: str = "controller"
-    anti_windup: bool = False
     law: LawData = field(init=False, repr=False, compare=False)
+    lowered: tuple[LoweredTerm, ...] = field(init=False, repr=False, compare=False)
+    state_layout: StateLayout = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         if not isinstance(self.model, RobotModel):
             raise TypeError(f"Controller.model must be a RobotModel, got {type(self.model).__name__}")
-        terms = tuple(self.terms)
-        slots = [t.slot for t in terms]
-        for t in terms:
-            if not isinstance(t, Term):
-                raise TypeError(f"Controller.terms must be Term objects, got {type(t).__name__}")
-        dup = {s for s in slots if slots.count(s) > 1}
-        if dup:
-            raise ValueError(f"Controller {self.name!r} has more than one term for slot(s) {sorted(dup)}")
-        n, p = self.model.n_joints, self.model.n_params
-        fuzzy = next((t for t in terms if isinstance(t, FuzzyFriction)), None)
-        m = fuzzy.resolved_basis(n).n_sets if fuzzy else 0
-        data: dict[str, Any] = dict(
-            flags=np.zeros(N_FLAGS, dtype=np.int64),
-            lam=as_gain_matrix("lam (sliding gain Lambda)", self.lam, n),
-            kd=np.zeros((n, n)), kp=np.zeros((n, n)), kv=np.zeros((n, n)), gamma=np.zeros((p, p)),
-            centres=np.zeros((n, m)), widths=np.ones((n, m)), grid=np.zeros((n, 6)), grid_step=np.zeros((n, m)),
-            rate=np.zeros(n),
-            w=np.zeros(n), phi=np.ones(n), friction=np.zeros((n, 4)) + [0.0, 0.0, 1.0, 0.0],
-            # (np.require keeps the array's class: a Pinocchio model's refuses to be pickled)
-            constants=np.require(self.model.constants, np.float64, "C"),
-            a_lo=np.full(p, -np.inf), a_hi=np.full(p, np.inf), leak=np.zeros(2), dead_zone=np.zeros(2),
-        )
-        for t in terms:
-            t.lower(n, p, data)
-        data["flags"][F_ANTI_WINDUP] = int(bool(self.anti_windup))
-        a0 = np.asarray(self.model.params, dtype=np.float64)
-        outside = np.nonzero((a0 < data["a_lo"]) | (a0 > data["a_hi"]))[0]
-        if outside.size:
-            names = [self.model.param_names[j] for j in outside]
-            raise ValueError(f"Controller {self.name!r}: the initial estimate (the model's parameters) lies outside "
-                             f"the projection bounds in {names}; start inside the box")
         if not isinstance(self.name, str) or not _NAME.match(self.name):
             raise ValueError(f"Controller name {self.name!r} must be 1-64 characters of letters, digits, '_', '.', "
                              f"'-' (it names result files)")
+        terms = tuple(self.terms)  # (none: a controller that applies no torque)
+        for t in terms:
+            if not isinstance(t, Term):
+                raise TypeError(f"Controller.terms must be Term objects, got {type(t).__name__}")
+        n = self.model.n_joints
+        lam = as_gain_matrix("lam (sliding gain Lambda)", self.lam, n)
+        lowered = []
+        for t in terms:
+            lt = t.lower(self.model)
+            if not isinstance(lt, LoweredTerm):
+                raise TypeError(f"{type(t).__name__}.lower must return a LoweredTerm, got {type(lt).__name__}")
+            lowered.append(lt)
+        specs = [lt.state for lt in lowered if lt.state is not None]
+        layout = StateLayout.of(specs)
+        rows, d0, w0 = [], 0, 0
+        for lt in lowered:
+            z0 = layout[lt.state.name].start if lt.state is not None else 0
+            rows += [d0, d0 + lt.data.shape[0], z0, z0 + lt.state_size, w0, w0 + lt.scratch]
+            d0 += lt.data.shape[0]
+            w0 += lt.scratch
+        cat = lambda parts: np.ascontiguousarray(np.concatenate(parts)) if parts else np.zeros(0)  # noqa: E731
+        law = LawData(
+            lam=lam,
+            data=cat([lt.data for lt in lowered]),
+            layout=np.array(rows, dtype=np.int64).reshape(len(lowered) * LAYOUT_WIDTH),
+            # (np.require keeps the array's class: a Pinocchio model's refuses to be pickled)
+            constants=np.require(self.model.constants, np.float64, "C"),
+            z_lo=cat([s.lower for s in specs]), z_hi=cat([s.upper for s in specs]),
+            freeze=np.ascontiguousarray(np.concatenate(
+                [np.full(s.size, int(s.freeze_when_saturated), dtype=np.int64) for s in specs])
+                if specs else np.zeros(0, dtype=np.int64)),
+        )
         object.__setattr__(self, "terms", terms)
-        object.__setattr__(self, "law", LawData(**{k: np.require(v, requirements="C") for k, v in data.items()}))
+        object.__setattr__(self, "lowered", tuple(lowered))
+        object.__setattr__(self, "state_layout", layout)
+        object.__setattr__(self, "law", law)
 
-    # -- shapes -------------------------------------------------------------------------------
+    # -- shapes and parts ----------------------------------------------------------------------
     @property
     def n_joints(self) -> int:
         return self.model.n_joints
@@ -120,53 +182,110 @@ class Controller:
         return self.model.n_params
 
     @property
-    def n_sets(self) -> int:
-        return int(self.law.centres.shape[1])
+    def n_states(self) -> int:
+        """Entries of the controller state (every term's state, end to end)."""
+        return self.state_layout.size
 
     @property
-    def adapts_params(self) -> bool:
-        return bool(self.law.flags[1])
+    def scratch_size(self) -> int:
+        return int(sum(lt.scratch for lt in self.lowered))
 
     @property
-    def adapts_friction(self) -> bool:
-        return bool(self.law.flags[3])
+    def kernels(self) -> tuple:
+        return tuple(lt.kernel for lt in self.lowered)
+
+    @property
+    def state_specs(self) -> tuple:
+        """The :class:`~dualadapt.layout.StateSpec` of every term that has a state, in order."""
+        return tuple(lt.state for lt in self.lowered if lt.state is not None)
+
+    def has_state(self, name: str) -> bool:
+        return name in self.state_layout
+
+    @property
+    def anti_windup(self) -> bool:
+        """Whether any state holds while the actuator saturates."""
+        return bool(np.any(self.law.freeze))
+
+    def term(self, kind) -> Term | None:
+        """The first term that is an instance of ``kind`` (a class), or None."""
+        return next((t for t in self.terms if isinstance(t, kind)), None)
+
+    def lowered_term(self, term: Term) -> LoweredTerm:
+        """``term`` bound to this controller's model."""
+        for t, lt in zip(self.terms, self.lowered):
+            if t is term:
+                return lt
+        raise ValueError("the term is not one of this controller's")
+
+    def state_owner(self, name: str) -> Term:
+        """The term whose state is ``name``."""
+        for t, lt in zip(self.terms, self.lowered):
+            if lt.state is not None and lt.state.name == name:
+                return t
+        raise KeyError(f"{self.name!r} has no state {name!r}; its states are {list(self.state_layout.names)}")
 
     def initial_state(self) -> ControllerState:
-        """``a_hat(0)`` = the controller model's parameters, ``theta(0)`` from the fuzzy term."""
-        fuzzy = next((t for t in self.terms if isinstance(t, FuzzyFriction)), None)
-        theta = fuzzy.initial_theta(self.n_joints) if fuzzy else np.zeros((self.n_joints, 0))
-        return ControllerState(self.model.params, np.ascontiguousarray(theta))
+        """Every term's initial state (``a_hat(0)`` = the controller model's parameters, ...)."""
+        parts = [s.initial.reshape(-1) for s in self.state_specs]
+        return ControllerState(self.state_layout, np.concatenate(parts) if parts else np.zeros(0))
+
+    def state(self, **slices) -> ControllerState:
+        """A controller state from every named slice (``a_hat=..., theta=...``)."""
+        missing = sorted(set(self.state_layout.names) - set(slices))
+        extra = sorted(set(slices) - set(self.state_layout.names))
+        if missing or extra:
+            raise ValueError(f"{self.name!r} has the states {list(self.state_layout.names)}; "
+                             + (f"missing {missing}" if missing else f"no {extra}"))
+        return self.initial_state().replace(**slices)
 
     def describe(self) -> str:
-        """The controller and its gains, one term per line."""
-        # formatted on demand: a Monte-Carlo sample builds controllers it never describes
-        data = self.law._asdict()
-        lines = [f"Lambda = {format_gain(data['lam'])}"] + [t.describe(data) for t in self.terms]
-        return f"{self.name}: " + "; ".join(lines) + ("; anti-windup" if self.anti_windup else "")
+        """The controller and its gains, one term per clause."""
+        lines = [f"Lambda = {format_gain(self.law.lam)}"] + [t.describe(lt) for t, lt in zip(self.terms, self.lowered)]
+        return f"{self.name}: " + "; ".join(lines)
 
     # -- evaluation ---------------------------------------------------------------------------
-    def output(self, q, dq, state: ControllerState, q_d, dq_d, ddq_d) -> ControlOutput:
+    def state_vector(self, state, what: str = "state") -> np.ndarray:
+        """``state`` (a :class:`ControllerState` of this controller, or its vector) as a finite
+        float64 vector; ValueError naming what is wrong."""
+        if isinstance(state, ControllerState):
+            if state.layout != self.state_layout:
+                raise ValueError(f"{what} has the states {list(state.names)}; {self.name!r} has "
+                                 f"{list(self.state_layout.names)}")
+            v = state.vector
+        else:
+            v = np.asarray(state, dtype=np.float64).reshape(-1)
+            if v.shape != (self.n_states,):
+                raise ValueError(f"{what} must have {self.n_states} entries ({list(self.state_layout.names)}), "
+                                 f"got {v.shape[0]}")
+        bad = [name for name in self.state_layout.names if not np.all(np.isfinite(self.state_layout.view(v, name)))]
+        if bad:
+            raise ValueError(f"{what}.{bad[0]} must be finite")
+        return np.ascontiguousarray(v, dtype=np.float64)
+
+    def output(self, q, dq, state, q_d, dq_d, ddq_d) -> ControlOutput:
         """Evaluate the law at measured ``(q, dq)`` against the reference ``(q_d, dq_d, ddq_d)``.
 
         Returns the torque, the sliding variable, the friction compensation and the time
         derivative of ``state`` (which is not modified).
         """
-        n, p, m = self.n_joints, self.n_params, self.n_sets
+        n = self.n_joints
         args = [as_vector(k, v, n) for k, v in (("q", q), ("dq", dq))]
-        a_hat = as_vector("state.a_hat", state.a_hat, p)
-        theta = np.ascontiguousarray(state.theta, dtype=np.float64)
-        if theta.shape != (n, m) or not np.all(np.isfinite(theta)):
-            raise ValueError(f"state.theta must be finite with shape {(n, m)}, got {theta.shape}")
+        z = np.array(self.state_vector(state))  # (writeable: one compiled signature)
         refs = [as_vector(k, v, n) for k, v in (("q_d", q_d), ("dq_d", dq_d), ("ddq_d", ddq_d))]
-        tau, s, fhat, da, dth = np.empty(n), np.empty(n), np.empty(n), np.empty(p), np.empty(n * m)
-        work = LawWork.allocate(n, p, m)
-        step = self.step_function()
-        step(args[0], args[1], a_hat, theta.ravel(), *refs, self.law, work, tau, da, dth, s, fhat)
+        tau, s, fhat, dz = np.empty(n), np.empty(n), np.empty(n), np.empty(self.n_states)
+        work = LawWork.allocate(n, self.scratch_size)
+        self.step_function()(args[0], args[1], z, *refs, self.law, work, tau, dz, s, fhat)
         self.model.raise_kernel_error()
-        return ControlOutput(tau, s, fhat, ControllerState(da, dth.reshape(n, m)))
+        return ControlOutput(tau, s, fhat, ControllerState(self.state_layout, dz))
+
+    def bindings(self) -> tuple:
+        """The kernels the law's templates call, as ``instantiate`` bindings: the terms, the
+        model's regressor, its sizes."""
+        return (("TERMS", term_chain(self.kernels)), ("REGRESSOR", self.model.kernels.regressor)) \
+            + size_bindings(self.model)
 
     def step_function(self):
-        """The law with this controller's model bound: compiled when the model is, else Python."""
-        compiled = self.model.compiled and jit_enabled()
-        return instantiate(control_law, (("REGRESSOR", self.model.kernels.regressor),) + size_bindings(self.model),
-                           compiled)
+        """The law with this controller's terms and model bound: compiled when the model is, else
+        Python."""
+        return instantiate(control_law, self.bindings(), self.model.compiled and jit_enabled())

@@ -69,7 +69,7 @@ class Safeguards:
 
     ``sigma``, ``dead_zone``, ``bounds``: of the a^ law (see :class:`ModelCompensation`);
     ``fuzzy_sigma``, ``fuzzy_dead_zone``: of the Theta law (see :class:`FuzzyFriction`);
-    ``anti_windup``: freeze both while the actuator saturates.
+    ``anti_windup``: hold both while the actuator saturates (each adaptive term's own option).
     """
 
     sigma: float = 0.0
@@ -84,12 +84,13 @@ NO_SAFEGUARDS = Safeguards()
 
 
 def _model_term(gains: Gains, sg: Safeguards) -> ModelCompensation:
-    return ModelCompensation(gamma=gains.gamma, sigma=sg.sigma, dead_zone=sg.dead_zone, bounds=sg.bounds)
+    return ModelCompensation(gamma=gains.gamma, sigma=sg.sigma, dead_zone=sg.dead_zone, bounds=sg.bounds,
+                             anti_windup=sg.anti_windup)
 
 
 def _fuzzy_term(gains: Gains, sg: Safeguards, basis, theta0) -> FuzzyFriction:
     return FuzzyFriction(basis=basis, rate=gains.fuzzy_rate, theta0=theta0, sigma=sg.fuzzy_sigma,
-                         dead_zone=sg.fuzzy_dead_zone)
+                         dead_zone=sg.fuzzy_dead_zone, anti_windup=sg.anti_windup)
 
 
 def dual_adaptive(model: RobotModel, gains: Gains = DEFAULT_GAINS, *, basis: FuzzyBasis | None = None,
@@ -106,7 +107,6 @@ def dual_adaptive(model: RobotModel, gains: Gains = DEFAULT_GAINS, *, basis: Fuz
         ),
         lam=gains.lam,
         name=name,
-        anti_windup=safeguards.anti_windup,
     )
 
 
@@ -116,7 +116,7 @@ def slotine_li(model: RobotModel, gains: Gains = DEFAULT_GAINS, *, safeguards: S
     if safeguards.fuzzy_sigma or safeguards.fuzzy_dead_zone:
         raise ValueError("slotine_li has no fuzzy term: fuzzy_sigma and fuzzy_dead_zone do not apply")
     return Controller(model, (_model_term(gains, safeguards), SlidingFeedback(kd=gains.kd)),
-                      lam=gains.lam, name=name, anti_windup=safeguards.anti_windup)
+                      lam=gains.lam, name=name)
 
 
 def adaptive_fuzzy(model: RobotModel, gains: Gains = DEFAULT_GAINS, *, basis: FuzzyBasis | None = None,
@@ -135,14 +135,14 @@ def adaptive_fuzzy(model: RobotModel, gains: Gains = DEFAULT_GAINS, *, basis: Fu
         ),
         lam=gains.lam,
         name=name,
-        anti_windup=safeguards.anti_windup,
     )
 
 
 def computed_torque(model: RobotModel, gains: Gains = DEFAULT_GAINS, *, friction: Friction | None = None,
                     safeguards: Safeguards = NO_SAFEGUARDS, name: str = "ctc") -> Controller:
     """Computed torque ``tau = D^(ddq_d - Kv de - Kp e) + C^ dq + G^`` with the fixed nominal
-    model; ``friction`` adds a known friction feedforward (none in the paper's baseline)."""
+    model; ``friction`` adds a known friction feedforward (none in the paper's baseline).  It has
+    no state, so anti-windup changes nothing."""
     if safeguards != NO_SAFEGUARDS and safeguards != Safeguards(anti_windup=safeguards.anti_windup):
         raise ValueError("computed torque does not adapt: adaptation safeguards do not apply")
     terms = (ComputedTorque(kp=gains.kp, kv=gains.kv),)

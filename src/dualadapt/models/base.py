@@ -84,6 +84,11 @@ class RobotModel(ABC):
     def with_params(self, a) -> "RobotModel":
         """A copy of this model with parameter vector ``a``."""
 
+    @property
+    def param_defaults(self) -> dict[str, float]:
+        """Parameters a scenario file may leave out of ``model_params``, with their values."""
+        return {}
+
     # -- derived, shared by every model ---------------------------------------------------
     @property
     def n_params(self) -> int:

@@ -240,6 +240,11 @@ class TwoLinkArm(RobotModel):
         return ("alpha", "beta", "eps", "eta")
 
     @property
+    def param_defaults(self) -> dict[str, float]:
+        """``eta`` (the end body's centre of mass off the link's axis) is 0 unless given."""
+        return {"eta": 0.0}
+
+    @property
     def constants(self) -> np.ndarray:
         return self._c.copy()
 

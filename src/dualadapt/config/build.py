@@ -1,0 +1,283 @@
+"""Turning a validated scenario document into a :class:`~dualadapt.Scenario`: the robot, its
+friction, the reference, the plant's parts and events, and every controller (a preset, or an
+explicit list of terms).  Every fault raises :class:`ScenarioError` naming its key."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from ..controllers import CONTROLLERS, BuildContext, Controller, Gains, Safeguards
+from ..controllers.terms.model_compensation import bounds_by_name
+from ..friction import friction_builder
+from ..fuzzy import FuzzyBasis
+from ..models import TwoLinkArm
+from ..plant import Plant
+from ..plant_parts import Actuator, PlantEvent
+from ..scenario import Scenario
+from ..sensors import Sensor
+from ..trajectories import Quintic, Sinusoid, SumOfSines
+from .schema import (GAINS_USED, MODEL_ALTERNATIVES, ControllerSpec, FuzzySpec, Robot, SafeguardSpec, ScenarioError,
+                     ScenarioSpec, friction_spec, term_spec)
+
+__all__ = ["build", "build_robot", "nominal_params"]
+
+
+def _wrap(key: str, fn, *args, **kwargs):
+    try:
+        return fn(*args, **kwargs)
+    except ScenarioError:
+        raise
+    except (ValueError, TypeError, OverflowError) as exc:
+        raise ScenarioError(f"{key}: {exc}") from None
+
+
+def _per_joint(key, v, n, default=None):
+    if v is None:
+        v = default
+    arr = np.asarray(v, dtype=float)
+    if arr.ndim == 0:
+        arr = np.full(n, float(arr))
+    if arr.shape != (n,):
+        raise ScenarioError(f"{key}: needs one value or {n} (one per joint), got {arr.tolist()}")
+    if not np.all(np.isfinite(arr)):
+        raise ScenarioError(f"{key}: must be finite, got {arr.tolist()}")
+    return arr
+
+
+def build_robot(spec: Robot):
+    """The robot model of the ``[robot]`` table (the true arm)."""
+    if spec.model != "two_link":
+        given = [k for k in ("params", "physical", "e1", "e2", "coriolis_form") if getattr(spec, k) is not None]
+        if given:
+            raise ScenarioError(f"robot: {given} apply to model 'two_link' only; a URDF robot's parameters come from its file")
+        try:
+            from ..models.pinocchio_model import PinocchioModel
+        except ImportError as exc:  # pragma: no cover - the module itself imports nothing heavy
+            raise ScenarioError(f"robot: {exc}") from None
+        locked = tuple(spec.locked_joints or ())
+        try:
+            if spec.model == "example_robot":
+                if not spec.name or spec.path:
+                    raise ScenarioError("robot: model 'example_robot' needs name (e.g. \"panda\") and no path")
+                return PinocchioModel.from_example_robot(spec.name, locked_joints=locked, gravity=spec.gravity)
+            if not spec.path or spec.name:
+                raise ScenarioError("robot: model 'urdf' needs path (a URDF file) and no name")
+            return PinocchioModel.from_urdf(spec.path, locked_joints=locked, gravity=spec.gravity)
+        except ScenarioError:
+            raise
+        except ImportError as exc:
+            raise ScenarioError(f"robot: {exc}") from None
+        except (ValueError, OSError, RuntimeError) as exc:
+            raise ScenarioError(f"robot: {exc}") from None
+    for k in ("name", "path", "locked_joints", "gravity"):
+        if getattr(spec, k) is not None:
+            raise ScenarioError(f"robot.{k}: applies to URDF robots, not to model 'two_link'")
+    form = spec.coriolis_form or "christoffel"
+    if (spec.params is None) == (spec.physical is None):
+        raise ScenarioError("robot: give exactly one of robot.params or robot.physical")
+    if spec.physical is not None:
+        if spec.e1 is not None or spec.e2 is not None:
+            raise ScenarioError("robot: e1 and e2 follow from robot.physical; remove them")
+        return _wrap("robot.physical", TwoLinkArm.from_physical, **spec.physical.model_dump(),
+                     coriolis_form=form)
+    kw = spec.params.model_dump()
+    if spec.e1 is not None:
+        kw["e1"] = spec.e1
+    if spec.e2 is not None:
+        kw["e2"] = spec.e2
+    return _wrap("robot.params", TwoLinkArm, **kw, coriolis_form=form)
+
+
+def _friction(table: dict, n: int, key: str = "friction"):
+    """The friction model of a ``[friction]`` table (a registered model and its coefficients)."""
+    kind, coeffs = _wrap(key, friction_spec, table, ())
+    _, make = friction_builder(kind)
+    return _wrap(key, make, coeffs, n)
+
+
+def _reference(spec: Reference, n: int):
+    fields = {k for k, v in spec.model_dump().items() if v is not None and k != "kind"}
+    allowed = {"sinusoid": {"amplitude", "frequency", "phase", "offset"},
+               "sum_of_sines": {"amplitudes", "frequencies", "phases", "offset"},
+               "quintic": {"q0", "q1", "t0", "t1"}}[spec.kind]
+    if fields - allowed:
+        raise ScenarioError(f"reference: {sorted(fields - allowed)} not used by kind {spec.kind!r}; "
+                            f"it takes {sorted(allowed)}")
+    if spec.kind == "sinusoid":
+        return _wrap("reference", Sinusoid, n, amplitude=_per_joint("reference.amplitude", spec.amplitude, n, 1.0),
+                     frequency=_per_joint("reference.frequency", spec.frequency, n, 1.0),
+                     phase=_per_joint("reference.phase", spec.phase, n, 0.0),
+                     offset=_per_joint("reference.offset", spec.offset, n, 0.0))
+    if spec.kind == "sum_of_sines":
+        if spec.amplitudes is None or spec.frequencies is None:
+            raise ScenarioError("reference: kind 'sum_of_sines' needs amplitudes and frequencies (one list per joint)")
+        return _wrap("reference", SumOfSines, spec.amplitudes, spec.frequencies, spec.phases,
+                     None if spec.offset is None else _per_joint("reference.offset", spec.offset, n))
+    if spec.q0 is None or spec.q1 is None or spec.t1 is None:
+        raise ScenarioError("reference: kind 'quintic' needs q0, q1 and t1")
+    return _wrap("reference", Quintic, spec.q0, spec.q1, spec.t1, 0.0 if spec.t0 is None else spec.t0)
+
+
+def _model_of(spec: ControllerSpec, arm, key: str):
+    """The controller's own model: ``model_scale`` times the true parameters, ``model_params``
+    by name, or ``model_perturbation`` (a consistent wrong model of a URDF robot)."""
+    chosen = [k for k in MODEL_ALTERNATIVES if getattr(spec, k) is not None]
+    if len(chosen) > 1:
+        raise ScenarioError(f"{key}: give one of model_scale, model_params, model_perturbation, not {chosen}")
+    two_link = isinstance(arm, TwoLinkArm)
+    if two_link and spec.model_perturbation is not None:
+        raise ScenarioError(f"{key}.model_perturbation: for URDF robots; the two-link arm takes model_scale or model_params")
+    if not two_link and spec.model_constants is not None:
+        raise ScenarioError(f"{key}.model_constants: the known constants of the two-link arm; a URDF robot's come "
+                            f"from its file")
+    if spec.model_perturbation is not None:
+        pert = spec.model_perturbation
+        return _wrap(f"{key}.model_perturbation", arm.perturbed, pert.spread, pert.seed)
+    if spec.model_constants is not None:
+        c = spec.model_constants
+        arm = _wrap(f"{key}.model_constants", dataclasses.replace, arm, e1=c.e1, e2=c.e2)
+    if spec.model_params is not None:
+        return _wrap(f"{key}.model_params", arm.with_params, _params_by_name(spec.model_params, arm))
+    scale = 1.0 if spec.model_scale is None else spec.model_scale
+    if not (math.isfinite(scale) and scale > 0):
+        raise ScenarioError(f"{key}.model_scale: must be a finite number > 0 (got {scale!r})")
+    return _wrap(f"{key}.model_scale", arm.with_params, scale * arm.params)
+
+
+def _params_by_name(given: dict, arm) -> np.ndarray:
+    names = tuple(arm.param_names)
+    defaults = arm.param_defaults
+    unknown = sorted(set(given) - set(names))
+    missing = [k for k in names if k not in given and k not in defaults]
+    if unknown or missing:
+        shown = ", ".join(names[:8]) + (f", ... ({len(names)} in all)" if len(names) > 8 else "")
+        what = f"{unknown} are not parameters of the model" if unknown else f"missing {missing[:8]}"
+        raise ValueError(f"{what}; it has {shown}")
+    return np.array([given.get(k, defaults.get(k)) for k in names], dtype=np.float64)
+
+
+def nominal_params(spec: ControllerSpec, arm) -> np.ndarray:
+    """The parameters of the model a controller spec states (for switching it to model_params)."""
+    return _model_of(spec, arm, f"controllers ({spec.name})").params
+
+
+def _controller(spec: ControllerSpec, arm, index: int, context: BuildContext):
+    key = f"controllers[{index}] ({spec.name})"
+    if (spec.kind is None) == (spec.terms is None):
+        raise ScenarioError(f"{key}: give a preset kind ({', '.join(GAINS_USED)}) or a list of terms, not "
+                            + ("both" if spec.kind else "neither"))
+    nominal = _model_of(spec, arm, key)
+    if spec.terms is not None:
+        return _terms_controller(spec, nominal, key, context)
+    if spec.lam is not None:
+        raise ScenarioError(f"{key}.lam: a preset takes Lambda in its gains (gains.lam)")
+    return _preset_controller(spec, arm, nominal, key)
+
+
+def _terms_controller(spec: ControllerSpec, nominal, key: str, context: BuildContext):
+    given = [k for k in ("gains", "fuzzy", "safeguards") if getattr(spec, k) is not None] + \
+        (["anti_windup"] if spec.anti_windup else [])
+    if given:
+        raise ScenarioError(f"{key}: {given} belong to a preset; with a list of terms each term takes its own "
+                            f"gains and safeguards")
+    ctx = context._replace(model=nominal)
+    terms = []
+    for j, entry in enumerate(spec.terms):
+        where = f"{key}.terms[{j}]"
+        cls, values = _wrap(where, term_spec, entry, ())
+        terms.append(_wrap(f"{where} ({cls.kind})", cls.from_spec, dict(values), ctx))
+    lam = 5.0 if spec.lam is None else spec.lam
+    return _wrap(key, Controller, nominal, tuple(terms), lam=lam, name=spec.name)
+
+
+def _preset_controller(spec: ControllerSpec, arm, nominal, key: str):
+    if spec.gains is not None:
+        unused = set(spec.gains.model_fields_set) - set(GAINS_USED[spec.kind])
+        if unused:
+            raise ScenarioError(f"{key}.gains: {sorted(unused)} not used by kind {spec.kind!r}; "
+                                f"it takes {list(GAINS_USED[spec.kind])}")
+        gains = Gains(**spec.gains.model_dump())
+    else:
+        gains = Gains()
+    kwargs = {}
+    sg = spec.safeguards
+    if sg is not None or spec.anti_windup:
+        sg = sg or SafeguardSpec()
+        bounds = _wrap(f"{key}.safeguards", bounds_by_name, sg.lower, sg.upper, nominal.param_names)
+        kwargs["safeguards"] = Safeguards(sigma=sg.sigma, dead_zone=sg.dead_zone, bounds=bounds,
+                                          fuzzy_sigma=sg.fuzzy_sigma, fuzzy_dead_zone=sg.fuzzy_dead_zone,
+                                          anti_windup=spec.anti_windup)
+    if spec.kind in ("dual", "fuzzy"):
+        f = spec.fuzzy or FuzzySpec()
+        kwargs["basis"] = _wrap(f"{key}.fuzzy", FuzzyBasis.uniform, arm.n_joints, f.centres, f.width)
+    elif spec.fuzzy is not None:
+        raise ScenarioError(f"{key}.fuzzy: controller kind {spec.kind!r} has no fuzzy term")
+    return _wrap(key, CONTROLLERS[spec.kind], nominal, gains, name=spec.name, **kwargs)
+
+
+def build(spec: ScenarioSpec) -> Scenario:
+    """The :class:`Scenario` a validated document describes (raises :class:`ScenarioError`)."""
+    arm = build_robot(spec.robot)
+    n = arm.n_joints
+    friction = _friction(spec.friction, n)
+    actuator = None
+    if spec.actuator is not None:
+        actuator = Actuator(_per_joint("actuator.limit", spec.actuator.limit, n))
+        _wrap("actuator.limit", actuator.limits, n)
+    events = []
+    for i, ev in enumerate(spec.events):
+        key = f"events[{i}]"
+        if not isinstance(arm, TwoLinkArm) and (ev.params is not None or ev.physical is not None):
+            raise ScenarioError(f"{key}: parameter events are for the two-link arm; on a URDF robot only friction "
+                                f"events are supported")
+        if ev.params is not None and ev.physical is not None:
+            raise ScenarioError(f"{key}: give params or physical, not both")
+        params = None
+        if ev.params is not None:
+            params = [getattr(ev.params, k) for k in arm.param_names]
+        elif ev.physical is not None:
+            changed = _wrap(f"{key}.physical", TwoLinkArm.from_physical, **ev.physical.model_dump())
+            if not (math.isclose(changed.e1, arm.e1, rel_tol=1e-12, abs_tol=1e-12)
+                    and math.isclose(changed.e2, arm.e2, rel_tol=1e-12, abs_tol=1e-12)):
+                raise ScenarioError(
+                    f"{key}.physical: an event may change the parameters alpha, beta, eps, eta (a payload: "
+                    f"me, lce, Ie, delta_e), not the known constants: m1, l1, lc1, I1 and g give e1 = "
+                    f"{changed.e1:.6g}, e2 = {changed.e2:.6g} against the robot's {arm.e1:.6g}, {arm.e2:.6g}")
+            params = changed.params
+        fr = None if ev.friction is None else _friction(ev.friction, n, f"{key}.friction")
+        events.append(_wrap(key, PlantEvent, t=ev.t, params=params, friction=fr, label=ev.label))
+    plant = _wrap("events", Plant, arm, friction, actuator, tuple(events))
+    sensor = None
+    if spec.sensor is not None:
+        if spec.control is None:
+            raise ScenarioError("sensor: needs a sampled-data loop ([control] period)")
+        sensor = _wrap("sensor", Sensor, q_noise=_per_joint("sensor.q_noise", spec.sensor.q_noise, n),
+                       dq_noise=_per_joint("sensor.dq_noise", spec.sensor.dq_noise, n), seed=spec.sensor.seed,
+                       velocity=spec.sensor.velocity, filter_time_constant=spec.sensor.filter_time_constant)
+    if spec.control is not None:
+        steps = spec.control.period / spec.dt
+        samples = spec.t_final / spec.control.period
+        if abs(steps - round(steps)) > 1e-9 * steps or round(steps) < 1:
+            raise ScenarioError(f"control.period: must be a whole number of dt = {spec.dt:g} (got {spec.control.period!r})")
+        if abs(samples - round(samples)) > 1e-9 * samples:
+            raise ScenarioError(f"control.period: t_final = {spec.t_final:g} must be a whole number of periods "
+                                f"(got {spec.control.period!r})")
+    ref = _reference(spec.reference, n)
+    if ref.n_joints != n:
+        raise ScenarioError(f"reference: has {ref.n_joints} joints, the robot {n}")
+    q0 = _per_joint("initial.q", spec.initial.q, n)
+    dq0 = _per_joint("initial.dq", spec.initial.dq, n, 0.0)
+    names = [c.name for c in spec.controllers]
+    dup = sorted({x for x in names if names.count(x) > 1})
+    if dup:
+        raise ScenarioError(f"controllers: names must be unique, repeated {dup}")
+    context = BuildContext(arm, friction, ref)
+    controllers = tuple(_controller(c, arm, i, context) for i, c in enumerate(spec.controllers))
+    return _wrap("scenario", Scenario, name=spec.name, plant=plant, reference=ref, controllers=controllers,
+                 q0=q0, dq0=dq0, t_final=spec.t_final, dt=spec.dt,
+                 notes=(f"divergence bound {spec.divergence_bound:g}",), divergence_bound=spec.divergence_bound,
+                 control_period=None if spec.control is None else spec.control.period,
+                 delay=False if spec.control is None else spec.control.delay, sensor=sensor)

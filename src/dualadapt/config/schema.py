@@ -1,0 +1,413 @@
+"""The scenario-file schema: what a document may hold, checked with messages that name each key.
+
+A scenario file states everything a run needs; :func:`resolve` fills every default, so the
+resolved document (``dualadapt show``) re-runs to the same numbers.  Layout (every key below is
+allowed, no other)::
+
+    name = "paper"
+    t_final = 20.0                 # s
+    dt = 0.001                     # s, RK4 step; t_final / dt a whole number
+    divergence_bound = 1e6         # |state| above this stops a run as diverged
+
+    [robot]                        # the true arm (the plant)
+    model = "two_link"             # or "example_robot" (name, locked_joints), "urdf" (path, gravity)
+    coriolis_form = "christoffel"  # or "printed" (the paper's non-skew matrix, reproduction only)
+    params = {alpha = 6.7333, beta = 3.4, eps = 3.0, eta = 0.0}   # or [robot.physical]
+    e1 = -0.58333                  # known gravity constant
+    e2 = 9.81                      # g
+    # [robot.physical]: m1, l1, lc1, I1, me, lce, Ie, delta_e, g (instead of params, e1, e2)
+
+    [friction]                     # in the plant only; scalars apply to every joint
+    model = "viscous_coulomb"      # a registered friction model: "viscous_coulomb", "stribeck",
+    viscous = 0.5                  # "none", or one a program registered; its own coefficients
+    coulomb = 0.2
+
+    [reference]
+    kind = "sinusoid"              # amplitude, frequency, phase, offset (scalar or per joint)
+    # kind = "sum_of_sines"        # amplitudes, frequencies, phases: one list per joint; offset
+    # kind = "quintic"             # q0, q1, t0, t1
+
+    [initial]
+    q = [0.5, 0.5]
+    dq = [0.0, 0.0]
+
+    [[controllers]]                # a preset ...
+    name = "dual"
+    kind = "dual"                  # dual, slotine_li, fuzzy, ctc
+    model_scale = 0.7              # the controller's model: model_scale * the true params,
+    # model_params = {...}         # or stated outright by the model's parameter names,
+    # model_perturbation = {spread = 0.2, seed = 1}    # or a consistent wrong one (URDF robots)
+    gains = {lam = 5.0, kd = 50.0, gamma = 2.0, fuzzy_rate = 20.0, w = 0.5, phi = 0.05, kp = 25.0, kv = 10.0}
+    fuzzy = {centres = [-0.5236, -0.2618, 0.0, 0.2618, 0.5236], width = 0.1309}
+    # anti_windup = true; [controllers.safeguards] sigma, dead_zone, lower, upper (by parameter
+    # name), fuzzy_sigma, fuzzy_dead_zone
+
+    [[controllers]]                # ... or an explicit list of terms, each with its own keys
+    name = "mine"
+    lam = 5.0
+    model_scale = 0.7
+    terms = [{kind = "model_compensation", gamma = 2.0}, {kind = "sliding_feedback", kd = 50.0}]
+
+Gains are a scalar (``k I``), one value per joint or a full matrix (``gamma``: per parameter).
+The terms (:func:`dualadapt.controllers.term_kinds`) and friction models
+(:func:`dualadapt.friction.friction_kinds`) declare their own keys.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from .._schema import Gain, PerJoint, field_schema
+from ..controllers import DEFAULT_GAINS, term_class
+from ..friction import friction_builder
+from ..fuzzy import PAPER_CENTRES, PAPER_WIDTH
+
+__all__ = ["ScenarioError", "ScenarioSpec", "ControllerSpec", "validate", "resolve", "GAINS_USED", "PRESETS",
+           "MODEL_ALTERNATIVES", "term_spec", "friction_spec", "FuzzySpec"]
+
+
+class ScenarioError(ValueError):
+    """A scenario file or an override is invalid; the message names each key and what is allowed."""
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+
+
+class Physical(_Strict):
+    m1: float
+    l1: float
+    lc1: float
+    I1: float
+    me: float
+    lce: float
+    Ie: float
+    delta_e: float = 0.0
+    g: float = 9.81
+
+
+class Params(_Strict):
+    alpha: float
+    beta: float
+    eps: float
+    eta: float = 0.0
+
+
+class Robot(_Strict):
+    #: "two_link": the paper's analytic arm; "example_robot": a robot of example-robot-data
+    #: (``name``); "urdf": a URDF file (``path``).  The last two need the robots extra.
+    model: Literal["two_link", "example_robot", "urdf"] = "two_link"
+    coriolis_form: Literal["christoffel", "printed"] | None = None
+    params: Params | None = None
+    physical: Physical | None = None
+    e1: float | None = None
+    e2: float | None = None
+    name: str | None = None
+    path: str | None = None
+    locked_joints: list[str] | None = None
+    gravity: list[float] | None = None
+
+
+class Perturbation(_Strict):
+    """A physically consistent wrong model of a URDF robot (PinocchioModel.perturbed)."""
+
+    spread: Annotated[float, Field(ge=0, lt=1)]
+    seed: Annotated[int, Field(ge=0)] = 0
+
+
+class Reference(_Strict):
+    kind: Literal["sinusoid", "sum_of_sines", "quintic"] = "sinusoid"
+    amplitude: PerJoint | None = None
+    frequency: PerJoint | None = None
+    phase: PerJoint | None = None
+    offset: PerJoint | None = None
+    amplitudes: list[list[float]] | None = None
+    frequencies: list[list[float]] | None = None
+    phases: list[list[float]] | None = None
+    q0: list[float] | None = None
+    q1: list[float] | None = None
+    t0: float | None = None
+    t1: float | None = None
+
+
+class Initial(_Strict):
+    q: list[float]
+    dq: list[float] | None = None
+
+
+class GainsSpec(_Strict):
+    """The gains of a preset controller; defaults are the project's (controllers.DEFAULT_GAINS)."""
+
+    lam: Gain = DEFAULT_GAINS.lam
+    kd: Gain = DEFAULT_GAINS.kd
+    gamma: Gain = DEFAULT_GAINS.gamma
+    fuzzy_rate: PerJoint = DEFAULT_GAINS.fuzzy_rate
+    w: Gain = DEFAULT_GAINS.w
+    phi: PerJoint = DEFAULT_GAINS.phi
+    kp: Gain = DEFAULT_GAINS.kp
+    kv: Gain = DEFAULT_GAINS.kv
+
+
+#: The preset controllers and the gains each uses (others are rejected, and left out of resolved
+#: documents).
+GAINS_USED = {
+    "dual": ("lam", "kd", "gamma", "fuzzy_rate", "w", "phi"),
+    "slotine_li": ("lam", "kd", "gamma"),
+    "fuzzy": ("lam", "kd", "fuzzy_rate", "w", "phi"),
+    "ctc": ("kp", "kv"),
+}
+PRESETS = tuple(GAINS_USED)
+
+#: the ways to state a controller's model: exactly one (none: model_scale = 1)
+MODEL_ALTERNATIVES = ("model_scale", "model_params", "model_perturbation")
+
+
+class FuzzySpec(_Strict):
+    centres: list[float] = Field(default_factory=lambda: list(PAPER_CENTRES))
+    width: PerJoint = PAPER_WIDTH
+
+
+class SafeguardSpec(_Strict):
+    sigma: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.0
+    dead_zone: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.0
+    #: projection bounds of the estimate, by the model's parameter names (others free)
+    lower: dict[str, float] | None = None
+    upper: dict[str, float] | None = None
+    fuzzy_sigma: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.0
+    fuzzy_dead_zone: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.0
+
+
+class ModelConstants(_Strict):
+    """The known constants of the controller's two-link model (default: the robot's)."""
+
+    e1: float
+    e2: float
+
+
+class ControllerSpec(_Strict):
+    name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_.-]+$", max_length=64)]
+    #: a preset; or give ``terms`` (and ``lam``) instead
+    kind: Literal["dual", "slotine_li", "fuzzy", "ctc"] | None = None
+    terms: list[dict[str, Any]] | None = None
+    lam: Gain | None = None
+    model_scale: float | None = None
+    #: the controller model's parameters by name
+    model_params: dict[str, float] | None = None
+    model_constants: ModelConstants | None = None
+    model_perturbation: Perturbation | None = None
+    gains: GainsSpec | None = None
+    fuzzy: FuzzySpec | None = None
+    anti_windup: bool = False
+    safeguards: SafeguardSpec | None = None
+
+
+class ControlSpec(_Strict):
+    period: Annotated[float, Field(gt=0, allow_inf_nan=False)]
+    delay: bool = False
+
+
+class SensorSpec(_Strict):
+    q_noise: PerJoint = 0.0
+    dq_noise: PerJoint = 0.0
+    seed: Annotated[int, Field(ge=0)] = 0
+    velocity: Literal["measured", "filtered_difference"] = "measured"
+    filter_time_constant: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.005
+
+
+class ActuatorSpec(_Strict):
+    limit: PerJoint
+
+
+class EventSpec(_Strict):
+    t: Annotated[float, Field(ge=0)]
+    label: str = ""
+    params: Params | None = None
+    physical: Physical | None = None
+    #: the friction from then on: a table as [friction], of the plant's friction model
+    friction: dict[str, Any] | None = None
+
+
+class MonteCarloSpec(_Strict):
+    #: perturbations ``KEY=DIST:SPREAD[:rel|abs]`` used by `dualadapt montecarlo` (see montecarlo.py)
+    perturb: list[str] = Field(default_factory=list)
+
+
+class ScenarioSpec(_Strict):
+    name: str = "custom"
+    t_final: Annotated[float, Field(gt=0)] = 20.0
+    dt: Annotated[float, Field(gt=0)] = 1e-3
+    divergence_bound: Annotated[float, Field(gt=0)] = 1e6
+    robot: Robot
+    #: ``model`` (a registered friction model) and its coefficients
+    friction: dict[str, Any] = Field(default_factory=lambda: {"model": "viscous_coulomb"})
+    reference: Reference = Field(default_factory=Reference)
+    initial: Initial
+    control: ControlSpec | None = None
+    sensor: SensorSpec | None = None
+    actuator: ActuatorSpec | None = None
+    events: list[EventSpec] = Field(default_factory=list)
+    controllers: list[ControllerSpec] = Field(min_length=1)
+    montecarlo: MonteCarloSpec | None = None
+
+    @field_validator("t_final", "dt", "divergence_bound")
+    @classmethod
+    def _is_finite(cls, v):
+        if not math.isfinite(v):
+            raise ValueError("must be finite")
+        return v
+
+
+# -- messages --------------------------------------------------------------------------------------
+def _loc(loc) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        else:
+            out += ("." if out else "") + str(part)
+    return out
+
+
+def _lines(exc: ValidationError, prefix: tuple = ()) -> list[str]:
+    lines = []
+    for err in exc.errors():
+        loc = prefix + tuple(p for p in err["loc"] if not (isinstance(p, str) and ("[" in p or p in (
+            "float", "list[float]", "list[list[float]]", "function-after[_is_finite(), float]", "str"))))
+        key = _loc(loc) or "(top level)"
+        if err["type"] == "extra_forbidden":
+            msg = "unknown key"
+        elif err["type"] == "missing":
+            msg = "missing (required)"
+        else:
+            msg = err["msg"]
+        given = err.get("input")
+        shown = "" if err["type"] == "missing" or isinstance(given, dict) else f" (got {given!r})"
+        lines.append(f"{key}: {msg}{shown}")
+    return lines
+
+
+def _error(lines: list[str], source: str) -> ScenarioError:
+    # several union branches report the same key: keep the first message per key
+    seen, unique = set(), []
+    for line in lines:
+        k = line.split(":", 1)[0]
+        if k not in seen:
+            seen.add(k)
+            unique.append(line)
+    return ScenarioError(f"{source}: invalid scenario\n  " + "\n  ".join(unique))
+
+
+# -- the sections that registered terms and friction models declare -------------------------------
+_SCHEMAS: dict = {}
+
+
+def _schema_of(cls):
+    schema = getattr(cls, "schema", None)
+    if schema is None:
+        schema = _SCHEMAS.get(cls)
+        if schema is None:
+            schema = _SCHEMAS[cls] = field_schema(cls)
+    return schema
+
+
+def _validated(schema, data: dict, where: tuple, owner: str) -> dict:
+    """``data`` checked against ``schema`` (the keys of ``owner``, a term or a friction model)."""
+    try:
+        return schema.model_validate(data).model_dump()
+    except ValidationError as exc:
+        keys = ", ".join(schema.model_fields) or "none"
+        lines = [line.replace(": unknown key", f": not a key of {owner} (its keys: {keys})", 1)
+                 for line in _lines(exc, where)]
+        raise ValueError("\n".join(lines)) from None
+
+
+def term_spec(entry, where: tuple) -> tuple[type, dict]:
+    """``(term class, its validated keys with defaults)`` of a ``terms`` entry; ValueError with
+    one ``key: message`` line per fault."""
+    key = _loc(where)
+    if not isinstance(entry, dict):
+        raise ValueError(f"{key}: a term is a table with a kind, got {entry!r}")
+    kind = entry.get("kind")
+    if kind is None:
+        raise ValueError(f"{key}.kind: missing (required)")
+    try:
+        cls = term_class(kind)
+    except (KeyError, TypeError) as exc:
+        raise ValueError(f"{key}.kind: {exc.args[0] if isinstance(exc, KeyError) else exc}") from None
+    rest = {k: v for k, v in entry.items() if k != "kind"}
+    return cls, _validated(_schema_of(cls), rest, where, f"term {kind!r}")
+
+
+def friction_spec(table, where: tuple) -> tuple[str, dict]:
+    """``(model kind, its validated coefficients)`` of a friction table."""
+    key = _loc(where)
+    if not isinstance(table, dict):
+        raise ValueError(f"{key}: a friction table, got {table!r}")
+    kind = table.get("model", "viscous_coulomb")
+    try:
+        schema, _ = friction_builder(kind)
+    except (KeyError, TypeError) as exc:
+        raise ValueError(f"{key}.model: {exc.args[0] if isinstance(exc, KeyError) else exc}") from None
+    rest = {k: v for k, v in table.items() if k != "model"}
+    return kind, _validated(schema, rest, where, f"friction model {kind!r}")
+
+
+def validate(doc: dict, source: str = "scenario") -> ScenarioSpec:
+    """The document checked against the schema, the registered terms' and friction models' own
+    sections included (raises :class:`ScenarioError`)."""
+    if not isinstance(doc, dict):
+        raise ScenarioError(f"{source}: a scenario is a table of keys, got {type(doc).__name__}")
+    try:
+        spec = ScenarioSpec.model_validate(doc)
+    except ValidationError as exc:
+        raise _error(_lines(exc), source) from None
+    lines = []
+    sections = [(spec.friction, ("friction",))] + [(ev.friction, ("events", i, "friction"))
+                                                    for i, ev in enumerate(spec.events) if ev.friction is not None]
+    for table, where in sections:
+        try:
+            friction_spec(table, where)
+        except ValueError as exc:
+            lines += str(exc).splitlines()
+    for i, c in enumerate(spec.controllers):
+        for j, entry in enumerate(c.terms or ()):
+            try:
+                term_spec(entry, ("controllers", i, "terms", j))
+            except ValueError as exc:
+                lines += str(exc).splitlines()
+    if lines:
+        raise _error(lines, source)
+    return spec
+
+
+def resolve(spec: ScenarioSpec) -> dict:
+    """The document with every default filled in (what ``dualadapt show`` prints)."""
+    doc = spec.model_dump(exclude_none=True)
+    if spec.robot.model == "two_link":
+        doc["robot"].setdefault("coriolis_form", "christoffel")
+    kind, coeffs = friction_spec(spec.friction, ("friction",))
+    doc["friction"] = {"model": kind, **coeffs}
+    for ev_doc, ev in zip(doc["events"], spec.events):
+        if ev.friction is not None:
+            kind, coeffs = friction_spec(ev.friction, ())
+            ev_doc["friction"] = {"model": kind, **coeffs}
+    for c, cs in zip(doc["controllers"], spec.controllers):
+        if cs.kind is not None:
+            c["gains"] = {k: v for k, v in (cs.gains or GainsSpec()).model_dump().items() if k in GAINS_USED[cs.kind]}
+            if cs.kind in ("dual", "fuzzy") and "fuzzy" not in c:
+                c["fuzzy"] = FuzzySpec().model_dump()
+        else:
+            c["terms"] = [{"kind": entry["kind"], **_drop_none(term_spec(entry, ())[1])} for entry in cs.terms or ()]
+            c.setdefault("lam", DEFAULT_GAINS.lam)
+        if all(getattr(cs, k) is None for k in MODEL_ALTERNATIVES):
+            c["model_scale"] = 1.0
+    return doc
+
+
+def _drop_none(d: dict) -> dict:
+    # (TOML has no null: an unset option is left out)
+    return {k: v for k, v in d.items() if v is not None}
+

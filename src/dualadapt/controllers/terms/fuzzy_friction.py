@@ -1,0 +1,193 @@
+r"""Adaptive fuzzy friction compensation (paper, section IV and eq. 5).
+
+.. math::
+
+    \hat F_i(\dot q_i \mid \Theta_i) = \Theta_i^T\xi(\dot q_i),\qquad
+    \tau_{\text{fuzzy},i} = \hat F_i,\qquad
+    \dot\Theta_i = -\lambda_i^{-1}\bigl(s_i\,\xi(\dot q_i) + \sigma\Theta_i\bigr),
+
+with the Gaussian basis :math:`\xi` of :mod:`dualadapt.fuzzy` on each joint's velocity;
+sigma-modification (:math:`\sigma`, 0 is the paper's law), a dead zone (no adaptation while
+:math:`\max_i |s_i| < \delta`) and anti-windup are opt-in (``docs/safeguards.md``).  Without a
+learning ``rate`` the weights stay at ``theta0``: a fixed compensator with no state.  Its state is
+``theta``, the ``(n, m)`` weights (labels ``<joint>_<set>``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Annotated, Any, ClassVar
+
+import numpy as np
+from pydantic import BaseModel, Field
+
+from ..._linalg import as_matrix
+from ..._jit import higher_order, unbound
+from ..._schema import PerJoint, strict_config
+from ..._validate import as_nonnegative, as_positive_vector
+from ...fuzzy import PAPER_CENTRES, PAPER_WIDTH, FuzzyBasis, basis_weights
+from ...layout import StateSpec
+from ..term import LoweredTerm, Term, format_gain, register_term
+
+__all__ = ["FuzzyFriction"]
+
+N_JOINTS = unbound("N_JOINTS")
+
+# data: [m, rate (n), sigma, dead zone, centres (n m), widths (n m), grid (n 6), grid steps (n m)]
+# (the fixed compensator's [m, theta (n m), centres, widths, grid, grid steps])
+
+
+@higher_order
+def _adaptive_fuzzy(S, d, z, dz, w, tau, fhat):
+    n = N_JOINTS
+    m = int(d[0])
+    rate = d[1:1 + n]
+    sigma = d[1 + n]
+    o = 3 + n
+    centres = as_matrix(d[o:], n, m)
+    widths = as_matrix(d[o + n * m:], n, m)
+    grid = as_matrix(d[o + 2 * n * m:], n, 6)
+    step = as_matrix(d[o + 2 * n * m + 6 * n:], n, m)
+    xi = w[0:m]
+    s = S.s
+    s_max = 0.0
+    for i in range(n):
+        if abs(s[i]) > s_max:
+            s_max = abs(s[i])
+    adapt = s_max >= d[2 + n]
+    for i in range(n):
+        # xi = mu / total: one division, overlapping the sums below
+        inv = 1.0 / basis_weights(S.dq[i], i, centres, widths, grid, step, xi)
+        acc = 0.0
+        for k in range(m):
+            acc += z[i * m + k] * xi[k]
+        f = acc * inv
+        fhat[i] += f
+        tau[i] += f
+        if adapt:
+            gi = -rate[i] * s[i] * inv
+            gs = -rate[i] * sigma
+            for k in range(m):
+                dz[i * m + k] = gi * xi[k] + gs * z[i * m + k]
+    if not adapt:
+        for k in range(dz.shape[0]):
+            dz[k] = 0.0
+
+
+@higher_order
+def _fixed_fuzzy(S, d, z, dz, w, tau, fhat):
+    n = N_JOINTS
+    m = int(d[0])
+    theta = d[1:1 + n * m]
+    o = 1 + n * m
+    centres = as_matrix(d[o:], n, m)
+    widths = as_matrix(d[o + n * m:], n, m)
+    grid = as_matrix(d[o + 2 * n * m:], n, 6)
+    step = as_matrix(d[o + 2 * n * m + 6 * n:], n, m)
+    xi = w[0:m]
+    for i in range(n):
+        inv = 1.0 / basis_weights(S.dq[i], i, centres, widths, grid, step, xi)
+        acc = 0.0
+        for k in range(m):
+            acc += theta[i * m + k] * xi[k]
+        f = acc * inv
+        fhat[i] += f
+        tau[i] += f
+
+
+class FuzzyFrictionSpec(BaseModel):
+    model_config = strict_config()
+    #: the sets' centres (rad/s, the same on every joint) and width (one, or one per set)
+    centres: list[float] = Field(default_factory=lambda: list(PAPER_CENTRES))
+    width: PerJoint = PAPER_WIDTH
+    rate: PerJoint | None = None
+    theta0: list[list[float]] | None = None
+    sigma: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.0
+    dead_zone: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.0
+    anti_windup: bool = False
+
+
+@register_term
+@dataclass(frozen=True)
+class FuzzyFriction(Term):
+    """Fuzzy friction compensator :math:`\\Theta_i^T\\xi(\\dot q_i)`, adapted when ``rate`` is given.
+
+    Parameters
+    ----------
+    basis : FuzzyBasis
+        The Gaussian sets (default: the paper's five).
+    rate : float or vector, optional
+        Learning rate :math:`1/\\lambda_i` per joint (> 0).  ``None``: :math:`\\Theta` stays fixed.
+    theta0 : array_like (n, m), optional
+        Initial weights :math:`\\Theta(0)` (default zeros).
+    sigma : float
+        Sigma-modification :math:`\\dot\\Theta_i = -\\lambda_i^{-1}(s_i\\xi + \\sigma\\Theta_i)` (0: none).
+    dead_zone : float
+        No adaptation while :math:`\\max_i |s_i| <` ``dead_zone`` (0: none).
+    anti_windup : bool
+        Hold :math:`\\Theta` while the actuator clips any joint's torque.
+    """
+
+    basis: FuzzyBasis | None = None
+    rate: Any = None
+    theta0: Any = None
+    sigma: float = 0.0
+    dead_zone: float = 0.0
+    anti_windup: bool = False
+    kind: ClassVar[str] = "fuzzy_friction"
+    schema: ClassVar[type] = FuzzyFrictionSpec
+
+    def resolved_basis(self, n: int) -> FuzzyBasis:
+        basis = FuzzyBasis.paper(n) if self.basis is None else self.basis
+        if not isinstance(basis, FuzzyBasis):
+            raise TypeError(f"FuzzyFriction.basis must be a FuzzyBasis, got {type(basis).__name__}")
+        if basis.n_joints != n:
+            raise ValueError(f"FuzzyFriction basis has {basis.n_joints} joints, the controller model has {n}")
+        return basis
+
+    def initial_theta(self, n: int) -> np.ndarray:
+        basis = self.resolved_basis(n)
+        if self.theta0 is None:
+            return np.zeros((n, basis.n_sets))
+        th = np.array(self.theta0, dtype=np.float64)
+        if th.shape != (n, basis.n_sets) or not np.all(np.isfinite(th)):
+            raise ValueError(f"FuzzyFriction.theta0 must be finite with shape {(n, basis.n_sets)}, got {th.shape}")
+        return th
+
+    def lower(self, model) -> LoweredTerm:
+        n = model.n_joints
+        basis = self.resolved_basis(n)
+        m = basis.n_sets
+        theta0 = self.initial_theta(n)
+        sets = [basis.centres.ravel(), basis.widths.ravel(), basis.grid.ravel(), basis.grid_step.ravel()]
+        values = {"basis": basis}
+        if self.rate is None:
+            if self.sigma or self.dead_zone or self.anti_windup:
+                raise ValueError("FuzzyFriction: sigma, dead_zone and anti_windup need a learning rate")
+            return LoweredTerm(_fixed_fuzzy, np.concatenate([[m], theta0.ravel(), *sets]), scratch=m,
+                               values={**values, "theta": theta0})
+        rate = as_positive_vector("rate (fuzzy learning rate 1/lambda_i)", self.rate, n)
+        sigma = as_nonnegative("sigma (leakage of the Theta law)", self.sigma)
+        dead = as_nonnegative("dead_zone (of the Theta law)", self.dead_zone)
+        data = np.concatenate([[m], rate, [sigma, dead], *sets])
+        state = StateSpec("theta", theta0, freeze_when_saturated=self.anti_windup)
+        return LoweredTerm(_adaptive_fuzzy, data, state, scratch=m,
+                           values={**values, "rate": rate, "sigma": sigma, "dead_zone": dead})
+
+    def describe(self, lowered: LoweredTerm) -> str:
+        v = lowered.values
+        r = "fixed" if self.rate is None else f"1/lambda = {format_gain(v['rate'])}"
+        if self.sigma:
+            r += f"; sigma = {self.sigma:g}"
+        if self.dead_zone:
+            r += f"; dead zone |s| < {self.dead_zone:g}"
+        if self.anti_windup:
+            r += "; anti-windup"
+        c = v["basis"].centres[0]
+        return f"fuzzy friction, {c.shape[0]} Gaussian sets per joint on [{c.min():.3g}, {c.max():.3g}] rad/s ({r})"
+
+    @classmethod
+    def from_spec(cls, spec: dict, context) -> "FuzzyFriction":
+        n = context.model.n_joints
+        basis = FuzzyBasis.uniform(n, spec.pop("centres"), spec.pop("width"))
+        return cls(basis=basis, **spec)

@@ -1,0 +1,216 @@
+r"""Regressor model compensation, adapted by the Slotine-Li law (paper, eq. 12).
+
+.. math::
+
+    \tau_{\text{model}} = Y(q, \dot q, \dot q_r, \ddot q_r)\,\hat a + y_0
+    = \hat D\ddot q_r + \hat C\dot q_r + \hat G,
+    \qquad
+    \dot{\hat a} = -\Gamma\bigl(Y^T s + \sigma\hat a\bigr)
+
+with the opt-in safeguards of ``docs/safeguards.md``: sigma-modification (leakage
+:math:`\sigma`, 0 is the paper's plain law), a dead zone (no adaptation while
+:math:`\max_i |s_i| < \delta`), projection onto a box (no component of :math:`\dot{\hat a}`
+pointing out of it at its faces, and the estimate clamped into it after each step) and
+anti-windup (the estimate holds while the actuator saturates).  Without ``gamma`` the estimate
+stays at the controller model's parameters: a fixed nominal model with no state.
+
+References
+----------
+Slotine, J.-J. E. and Li, W., "On the adaptive control of robot manipulators", IJRR 6(3), 1987.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+from pydantic import BaseModel, Field
+from typing import Annotated
+
+from ..._jit import higher_order, unbound
+from ..._linalg import as_matrix, matvec_add
+from ..._schema import Gain, strict_config
+from ..._validate import as_gain_matrix, as_nonnegative, is_diagonal
+from ...layout import StateSpec
+from ..term import LoweredTerm, Term, format_gain, register_term
+
+__all__ = ["ModelCompensation"]
+
+REGRESSOR = unbound("REGRESSOR")
+N_JOINTS = unbound("N_JOINTS")
+N_PARAMS = unbound("N_PARAMS")
+
+
+@higher_order
+def _fixed_model(S, d, z, dz, w, tau, fhat):
+    """``tau += Y a + y0`` with the model's fixed parameters ``d``."""
+    n, p = N_JOINTS, N_PARAMS
+    Y = as_matrix(w, n, p)
+    y0 = w[n * p:n * p + n]
+    REGRESSOR(S.q, S.dq, S.dq_r, S.ddq_r, S.constants, Y, y0)
+    for i in range(n):
+        tau[i] += y0[i]
+    matvec_add(Y, d, 1.0, tau, n, p)
+
+
+@higher_order
+def _adaptive_model(S, d, z, dz, w, tau, fhat):
+    """``tau += Y a^ + y0`` and ``dz = d a^/dt``; ``d = [sigma, dead zone, Gamma diagonal?,
+    Gamma (p x p), lower (p), upper (p)]``."""
+    n, p = N_JOINTS, N_PARAMS
+    Y = as_matrix(w, n, p)
+    y0 = w[n * p:n * p + n]
+    g = w[n * p + n:n * p + n + p]
+    s = S.s
+    REGRESSOR(S.q, S.dq, S.dq_r, S.ddq_r, S.constants, Y, y0)
+    for i in range(n):
+        tau[i] += y0[i]
+    matvec_add(Y, z, 1.0, tau, n, p)
+    s_max = 0.0
+    for i in range(n):
+        if abs(s[i]) > s_max:
+            s_max = abs(s[i])
+    if s_max >= d[1]:
+        # g = Y^T s + sigma a^;  da = -Gamma g
+        sigma = d[0]
+        for j in range(p):
+            acc = sigma * z[j]
+            for i in range(n):
+                acc += Y[i, j] * s[i]
+            g[j] = acc
+        gamma = as_matrix(d[3:], p, p)
+        lo = d[3 + p * p:3 + p * p + p]
+        hi = d[3 + p * p + p:3 + p * p + 2 * p]
+        diagonal = d[2] != 0.0
+        for k in range(p):
+            if diagonal:  # the usual case: p products, not p^2 (4900 for a 7-joint arm)
+                acc = -gamma[k, k] * g[k]
+            else:
+                acc = 0.0
+                for j in range(p):
+                    acc -= gamma[k, j] * g[j]
+            # projection: no motion out of the box [lo, hi]
+            if (z[k] >= hi[k] and acc > 0.0) or (z[k] <= lo[k] and acc < 0.0):
+                acc = 0.0
+            dz[k] = acc
+    else:
+        for j in range(p):
+            dz[j] = 0.0
+
+
+def _bounds(bounds, p: int):
+    try:
+        lo, hi = bounds
+    except (TypeError, ValueError):
+        raise ValueError(f"bounds must be a pair (lower, upper) of length-{p} arrays, got {bounds!r}") from None
+    try:
+        lo = np.broadcast_to(np.asarray(lo, dtype=np.float64), (p,)).copy()
+        hi = np.broadcast_to(np.asarray(hi, dtype=np.float64), (p,)).copy()
+    except ValueError:
+        raise ValueError(f"bounds must be a pair (lower, upper) of length-{p} arrays, got {bounds!r}") from None
+    if np.any(np.isnan(lo)) or np.any(np.isnan(hi)) or np.any(lo > hi):
+        raise ValueError(f"bounds need lower <= upper in every component, got {lo.tolist()}, {hi.tolist()}")
+    return lo, hi
+
+
+class ModelCompensationSpec(BaseModel):
+    model_config = strict_config()
+    gamma: Gain | None = None
+    sigma: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.0
+    dead_zone: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.0
+    #: projection bounds by the model's parameter names (others free)
+    lower: dict[str, float] | None = None
+    upper: dict[str, float] | None = None
+    anti_windup: bool = False
+
+
+def bounds_by_name(lower: dict | None, upper: dict | None, names) -> tuple | None:
+    """``(lower, upper)`` arrays from bounds given by parameter name (unnamed: free)."""
+    if lower is None and upper is None:
+        return None
+    names = tuple(names)
+    for label, given in (("lower", lower), ("upper", upper)):
+        unknown = sorted(set(given or {}) - set(names))
+        if unknown:
+            shown = ", ".join(names[:8]) + (f", ... ({len(names)} in all)" if len(names) > 8 else "")
+            raise ValueError(f"{label}: {unknown} are not parameters of the controller's model; it has {shown}")
+    lo = [(lower or {}).get(k, -math.inf) for k in names]
+    hi = [(upper or {}).get(k, math.inf) for k in names]
+    return lo, hi
+
+
+@register_term
+@dataclass(frozen=True)
+class ModelCompensation(Term):
+    """Regressor model compensation :math:`Y\\hat a + y_0`, adapted when ``gamma`` is given.
+
+    Parameters
+    ----------
+    gamma : float, vector or (p, p) matrix, optional
+        Adaptation gain :math:`\\Gamma` (symmetric positive definite).  ``None``: the estimate
+        stays at the controller model's parameters (a fixed nominal model, no state).
+    sigma : float
+        Sigma-modification (leakage) :math:`\\dot{\\hat a} = -\\Gamma(Y^T s + \\sigma \\hat a)`;
+        0 (default) is the paper's plain law.
+    dead_zone : float
+        No adaptation while :math:`\\max_i |s_i| <` ``dead_zone`` (0: none).
+    bounds : (lower, upper), optional
+        Projection of :math:`\\hat a` onto the box ``lower <= a^ <= upper`` (arrays of length p;
+        ``-inf``/``inf`` leave a component free).  The estimate never leaves the box.
+    anti_windup : bool
+        Hold :math:`\\hat a` while the actuator clips any joint's torque.
+
+    Its state is ``a_hat`` (the model's parameters, labelled by their names).
+    """
+
+    gamma: Any = None
+    sigma: float = 0.0
+    dead_zone: float = 0.0
+    bounds: Any = None
+    anti_windup: bool = False
+    kind: ClassVar[str] = "model_compensation"
+    schema: ClassVar[type] = ModelCompensationSpec
+
+    def lower(self, model) -> LoweredTerm:
+        n, p = model.n_joints, model.n_params
+        a0 = np.asarray(model.params, dtype=np.float64)
+        if self.gamma is None:
+            if self.sigma or self.dead_zone or self.bounds is not None or self.anti_windup:
+                raise ValueError("ModelCompensation: sigma, dead_zone, bounds and anti_windup need an adaptation "
+                                 "gain gamma")
+            return LoweredTerm(_fixed_model, a0, scratch=n * p + n, values={"params": a0})
+        gamma = as_gain_matrix("gamma (adaptation gain Gamma)", self.gamma, p)
+        sigma = as_nonnegative("sigma (leakage of the a^ law)", self.sigma)
+        dead = as_nonnegative("dead_zone (of the a^ law)", self.dead_zone)
+        lo, hi = (np.full(p, -np.inf), np.full(p, np.inf)) if self.bounds is None else _bounds(self.bounds, p)
+        outside = np.nonzero((a0 < lo) | (a0 > hi))[0]
+        if outside.size:
+            raise ValueError(f"the initial estimate (the model's parameters) lies outside the projection bounds in "
+                             f"{[model.param_names[j] for j in outside]}; start inside the box")
+        data = np.concatenate([[sigma, dead, float(is_diagonal(gamma))], gamma.ravel(), lo, hi])
+        state = StateSpec("a_hat", a0, tuple(model.param_names), lo, hi, freeze_when_saturated=self.anti_windup)
+        return LoweredTerm(_adaptive_model, data, state, scratch=n * p + n + p,
+                           values={"gamma": gamma, "sigma": sigma, "dead_zone": dead, "lower": lo, "upper": hi})
+
+    def describe(self, lowered: LoweredTerm) -> str:
+        v = lowered.values
+        if self.gamma is None:
+            return "model compensation Y a^ + y0 (fixed nominal model)"
+        extra = []
+        if self.sigma:
+            extra.append(f"sigma = {self.sigma:g}")
+        if self.dead_zone:
+            extra.append(f"dead zone |s| < {self.dead_zone:g}")
+        if self.bounds is not None:
+            extra.append("projection onto [" + ", ".join(f"{lo:g}..{hi:g}" for lo, hi in zip(v["lower"], v["upper"]))
+                         + "]")
+        if self.anti_windup:
+            extra.append("anti-windup")
+        return f"model compensation Y a^ + y0 (Gamma = {format_gain(v['gamma'])}{''.join('; ' + e for e in extra)})"
+
+    @classmethod
+    def from_spec(cls, spec: dict, context) -> "ModelCompensation":
+        bounds = bounds_by_name(spec.pop("lower"), spec.pop("upper"), context.model.param_names)
+        return cls(bounds=bounds, **spec)

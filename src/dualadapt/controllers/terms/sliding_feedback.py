@@ -1,0 +1,48 @@
+r"""Feedback on the sliding variable (paper, eq. 4): :math:`\tau_{\text{fb}} = -K_D s`, with
+:math:`K_D` symmetric positive definite.  No state."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+from pydantic import BaseModel
+
+from ..._jit import higher_order, unbound
+from ..._linalg import as_matrix, matvec_add
+from ..._schema import Gain, strict_config
+from ..._validate import as_gain_matrix
+from ..term import LoweredTerm, Term, format_gain, register_term
+
+__all__ = ["SlidingFeedback"]
+
+N_JOINTS = unbound("N_JOINTS")
+
+
+@higher_order
+def _sliding_feedback(S, d, z, dz, w, tau, fhat):
+    """``d = K_D`` (n x n)."""
+    n = N_JOINTS
+    matvec_add(as_matrix(d, n, n), S.s, -1.0, tau, n, n)
+
+
+class SlidingFeedbackSpec(BaseModel):
+    model_config = strict_config()
+    kd: Gain = 50.0
+
+
+@register_term
+@dataclass(frozen=True)
+class SlidingFeedback(Term):
+    """:math:`-K_D s` with :math:`K_D` symmetric positive definite (eq. 4)."""
+
+    kd: Any = 50.0
+    kind: ClassVar[str] = "sliding_feedback"
+    schema: ClassVar[type] = SlidingFeedbackSpec
+
+    def lower(self, model) -> LoweredTerm:
+        kd = as_gain_matrix("kd (feedback gain K_D)", self.kd, model.n_joints)
+        return LoweredTerm(_sliding_feedback, kd.ravel(), values={"kd": kd})
+
+    def describe(self, lowered: LoweredTerm) -> str:
+        return f"feedback -K_D s (K_D = {format_gain(lowered.values['kd'])})"

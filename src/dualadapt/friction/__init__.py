@@ -1,0 +1,9 @@
+"""Joint friction models: each one object with its kernel and, where it has one, its own state
+(:mod:`dualadapt.friction.model`); the Stribeck family, the paper's viscous + Coulomb model
+among them (:mod:`dualadapt.friction.stribeck`)."""
+
+from .model import FrictionModel, friction_builder, friction_kinds, register_friction
+from .stribeck import Friction, NoFriction, Stribeck, ViscousCoulomb, stribeck_friction
+
+__all__ = ["FrictionModel", "register_friction", "friction_kinds", "friction_builder",
+           "Friction", "ViscousCoulomb", "Stribeck", "NoFriction", "stribeck_friction"]

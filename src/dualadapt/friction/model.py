@@ -1,0 +1,149 @@
+r"""What a friction model is: one object with its kernel and, where it has one, its own state.
+
+A friction model gives the torque :math:`F` that joint friction exerts against the motion, for
+the plant (where it is the true friction) or for a controller that compensates a known model
+(:class:`~dualadapt.FrictionFeedforward`).  It holds its parameters in one float64 vector
+``data`` (laid out by the model) and has one compiled kernel with the signature every friction
+model shares::
+
+    kernel(q, dq, d, z, dz, F)
+
+``q, dq`` the joint positions and velocities, ``d`` its data, ``z`` its internal state and
+``dz`` its time derivative (every entry written; both empty for a static model), ``F`` the
+friction torque of every joint, written.  A model with a state (a bristle deflection, say)
+declares it as a :class:`~dualadapt.layout.StateSpec`; the simulator integrates it with ``q,
+dq`` (:mod:`dualadapt.layout`).
+
+A friction model registers under a ``kind`` for scenario files (:func:`register_friction`); the
+``[friction]`` table then names it as ``model = "<kind>"`` with its coefficients (a scalar applies
+to every joint).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable, ClassVar
+
+import numpy as np
+
+from .._schema import field_schema
+from ..layout import StateSpec
+
+__all__ = ["FrictionModel", "register_friction", "friction_kinds", "friction_builder"]
+
+
+class FrictionModel:
+    """Base of friction models (module docstring).  Subclasses provide ``kernel``, ``data``,
+    ``n_joints`` and, where they have a state, ``state``; they are immutable."""
+
+    #: the compiled kernel (module docstring)
+    kernel: ClassVar[Callable]
+    kind: ClassVar[str] = ""
+
+    @property
+    def n_joints(self) -> int:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    @property
+    def data(self) -> np.ndarray:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    @property
+    def state(self) -> StateSpec | None:
+        """The model's own state (``None``: a static model)."""
+        return None
+
+    @property
+    def state_size(self) -> int:
+        return 0 if self.state is None else self.state.size
+
+    def describe(self) -> str:
+        """One line stating the model and its coefficients."""
+        return type(self).__name__
+
+    def evaluate(self, dq, q=None, z=None) -> tuple[np.ndarray, np.ndarray]:
+        """``(F, dz)`` at velocities ``dq`` (positions ``q``, default 0; state ``z``, default its
+        initial value)."""
+        n = self.n_joints
+        dq = np.ascontiguousarray(dq, dtype=np.float64)
+        if dq.shape != (n,):
+            raise ValueError(f"dq must have shape ({n},), got {dq.shape}")
+        q = np.zeros(n) if q is None else np.ascontiguousarray(q, dtype=np.float64)
+        st = self.state
+        if z is None:
+            z = np.zeros(0) if st is None else st.initial.reshape(-1).copy()
+        z = np.ascontiguousarray(z, dtype=np.float64).reshape(-1)
+        if z.shape != (self.state_size,):
+            raise ValueError(f"z must have {self.state_size} entries, got {z.shape}")
+        F, dz = np.empty(n), np.empty(self.state_size)
+        type(self).kernel(q, dq, self.data, z, dz, F)
+        return F, dz
+
+    def __call__(self, dq, q=None, z=None) -> np.ndarray:
+        """Friction torque ``F``, shape ``(n,)`` (see :meth:`evaluate`)."""
+        return self.evaluate(dq, q, z)[0]
+
+    def steady_state(self, dq) -> np.ndarray:
+        """The torque in steady sliding at constant velocities ``dq`` (the friction curve a plot
+        shows).  A static model's is its torque; a model with a state overrides this with the
+        torque at its state's equilibrium."""
+        if self.state is not None:
+            raise NotImplementedError(f"{type(self).__name__} has a state: it must give its steady-state torque")
+        return self(dq)
+
+    def compatible(self, other: "FrictionModel") -> bool:
+        """Whether ``other`` can take this model's place during a run (a plant event): the same
+        kernel, data size and state."""
+        return (type(other).kernel is type(self).kernel and other.data.shape == self.data.shape
+                and other.state_size == self.state_size)
+
+    @classmethod
+    def from_spec(cls, spec: dict, n: int) -> "FrictionModel":
+        """The model a validated ``[friction]`` table (without ``model``) describes, for ``n``
+        joints."""
+        names = {f.name for f in dataclasses.fields(cls)} if dataclasses.is_dataclass(cls) else set()
+        return cls(**spec, n=n) if "n" in names else cls(**spec)
+
+
+class _Entry:
+    def __init__(self, kind, schema, build):
+        self.kind, self.schema, self.build = kind, schema, build
+
+
+_REGISTRY: dict[str, _Entry] = {}
+
+
+def register_friction(cls=None, *, kind: str | None = None, schema: type | None = None,
+                      build: Callable[[dict, int], FrictionModel] | None = None):
+    """Register a friction model for scenario files: as a class decorator on a
+    :class:`FrictionModel` dataclass (``kind`` its class attribute, the schema from its fields,
+    built by its ``from_spec``), or with an explicit ``kind``, pydantic ``schema`` and ``build(spec,
+    n)`` for a model that several constructors share."""
+    if cls is None and build is None:
+        return lambda c: register_friction(c, kind=kind, schema=schema)
+    name = kind or getattr(cls, "kind", "")
+    if not isinstance(name, str) or not name.isidentifier():
+        raise ValueError(f"a friction model's kind must be an identifier, got {name!r}")
+    if cls is not None:
+        if schema is None:
+            schema = field_schema(cls, exclude=("n",))
+        build = cls.from_spec
+    old = _REGISTRY.get(name)
+    if old is not None and getattr(old.build, "__qualname__", None) != getattr(build, "__qualname__", None):
+        raise ValueError(f"friction kind {name!r} is taken")
+    _REGISTRY[name] = _Entry(name, schema, build)
+    return cls
+
+
+def friction_kinds() -> tuple[str, ...]:
+    """The registered friction model kinds."""
+    return tuple(_REGISTRY)
+
+
+def friction_builder(kind: str) -> tuple[Any, Callable[[dict, int], FrictionModel]]:
+    """``(schema, build)`` of a registered kind."""
+    try:
+        e = _REGISTRY[kind]
+    except KeyError:
+        raise KeyError(f"unknown friction model {kind!r}; registered: {', '.join(_REGISTRY)}") from None
+    return e.schema, e.build

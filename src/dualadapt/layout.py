@@ -1,0 +1,214 @@
+r"""The closed-loop state and its named slices, written down once.
+
+The simulator integrates one vector
+
+.. math::
+
+    x = \bigl[\; q \;\big|\; \dot q \;\big|\; z_{\text{plant}} \;\big|\; z_{\text{controller}} \;\bigr],
+
+``q`` and ``dq`` (``n`` each), then the states of the plant's parts (a friction model's internal
+state, e.g. LuGre's bristle deflection; nothing for static friction), then the states of the
+controller's terms in the order of the controller's terms (``a_hat`` of an adaptive model
+compensation, ``theta`` of an adaptive fuzzy compensator, any new term's own state).  Every
+slice has a name, a shape and a label per entry; :class:`StateLayout` holds them and is the only
+place offsets are computed.  Results (:class:`~dualadapt.SimulationResult`), the step API, CSV
+columns and figures find a state by its name.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["StateSpec", "StateSlice", "StateLayout", "closed_loop_layout", "RESERVED_NAMES"]
+
+#: names a state may not take: they are the result's own fields and columns
+RESERVED_NAMES = frozenset({"t", "q", "dq", "q_d", "dq_d", "ddq_d", "e", "de", "tau", "s", "friction",
+                            "friction_estimate", "status", "states"})
+_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]{0,39}$")
+
+
+@dataclass(frozen=True, eq=False)
+class StateSpec:
+    """The state a term or a plant part owns: what it declares, before it is placed.
+
+    Parameters
+    ----------
+    name : str
+        The slice's name (an identifier; unique within a closed loop).
+    initial : array_like
+        Its initial value; its shape is the state's shape.
+    labels : tuple of str, optional
+        One label per entry (C order), used in column names ``<name>_<label>``; default
+        ``1, 2, ...`` (``1_1, 1_2, ...`` for a matrix).
+    lower, upper : array_like, optional
+        A box the state is kept in (projection after every integrator step; default unbounded).
+    freeze_when_saturated : bool
+        Anti-windup: the state stops changing while the actuator clips any joint's torque.
+    """
+
+    name: str
+    initial: np.ndarray
+    labels: tuple[str, ...] = ()
+    lower: np.ndarray | None = None
+    upper: np.ndarray | None = None
+    freeze_when_saturated: bool = False
+
+    def __post_init__(self):
+        if not isinstance(self.name, str) or not _NAME.match(self.name) or self.name in RESERVED_NAMES:
+            raise ValueError(f"state name {self.name!r} must be an identifier of at most 40 characters and not one "
+                             f"of {sorted(RESERVED_NAMES)}")
+        init = np.array(self.initial, dtype=np.float64)
+        if not np.all(np.isfinite(init)):
+            raise ValueError(f"state {self.name!r}: the initial value must be finite")
+        size = init.size
+        labels = tuple(self.labels) if self.labels else _default_labels(init.shape)
+        if len(labels) != size:
+            raise ValueError(f"state {self.name!r}: {len(labels)} labels for {size} entries")
+        lo = np.full(size, -np.inf) if self.lower is None else np.broadcast_to(
+            np.asarray(self.lower, dtype=np.float64).reshape(-1), (size,)).copy()
+        hi = np.full(size, np.inf) if self.upper is None else np.broadcast_to(
+            np.asarray(self.upper, dtype=np.float64).reshape(-1), (size,)).copy()
+        if np.any(np.isnan(lo)) or np.any(np.isnan(hi)) or np.any(lo > hi):
+            raise ValueError(f"state {self.name!r}: bounds need lower <= upper in every entry")
+        outside = [labels[j] for j in np.nonzero((init.reshape(-1) < lo) | (init.reshape(-1) > hi))[0]]
+        if outside:
+            raise ValueError(f"state {self.name!r}: the initial value lies outside its bounds in {outside}; "
+                             f"start inside the box")
+        for name, value in (("initial", init), ("labels", labels), ("lower", lo), ("upper", hi)):
+            object.__setattr__(self, name, value)
+        object.__setattr__(self, "freeze_when_saturated", bool(self.freeze_when_saturated))
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return tuple(self.initial.shape)
+
+    @property
+    def size(self) -> int:
+        return int(self.initial.size)
+
+
+def _default_labels(shape: tuple[int, ...]) -> tuple[str, ...]:
+    return tuple("_".join(str(i + 1) for i in idx) for idx in np.ndindex(*shape)) if shape else ("1",)
+
+
+@dataclass(frozen=True)
+class StateSlice:
+    """One named slice ``x[start:start + size]`` of a state vector, of shape ``shape``."""
+
+    name: str
+    start: int
+    shape: tuple[int, ...]
+    labels: tuple[str, ...]
+
+    @property
+    def size(self) -> int:
+        return int(np.prod(self.shape, dtype=np.int64))
+
+    @property
+    def stop(self) -> int:
+        return self.start + self.size
+
+
+@dataclass(frozen=True)
+class StateLayout:
+    """Named slices laid end to end; ``size`` entries in all."""
+
+    slices: tuple[StateSlice, ...] = ()
+    _index: dict = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        index, start = {}, None
+        for sl in self.slices:
+            if sl.name in index:
+                raise ValueError(f"two states are named {sl.name!r}; give each term's state its own name")
+            if start is not None and sl.start != start:
+                raise ValueError("state slices must be laid end to end")
+            index[sl.name] = sl
+            start = sl.stop
+        object.__setattr__(self, "_index", index)
+
+    @classmethod
+    def of(cls, entries, start: int = 0) -> "StateLayout":
+        """The layout of ``(name, shape, labels)`` entries (or :class:`StateSpec`), from ``start``."""
+        slices = []
+        for e in entries:
+            name, shape, labels = (e.name, e.shape, e.labels) if isinstance(e, StateSpec) else e
+            shape = tuple(int(k) for k in shape)
+            sl = StateSlice(name, start, shape, tuple(labels) if labels else _default_labels(shape))
+            if len(sl.labels) != sl.size:
+                raise ValueError(f"state {name!r}: {len(sl.labels)} labels for {sl.size} entries")
+            slices.append(sl)
+            start = sl.stop
+        return cls(tuple(slices))
+
+    @property
+    def size(self) -> int:
+        return self.slices[-1].stop - self.slices[0].start if self.slices else 0
+
+    @property
+    def start(self) -> int:
+        return self.slices[0].start if self.slices else 0
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(sl.name for sl in self.slices)
+
+    def __contains__(self, name) -> bool:
+        return name in self._index
+
+    def __getitem__(self, name: str) -> StateSlice:
+        try:
+            return self._index[name]
+        except KeyError:
+            raise KeyError(f"no state {name!r}; the states are {list(self.names)}") from None
+
+    def shifted(self, offset: int) -> "StateLayout":
+        """The same slices moved by ``offset`` entries."""
+        return StateLayout(tuple(StateSlice(s.name, s.start + offset, s.shape, s.labels) for s in self.slices))
+
+    def view(self, x: np.ndarray, name: str) -> np.ndarray:
+        """Slice ``name`` of ``x`` (a state vector, or time-major rows ``(N, size)``), in its shape."""
+        sl = self[name]
+        part = x[..., sl.start:sl.stop]
+        return part.reshape(x.shape[:-1] + sl.shape)
+
+    def split(self, x: np.ndarray) -> dict[str, np.ndarray]:
+        """Every slice of ``x`` by name (views)."""
+        return {name: self.view(x, name) for name in self.names}
+
+
+@dataclass(frozen=True)
+class ClosedLoopLayout:
+    """``x = [q, dq, plant parts' states, controller terms' states]`` (module docstring)."""
+
+    n: int
+    plant: StateLayout
+    controller: StateLayout
+
+    @property
+    def size(self) -> int:
+        return 2 * self.n + self.plant.size + self.controller.size
+
+    @property
+    def plant_stop(self) -> int:
+        """End of the plant's part ``[q, dq, plant states]``."""
+        return 2 * self.n + self.plant.size
+
+    @property
+    def states(self) -> StateLayout:
+        """Every named state slice beyond ``q, dq`` (plant's, then controller's), at their offsets."""
+        return StateLayout(self.plant.slices + self.controller.slices)
+
+
+def closed_loop_layout(n: int, plant_states, controller_states) -> ClosedLoopLayout:
+    """The layout of the closed loop of an ``n``-joint plant whose parts declare ``plant_states``
+    and whose controller's terms declare ``controller_states`` (sequences of :class:`StateSpec`)."""
+    plant = StateLayout.of(plant_states, 2 * n)
+    controller = StateLayout.of(controller_states, 2 * n + plant.size)
+    clash = set(plant.names) & set(controller.names)
+    if clash:
+        raise ValueError(f"the plant and the controller both have a state named {sorted(clash)}")
+    return ClosedLoopLayout(n, plant, controller)
