@@ -17,7 +17,7 @@ def test_benchmark_baselines_agree_on_the_answer():
     compiled = rows[("compiled", "dual")]["rms_error_second_half"]
     # solve_ivp at rtol 1e-8 and fixed-step RK4 at 1 ms integrate the same closed loop
     np.testing.assert_allclose(rows[("solve_ivp", "dual")]["rms_error_second_half"], compiled, rtol=1e-3)
-    # issue 2's hand-written reference loop is the same computed-torque closed loop
+    # the hand-written calibration loop is the same computed-torque closed loop
     np.testing.assert_allclose(rows[("reference", "ctc")]["rms_error_second_half"],
                                rows[("compiled", "ctc")]["rms_error_second_half"], rtol=1e-9)
     assert data["reference"]["max_rel_error_vs_compiled_ctc"] < 1e-9
@@ -25,7 +25,11 @@ def test_benchmark_baselines_agree_on_the_answer():
     assert all(r["seconds"] > 0 for r in data["rows"])
     text = format_report(data)
     assert "numpy-loop" in text and "solve_ivp" in text and "targets" in text
-    assert "reference loop" in text and "warm dual target scaled" in text
+    assert "calibration loop" in text and "warm dual target scaled" in text
+    # the fused dual loop is the same dual closed loop
+    assert data["fused_dual"]["max_abs_state_difference"] < 1e-9
+    np.testing.assert_allclose(rows[("fused", "dual")]["rms_error_second_half"], compiled, rtol=1e-9)
+    assert "fused dual loop" in text
 
 
 def test_numpy_loop_baseline_is_the_same_closed_loop():
@@ -60,6 +64,47 @@ def test_reference_loop_is_the_simulators_computed_torque_loop():
                       (da.paper_scenario(controllers=("dual",)), "dual")):
         with pytest.raises(ValueError, match="paper's scenario only"):
             br.reference_arguments(bad, name)
+
+
+def test_fused_dual_loop_is_the_simulators_dual_loop():
+    """The hand-written dual loop records what the simulator records (its 32 numbers a step), to
+    round-off, and refuses a dual controller it does not cover."""
+    import pytest
+
+    import dualadapt as da
+    from dualadapt import bench_reference as br
+
+    sc = da.paper_scenario(controllers=("dual",), t_final=2.0)
+    rec = br.reference_dual_loop(*br.reference_dual_arguments(sc))
+    res = sc.simulate("dual")
+    assert rec.shape == (res.t.shape[0], 32)
+    recorded = np.column_stack([res.q, res.dq, res.a_hat, res.theta.reshape(res.t.shape[0], -1), res.q_d, res.dq_d,
+                                res.ddq_d, res.tau, res.s, res.friction_estimate, res.friction])
+    np.testing.assert_allclose(rec, recorded, rtol=0, atol=1e-10)
+    import dataclasses
+
+    leaky = da.dual_adaptive(sc.controller("dual").model, safeguards=da.Safeguards(sigma=0.1))
+    with pytest.raises(ValueError, match="paper's dual controller"):
+        br.reference_dual_arguments(dataclasses.replace(sc, controllers=(leaky,)))
+
+
+def test_a_checkout_to_compare_with_is_checked_before_any_timing(tmp_path):
+    import pytest
+
+    from dualadapt import bench
+
+    with pytest.raises(ValueError, match="not a dualadapt checkout.*git worktree add"):
+        bench.check_checkout(tmp_path)
+    from pathlib import Path
+
+    root = Path(bench.__file__).resolve().parents[2]
+    assert bench.check_checkout(root) == root
+    ab = {"this": "abc new", "baseline": "def old", "rounds": 2,
+          "rows": {"warm_dual": {"baseline": 0.040, "this": 0.030, "ratio": 0.75},
+                   "cold_run_paper": {"baseline": 25.0, "this": 30.0, "ratio": 1.2}}}
+    text = bench.format_comparison(ab)
+    assert "warm paper run, dual" in text and "40.00 ms" in text and "0.750x" in text
+    assert "cold `dualadapt run paper`" in text and "1.200x" in text
 
 
 def test_bench_json_is_written_whole_or_not_at_all(tmp_path, monkeypatch):

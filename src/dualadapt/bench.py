@@ -16,10 +16,16 @@ dt = 1 ms, RK4, four closed-loop evaluations a step):
 * ``panda``: the built-in 7-joint Panda scenario, one 20 s run per controller (robots extra);
 * ``cold``: a fresh process with an empty compilation cache (import plus compilation plus one
   run) and a second fresh process that finds the cache;
-* ``reference``: a reconstruction of issue 2's reference loop (computed torque on the paper's arm written out by
-  hand for numba, :mod:`dualadapt.bench_reference`), warm and compiled in a fresh process: the
-  issue's targets were set on a machine where it ran in 3.4 ms and compiled in 2.8 s, so its
-  time here scales those targets to this machine.
+* ``reference``: the calibration loop (computed torque on the paper's arm written out by hand
+  for numba, :mod:`dualadapt.bench_reference`), warm and compiled in a fresh process: the
+  targets were set on a machine where it ran in 3.4 ms and compiled in 2.8 s, so its time here
+  scales those targets to this machine;
+* ``fused dual``: the paper's dual law and its plant written out by hand as one numba loop doing
+  the package loop's work (:func:`dualadapt.bench_reference.reference_dual_loop`): what the
+  package's generic loop costs over hand-written code, on the same answer;
+* ``--baseline DIR``: the warm runs, the step API, the Panda run and the cold first
+  ``dualadapt run paper`` of this checkout and of another one (a git worktree of an earlier
+  commit), in fresh processes, alternated: the ratios say what a change cost or gained.
 
 Every baseline's second-half RMS tracking error is printed next to its time, so the speed-up is
 shown on the same answer.  Timings are of this machine at this moment: compare ratios, not
@@ -29,6 +35,7 @@ absolute figures, across machines.
 from __future__ import annotations
 
 import json
+import math
 import os
 import statistics
 import subprocess
@@ -45,7 +52,8 @@ from .metrics import compute_metrics
 from .scenario import paper_scenario
 from .simulate import simulate
 
-__all__ = ["run_benchmarks", "format_report", "check_json_path", "write_json", "main"]
+__all__ = ["run_benchmarks", "format_report", "compare_checkouts", "format_comparison", "check_checkout",
+           "check_json_path", "write_json", "main"]
 
 
 @dataclass
@@ -101,7 +109,8 @@ def _numpy_loop(scenario, name: str, t_final: float):
 
 def _second_half_rms(t, e):
     half = t >= t[-1] / 2
-    return [float(np.sqrt(np.trapezoid(e[half, i] ** 2, t[half]) / (t[half][-1] - t[half][0]))) for i in range(e.shape[1])]
+    return [float(np.sqrt(np.trapezoid(e[half, i] ** 2, t[half]) / (t[half][-1] - t[half][0])))
+            for i in range(e.shape[1])]
 
 
 def _solve_ivp(scenario, name: str):
@@ -235,8 +244,8 @@ def _cold(cache_dir: str, snippet: str = _COLD_SNIPPET) -> tuple[float, float, f
 
 
 def _reference_warm(sc, repeat: int, rows: list) -> dict:
-    """Issue 2's reference loop, warm (median of ``repeat``), and its error against the
-    package's computed-torque row (the same closed loop: the same answer to round-off)."""
+    """The calibration loop, warm (median of ``repeat``), and its error against the package's
+    computed-torque row (the same closed loop: the same answer to round-off)."""
     args = bench_reference.reference_arguments(sc)
     bench_reference.reference_ctc_loop(*args)  # compile
     times, q = _timed(lambda: bench_reference.reference_ctc_loop(*args), repeat)
@@ -244,9 +253,31 @@ def _reference_warm(sc, repeat: int, rows: list) -> dict:
     err = _second_half_rms(t, q - np.sin(t)[:, None])
     ctc = next(r for r in rows if r.name == "compiled" and r.controller == "ctc")
     rows.append(Row("reference", "ctc", statistics.median(times), err,
-                    note="issue 2's hand-written numba loop, reconstructed (original: 3.4 ms)"))
-    return {"warm_s": statistics.median(times), "issue_machine": dict(bench_reference.ISSUE_MACHINE),
+                    note="hand-written numba loop (3.4 ms where the targets were set)"))
+    return {"warm_s": statistics.median(times), "target_machine": dict(bench_reference.TARGET_MACHINE),
             "max_rel_error_vs_compiled_ctc": max(abs(a - b) / abs(b) for a, b in zip(err, ctc.rms_error_second_half))}
+
+
+def _fused_dual(sc, repeat: int, rows: list) -> dict:
+    """The hand-written fused dual loop against the package's dual run, timed alternately (best
+    of ``repeat`` each), and how far their recorded states lie apart."""
+    args = bench_reference.reference_dual_arguments(sc)
+    rec = bench_reference.reference_dual_loop(*args)  # compile
+    fused, package = [], []
+    res = None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        rec = bench_reference.reference_dual_loop(*args)
+        fused.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        res = sc.simulate("dual")
+        package.append(time.perf_counter() - t0)
+    x = np.column_stack([res.q, res.dq, res.a_hat, res.theta.reshape(res.t.shape[0], -1)])
+    t = np.arange(rec.shape[0]) * sc.dt
+    rows.append(Row("fused", "dual", min(fused), _second_half_rms(t, rec[:, :2] - np.sin(t)[:, None]),
+                    note=f"hand-written dual loop, min of {repeat}; the package's min {min(package) * 1e3:.1f} ms"))
+    return {"fused_min_s": min(fused), "package_min_s": min(package), "ratio": min(package) / min(fused),
+            "max_abs_state_difference": float(np.abs(rec[:, :x.shape[1]] - x).max())}
 
 
 def _panda_rows(base: float) -> list:
@@ -289,6 +320,125 @@ def _montecarlo(samples: int) -> dict:
             "speedup_2_workers": out[1] / out[2]}
 
 
+_AB_SNIPPET = """
+import json, statistics, sys, time
+import numpy as np
+import dualadapt as da
+from dualadapt.config import load_scenario
+
+out = {}
+sc = da.paper_scenario()
+for c in sc.controllers:
+    sc.simulate(c.name)
+    ts = []
+    for _ in range(REPEAT):
+        t0 = time.perf_counter()
+        sc.simulate(c.name)
+        ts.append(time.perf_counter() - t0)
+    out["warm_" + c.name] = min(ts)
+rt = da.RealTimeController(sc.controller("dual"), 1e-3, reference=sc.reference, torque_limit=200.0)
+state = rt.initial_state()
+q, dq = np.array([0.5, 0.5]), np.zeros(2)
+rt.step(0.0, q, dq, state)
+per = []
+for _ in range(5):
+    t0 = time.perf_counter()
+    for k in range(20000):
+        rt.step(k * 1e-3, q, dq, state)
+    per.append((time.perf_counter() - t0) / 20000)
+out["step_api_two_link_dual"] = statistics.median(per)
+if PANDA:
+    p, _ = load_scenario("panda")
+    p.simulate("dual", t_final=p.dt)
+    ts = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        p.simulate("dual")
+        ts.append(time.perf_counter() - t0)
+    out["panda_dual"] = min(ts)
+print(json.dumps(out))
+"""
+
+#: what the comparison with another checkout measures, and how each is reported
+_AB_ROWS = (("warm_dual", "warm paper run, dual", 1e3, "ms"),
+            ("warm_slotine_li", "warm paper run, slotine_li", 1e3, "ms"),
+            ("warm_fuzzy", "warm paper run, fuzzy", 1e3, "ms"), ("warm_ctc", "warm paper run, ctc", 1e3, "ms"),
+            ("step_api_two_link_dual", "step API, two-link dual", 1e6, "us"),
+            ("panda_dual", "panda 20 s run, dual", 1.0, "s"),
+            ("cold_run_paper", "cold `dualadapt run paper`", 1.0, "s"))
+
+
+def check_checkout(path) -> Path:
+    """``path`` as the root of a dualadapt source checkout (``src/dualadapt`` in it), or
+    ValueError saying what is missing."""
+    root = Path(path)
+    if not (root / "src" / "dualadapt" / "__init__.py").is_file():
+        raise ValueError(f"--baseline: {root} is not a dualadapt checkout (no src/dualadapt/__init__.py); "
+                         "make one with: git worktree add ../baseline <commit>")
+    return root.resolve()
+
+
+def _checkout_label(root: Path) -> str:
+    try:
+        out = subprocess.run(["git", "-C", str(root), "log", "-1", "--format=%h %s"], capture_output=True,
+                             text=True, check=True, timeout=30)
+        return out.stdout.strip()[:72]
+    except (OSError, subprocess.SubprocessError):
+        return str(root)
+
+
+def _in_checkout(src: Path, args: list, env: dict | None = None) -> str:
+    env = dict(os.environ if env is None else env, PYTHONPATH=str(src))
+    out = subprocess.run([sys.executable, *args], env=env, check=True, capture_output=True, text=True)
+    return out.stdout
+
+
+def compare_checkouts(baseline, *, rounds: int = 3, repeat: int = 7, cold: bool = True, panda: bool = True) -> dict:
+    """The same measurements of this checkout and of ``baseline`` (another checkout, e.g. a git
+    worktree of an earlier commit), each in fresh processes, the two alternated ``rounds``
+    times; the best of each.  Returns ``{"baseline": label, "this": label, "rows": {key:
+    {"baseline": s, "this": s, "ratio": this / baseline}}}``."""
+    base_root = check_checkout(baseline)
+    this_root = Path(__file__).resolve().parents[2]
+    try:
+        import pinocchio  # noqa: F401
+    except ImportError:
+        panda = False
+    snippet = _AB_SNIPPET.replace("REPEAT", str(int(repeat))).replace("PANDA", str(bool(panda)))
+    best: dict = {"baseline": {}, "this": {}}
+    with tempfile.TemporaryDirectory(prefix="dualadapt-bench-ab-") as tmp:
+        for r in range(rounds):
+            for side, root in (("baseline", base_root), ("this", this_root)):
+                src = root / "src"
+                # each side's own compilation cache: loaded, not compiled, in the timed processes
+                env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(tmp) / f"cache-{side}"))
+                values = json.loads(_in_checkout(src, ["-c", snippet], env).strip().splitlines()[-1])
+                if cold:
+                    cache = Path(tmp) / f"cold-{side}-{r}"
+                    t0 = time.perf_counter()
+                    _in_checkout(src, ["-m", "dualadapt", "run", "paper", "--quiet", "--out", str(cache / "run")],
+                                 dict(os.environ, NUMBA_CACHE_DIR=str(cache / "numba")))
+                    values["cold_run_paper"] = time.perf_counter() - t0
+                for k, v in values.items():
+                    best[side][k] = min(v, best[side].get(k, math.inf))
+    rows = {k: {"baseline": best["baseline"][k], "this": best["this"][k],
+                "ratio": best["this"][k] / best["baseline"][k]}
+            for k, *_ in _AB_ROWS if k in best["baseline"] and k in best["this"]}
+    return {"baseline": _checkout_label(base_root), "this": _checkout_label(this_root), "rounds": rounds, "rows": rows}
+
+
+def format_comparison(ab: dict) -> str:
+    """The comparison of two checkouts as text."""
+    lines = [f"this checkout ({ab['this']}) against {ab['baseline']}: best of {ab['rounds']} fresh processes each, "
+             "alternated", f"  {'measurement':<30} {'baseline':>11} {'this':>11} {'this/baseline':>14}"]
+    for key, label, scale, unit in _AB_ROWS:
+        if key in ab["rows"]:
+            r = ab["rows"][key]
+            lines.append(f"  {label:<30} {r['baseline'] * scale:>8.2f} {unit:<2} {r['this'] * scale:>8.2f} {unit:<2} "
+                         f"{r['ratio']:>13.3f}x")
+    return "\n".join(lines)
+
+
 def run_benchmarks(*, repeat: int = 7, numpy_seconds: float = 2.0, cold: bool = True, mc_samples: int = 0) -> dict:
     """Run every benchmark; returns a JSON-ready dict (see :func:`format_report`)."""
     sc = paper_scenario()
@@ -305,6 +455,7 @@ def run_benchmarks(*, repeat: int = 7, numpy_seconds: float = 2.0, cold: bool = 
                         extra={"min_s": min(times), "times_s": times}))
     base = statistics.median(warm["dual"])
     reference = _reference_warm(sc, repeat, rows)
+    fused = _fused_dual(sc, repeat, rows)
 
     # plain NumPy loop: a shorter horizon, scaled (it is linear in the number of steps)
     t_np = min(numpy_seconds, sc.t_final)
@@ -366,6 +517,7 @@ def run_benchmarks(*, repeat: int = 7, numpy_seconds: float = 2.0, cold: bool = 
         "targets": {"warm_dual_s": 0.020, "cold_first_call_s": 3.0, "step_api_us": 20.0, "panda_run_s": 3.0,
                     "montecarlo_1000_samples_2_workers_s": 30.0},
         "reference": reference,
+        "fused_dual": fused,
     }
 
 
@@ -401,7 +553,8 @@ def format_report(data: dict) -> str:
                              f"(target: + 15 us)")
     m = data.get("montecarlo")
     if m:
-        lines += ["", f"Monte-Carlo, paper, dual + ctc, {m['samples']} samples ({m['simulations']} simulations of 20 s):"]
+        lines += ["", f"Monte-Carlo, paper, dual + ctc, {m['samples']} samples "
+                      f"({m['simulations']} simulations of 20 s):"]
         for w in (1, 2):
             w_key = w if w in m["seconds"] else str(w)
             lines.append(f"  {w} worker{'s' if w > 1 else ' '}: {m['seconds'][w_key]:.1f} s "
@@ -412,19 +565,26 @@ def format_report(data: dict) -> str:
     ref = data.get("reference")
     scaled = ""
     if ref:
-        im = ref["issue_machine"]
+        im = ref["target_machine"]
         f_warm = ref["warm_s"] / im["warm_s"]
         s_warm = t["warm_dual_s"] * f_warm  # the warm target scaled to this machine
-        scaled = f"; {s_warm * 1e3:.0f} ms scaled to this machine: {'met' if data['baseline_s'] <= s_warm else 'not met'}"
-        lines += ["", "issue 2's reference loop, reconstructed (computed torque, hand-written numba; same answer as compiled ctc "
+        scaled = (f"; {s_warm * 1e3:.0f} ms scaled to this machine: "
+                  f"{'met' if data['baseline_s'] <= s_warm else 'not met'}")
+        lines += ["", "calibration loop (computed torque, hand-written numba; same answer as compiled ctc "
                   f"to {ref['max_rel_error_vs_compiled_ctc']:.0e}):",
                   f"  warm {ref['warm_s'] * 1e3:.2f} ms here, {im['warm_s'] * 1e3:.1f} ms where the targets were set: "
                   f"this machine x{f_warm:.2f}; warm dual target scaled: {s_warm * 1e3:.0f} ms "
                   f"(now {data['baseline_s'] * 1e3:.1f} ms)"]
         if "compile_s" in ref:
-            lines.append(f"  fresh process: first result at {ref['first_call_s']:.2f} s (compile {ref['compile_s']:.2f} s; "
+            lines.append(f"  fresh process: first result at {ref['first_call_s']:.2f} s "
+                         f"(compile {ref['compile_s']:.2f} s; "
                          f"{im['compile_s']:.1f} s there). Compile time follows the code more than the machine: "
                          "the cold target is not scaled")
+    fd = data.get("fused_dual")
+    if fd:
+        lines += ["", f"fused dual loop (the dual law and its plant written out by hand; states agree to "
+                  f"{fd['max_abs_state_difference']:.0e}): {fd['fused_min_s'] * 1e3:.1f} ms, the package's loop "
+                  f"{fd['package_min_s'] * 1e3:.1f} ms: x{fd['ratio']:.2f} (goal: within x1.3)"]
     lines += ["", f"targets: warm dual <= {t['warm_dual_s'] * 1e3:.0f} ms "
               f"(now {data['baseline_s'] * 1e3:.1f} ms{scaled}); cold first call < {t['cold_first_call_s']:.0f} s"
               + (f" (now {c['empty_cache']['first_call_s']:.2f} s)" if c else "")]
@@ -468,19 +628,31 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=7, help="timed runs per controller (default 7)")
     ap.add_argument("--json", type=Path, help="also write the figures as JSON to this file")
     ap.add_argument("--no-cold", action="store_true", help="skip the fresh-process measurements")
-    ap.add_argument("--montecarlo", type=int, default=200, help="Monte-Carlo samples timed on 1 and 2 workers (0: skip)")
+    ap.add_argument("--montecarlo", type=int, default=200,
+                    help="Monte-Carlo samples timed on 1 and 2 workers (0: skip)")
+    ap.add_argument("--baseline", type=Path, help="also compare with this checkout of another commit (a git worktree)")
+    ap.add_argument("--rounds", type=int, default=3,
+                    help="alternated fresh processes per side with --baseline (default 3)")
     args = ap.parse_args(argv)
     if args.repeat < 1:
         ap.error(f"--repeat must be at least 1, got {args.repeat}")
     if args.montecarlo < 0:
         ap.error(f"--montecarlo must be 0 (skip) or a number of samples, got {args.montecarlo}")
-    if args.json is not None:
-        try:
+    if args.rounds < 1:
+        ap.error(f"--rounds must be at least 1, got {args.rounds}")
+    try:
+        if args.json is not None:
             check_json_path(args.json)
-        except ValueError as err:
-            ap.error(str(err))
+        if args.baseline is not None:
+            check_checkout(args.baseline)
+    except ValueError as err:
+        ap.error(str(err))
     data = run_benchmarks(repeat=args.repeat, cold=not args.no_cold, mc_samples=args.montecarlo)
     print(format_report(data), flush=True)  # first: a failed write below does not lose the figures
+    if args.baseline is not None:
+        data["comparison"] = compare_checkouts(args.baseline, rounds=args.rounds, repeat=args.repeat,
+                                               cold=not args.no_cold)
+        print("\n" + format_comparison(data["comparison"]), flush=True)
     if args.json is not None:
         print(f"wrote {write_json(data, args.json)}")
     return 0

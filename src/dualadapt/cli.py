@@ -131,12 +131,10 @@ def run_cmd(scenario, out, controllers, sets, overwrite, no_figures, quiet):
 
     echo = (lambda *a, **k: None) if quiet else click.echo
     echo(sc.describe())
-    results = {}
     t0 = time.perf_counter()
-    with click.progressbar(names, label="simulating", show_pos=True, file=sys.stderr if not quiet else _Null(),
-                           item_show_func=lambda n: n or "") as bar:
-        for name in bar:
-            results[name] = sc.simulate(name)
+    if not quiet:
+        click.echo(f"simulating {', '.join(names)} ...", err=True)
+    results = sc.run(names, workers=_WORKERS)
     elapsed = time.perf_counter() - t0
     if not no_figures and not quiet:
         click.echo("drawing figures and the report ...", err=True)
@@ -155,20 +153,9 @@ def run_cmd(scenario, out, controllers, sets, overwrite, no_figures, quiet):
     sys.exit(EXIT_DIVERGED if diverged else EXIT_OK)
 
 
-#: worker processes for a run's files (time series, figures): every CPU this process may use, at
+#: worker processes for a run's simulations and files (time series, figures): every CPU this process may use, at
 #: most 8 (each worker holds ~90 MB)
 _WORKERS = min(available_cpus(), 8)
-
-
-class _Null:
-    def write(self, *_):
-        pass
-
-    def flush(self):
-        pass
-
-    def isatty(self):
-        return False
 
 
 def _study_options(fn):
@@ -253,7 +240,8 @@ def _run_study(kind, scenario, sets, controllers, out, workers, scheduler, dask_
         try:
             from .study_figures import write_study_figures
         except ImportError:
-            click.echo("figures and report.html skipped: they need matplotlib (pip install 'dualadapt[plot]')", err=True)
+            click.echo("figures and report.html skipped: they need matplotlib (pip install 'dualadapt[plot]')",
+                       err=True)
         else:
             from .study_report import write_study_report
 
@@ -272,7 +260,8 @@ def _run_study(kind, scenario, sets, controllers, out, workers, scheduler, dask_
               help="Perturb one value of the true arm, e.g. robot.physical.me=normal:0.2:rel or "
                    "initial.q=uniform:0.1:abs (repeatable; default: the scenario's [montecarlo] perturb list).")
 @_study_options
-def montecarlo_cmd(scenario, n, seed, perturb, sets, controllers, out, workers, scheduler, dask_local, no_figures, quiet):
+def montecarlo_cmd(scenario, n, seed, perturb, sets, controllers, out, workers, scheduler, dask_local, no_figures,
+                   quiet):
     """Run every controller of SCENARIO on N perturbed arms; stream a table, resume, summarise.
 
     Writes runs.csv (as runs finish), table.csv, summary.csv, study.json, figures/ and report.html.
@@ -340,17 +329,35 @@ def drift_cmd(out, t_final, seed, overwrite):
 @click.option("--no-cold", is_flag=True, help="Skip the fresh-process (cold start) measurements.")
 @click.option("--montecarlo", "mc_samples", type=click.IntRange(min=0), default=200, show_default=True,
               help="Monte-Carlo samples of the paper (dual + ctc) timed on 1 and 2 workers; 0 skips.")
-def bench_cmd(repeat, json_path, no_cold, mc_samples):
-    """Time the simulator against a NumPy loop, solve_ivp and issue 2's reference loop, measured in
-    the same run."""
-    from .bench import check_json_path, format_report, run_benchmarks, write_json
+@click.option("--baseline", type=click.Path(path_type=Path), default=None, metavar="DIR",
+              help="Also time this checkout against another one (e.g. `git worktree add ../baseline <commit>`): "
+                   "warm runs, step API, Panda and the cold first `run paper`, in fresh processes, alternated.")
+@click.option("--rounds", type=click.IntRange(1, 100), default=3, show_default=True,
+              help="With --baseline: fresh processes per side (the best of each is compared).")
+def bench_cmd(repeat, json_path, no_cold, mc_samples, baseline, rounds):
+    """Time the simulator against a NumPy loop, solve_ivp and two hand-written numba loops (the
+    calibration loop and the fused dual law), measured in the same run."""
+    from .bench import (
+        check_checkout,
+        check_json_path,
+        compare_checkouts,
+        format_comparison,
+        format_report,
+        run_benchmarks,
+        write_json,
+    )
 
-    if json_path is not None:
-        try:
+    try:
+        if json_path is not None:
             check_json_path(json_path)
-        except ValueError as err:
-            _bad_input(str(err))
+        if baseline is not None:
+            check_checkout(baseline)
+    except ValueError as err:
+        _bad_input(str(err))
     data = run_benchmarks(repeat=repeat, cold=not no_cold, mc_samples=mc_samples)
     click.echo(format_report(data))  # first: a failed write below does not lose the figures
+    if baseline is not None:
+        data["comparison"] = compare_checkouts(baseline, rounds=rounds, repeat=repeat, cold=not no_cold)
+        click.echo("\n" + format_comparison(data["comparison"]))
     if json_path is not None:
         click.echo(f"wrote {write_json(data, json_path)}")

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ._validate import as_positive, as_vector
 from .controllers import DEFAULT_GAINS, Controller, Gains
 from .fuzzy import FuzzyBasis
 from .plant import Plant
@@ -28,7 +29,6 @@ from .result import SimulationResult
 from .sensors import Sensor
 from .simulate import simulate
 from .trajectories import Trajectory
-from ._validate import as_positive, as_vector
 
 __all__ = ["Scenario", "paper_scenario", "PAPER_ESTIMATE_SCALE"]
 
@@ -72,7 +72,8 @@ class Scenario:
         for c in self.controllers:
             if c.name == name:
                 return c
-        raise KeyError(f"scenario {self.name!r} has no controller {name!r}; it has {[c.name for c in self.controllers]}")
+        raise KeyError(f"scenario {self.name!r} has no controller {name!r}; "
+                       f"it has {[c.name for c in self.controllers]}")
 
     def simulate(self, controller: Controller | str, **overrides) -> SimulationResult:
         """Simulate one controller (a name of this scenario or a Controller)."""
@@ -84,10 +85,23 @@ class Scenario:
         kw.update(overrides)
         return simulate(self.plant, controller, self.reference, **kw)
 
-    def run(self, names=None) -> dict[str, SimulationResult]:
-        """Simulate the named controllers (all by default), in order."""
+    def run(self, names=None, *, workers: int = 1) -> dict[str, SimulationResult]:
+        """Simulate the named controllers (all by default); the results in that order.
+
+        With ``workers > 1`` (on Linux) the controllers run at once in forked processes
+        (:func:`dualadapt._forked.run_jobs`), the largest law first.  Each controller has its
+        own compiled closed loop: on a first run, with nothing in the compilation cache, the
+        loops then compile side by side rather than one after the other."""
+        from ._forked import run_jobs
+
         chosen = [c.name for c in self.controllers] if names is None else list(names)
-        return {name: self.simulate(name) for name in chosen}
+        for name in chosen:
+            self.controller(name)  # (an unknown name: KeyError here, not in a worker)
+        # the longest compilation first: the law with the most terms and states
+        order = sorted(chosen, key=lambda n: -(len(self.controller(n).terms) + self.controller(n).n_states))
+        done = run_jobs([(f"controller {n}", self.simulate, (n,)) for n in order], workers)
+        results = dict(zip(order, done))
+        return {name: results[name] for name in chosen}
 
     def describe(self) -> str:
         """The scenario as run: plant, reference, start, horizon, every controller and its gains."""
@@ -124,7 +138,8 @@ class Scenario:
                              + (f" (filter {sn.filter_time_constant:g} s)" if sn.velocity != "measured" else ""))
         for c in self.controllers:
             lines.append("  " + c.describe())
-            lines.append("    model a_hat(0): " + ", ".join(f"{k}={v:.6g}" for k, v in zip(c.model.param_names, c.model.params)))
+            lines.append("    model a_hat(0): "
+                         + ", ".join(f"{k}={v:.6g}" for k, v in zip(c.model.param_names, c.model.params)))
         lines += [f"  note: {n}" for n in self.notes]
         return "\n".join(lines)
 
