@@ -22,7 +22,8 @@ def invoke(*args):
     return CliRunner().invoke(main, list(args), catch_exceptions=False)
 
 
-@pytest.mark.parametrize("command", [[], ["run"], ["scenarios"], ["bench"], ["show"], ["validate"], ["study"], ["study", "drift"]])
+@pytest.mark.parametrize("command", [[], ["run"], ["scenarios"], ["bench"], ["show"], ["validate"], ["study"],
+                                     ["study", "drift"]])
 def test_help_of_every_command(command):
     r = invoke(*command, "--help")
     assert r.exit_code == 0 and "Usage:" in r.output
@@ -96,18 +97,23 @@ def test_existing_folder_is_not_overwritten(tmp_path):
         (["run", "paper", "--set", "t_final=-2"], "t_final: Input should be greater than 0 (got -2)"),
         (["run", "paper", "--set", "dt=0.0003"], "whole number"),
         (["run", "paper", "--set", "controllers.dual.gains.kd=-5"], "controllers[0] (dual): kd (feedback gain K_D)"),
-        (["run", "paper", "--set", "controllers.dual.gains.kd=[1, 2, 3]"], "kd (feedback gain K_D) as a vector must have length 2"),
+        (["run", "paper", "--set", "controllers.dual.gains.kd=[1, 2, 3]"],
+         "kd (feedback gain K_D) as a vector must have length 2"),
         (["run", "paper", "--set", "controllers.ctc.gains.gamma=3"], "['gamma'] not used by kind 'ctc'"),
-        (["run", "paper", "--set", "robot.physical.Ie=-5"], "robot.physical: TwoLinkArm.beta must be > 0 (it is D22), got -2.0"),
+        (["run", "paper", "--set", "robot.physical.Ie=-5"],
+         "robot.physical: TwoLinkArm.beta must be > 0 (it is D22), got -2.0"),
         (["run", "paper", "--set", "robot.params.beta=1"], "robot.params.alpha: missing (required)"),
         (["run", "paper", "--set", "robot.mass=3"], "robot.mass: unknown key (got 3)"),
         (["run", "paper", "--set", "t_final=fast"], "t_final: Input should be a valid number (got 'fast')"),
         (["run", "paper", "--set", "initial.q=[0.1]"], "initial.q: needs one value or 2"),
         (["run", "paper", "--set", "controllers.pid.gains.kd=1"], "no controller 'pid'"),
-        (["run", "paper", "--set", "friction.static=0.3"], "friction.static: not a key of friction model 'viscous_coulomb' (its keys: viscous, coulomb)"),
-        (["run", "paper", "--set", "reference.kind=spline"], "reference.kind: Input should be 'sinusoid', 'sum_of_sines' or 'quintic'"),
+        (["run", "paper", "--set", "friction.static=0.3"],
+         "friction.static: not a key of friction model 'viscous_coulomb' (its keys: viscous, coulomb)"),
+        (["run", "paper", "--set", "reference.kind=spline"],
+         "reference.kind: Input should be 'sinusoid', 'sum_of_sines' or 'quintic'"),
         (["run", "paper", "--set", "kd"], "expected KEY=VALUE"),
-        (["show", "paper", "--set", "robot.coriolis_form=skew"], "robot.coriolis_form: Input should be 'christoffel' or 'printed'"),
+        (["show", "paper", "--set", "robot.coriolis_form=skew"],
+         "robot.coriolis_form: Input should be 'christoffel' or 'printed'"),
         (["validate", "missing.toml"], "neither a built-in scenario"),
         (["bench", "--repeat", "0"], "repeat"),
     ],

@@ -8,7 +8,6 @@ import math
 import re
 
 import numpy as np
-
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -121,7 +120,8 @@ def test_realistic_scenario_builds_every_part():
         (["controllers.dual.safeguards.sigma=-1"], "controllers[0].safeguards.sigma"),
         (["controllers.dual.safeguards.lower.alpha=9", "controllers.dual.safeguards.upper.alpha=8"], "lower <= upper"),
         (["controllers.dual.safeguards.lower.mass=9"],
-         "controllers[0] (dual).safeguards: lower: ['mass'] are not parameters of the controller's model; it has alpha"),
+         "controllers[0] (dual).safeguards: lower: ['mass'] are not parameters of the controller's model; "
+         "it has alpha"),
     ],
 )
 def test_sampled_data_sections_are_validated(sets, match):
@@ -135,7 +135,8 @@ def test_sampled_data_sections_are_validated(sets, match):
 def test_safeguards_reach_the_controller():
     from dualadapt.config import load_scenario
 
-    sc, doc = load_scenario("paper", ["controllers.dual.safeguards.sigma=0.05", "controllers.dual.safeguards.upper.beta=4",
+    sc, doc = load_scenario("paper", ["controllers.dual.safeguards.sigma=0.05",
+                                      "controllers.dual.safeguards.upper.beta=4",
                                       "controllers.dual.anti_windup=true"])
     c = sc.controller("dual")
     model = c.lowered_term(c.term(ModelCompensation)).values

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 import dualadapt as da
-from dualadapt.conformance import check_controller, check_model
 from conftest import MODELS, SKEW_MODELS, make_controllers
+from dualadapt.conformance import check_controller, check_model
 
 
 def test_model_conformance(model):
@@ -66,7 +66,8 @@ def test_computed_torque_matches_its_formula():
     arm = MODELS["paper"]
     nominal = arm.with_params(0.7 * arm.params)
     ctrl = da.computed_torque(nominal, da.Gains(kp=25.0, kv=10.0))
-    q, dq, q_d, dq_d, ddq_d = np.array([0.3, -0.2]), np.array([0.5, 1.0]), np.array([0.1, 0.0]), np.array([0.2, -0.1]), np.array([1.0, 2.0])
+    q, dq, q_d, dq_d, ddq_d = (np.array([0.3, -0.2]), np.array([0.5, 1.0]), np.array([0.1, 0.0]),
+                               np.array([0.2, -0.1]), np.array([1.0, 2.0]))
     out = ctrl.output(q, dq, ctrl.initial_state(), q_d, dq_d, ddq_d)
     v = ddq_d - 10.0 * (dq - dq_d) - 25.0 * (q - q_d)
     expect = nominal.mass_matrix(q) @ v + nominal.coriolis(q, dq) @ dq + nominal.gravity(q)

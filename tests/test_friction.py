@@ -40,7 +40,8 @@ def test_per_joint_coefficients():
 @pytest.mark.parametrize(
     "kwargs, match",
     [
-        (dict(coulomb=[-0.1], static=[0.1], stribeck_velocity=[1.0], viscous=[0.1]), "coulomb coefficients must be >= 0"),
+        (dict(coulomb=[-0.1], static=[0.1], stribeck_velocity=[1.0], viscous=[0.1]),
+         "coulomb coefficients must be >= 0"),
         (dict(coulomb=[0.1], static=[0.1], stribeck_velocity=[0.0], viscous=[0.1]), "stribeck_velocity must be > 0"),
         (dict(coulomb=[0.1, 0.2], static=[0.1], stribeck_velocity=[1.0, 1.0], viscous=[0.1, 0.1]), "shape"),
     ],

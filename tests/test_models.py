@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import dualadapt as da
-from conftest import MODELS, random_states
+from conftest import random_states
 
 
 def test_paper_parameters():
@@ -98,7 +98,8 @@ def test_energy_is_conserved_without_torque_or_friction(skew_model):
         assert res.ok
         assert np.abs(res.tau).max() == 0.0
         assert np.ptp(res.q[:, 1]) > 1.0  # the arm really moved
-        energy = np.array([skew_model.kinetic_energy(q, dq) + skew_model.potential_energy(q) for q, dq in zip(res.q, res.dq)])
+        energy = np.array([skew_model.kinetic_energy(q, dq) + skew_model.potential_energy(q)
+                           for q, dq in zip(res.q, res.dq)])
         drifts.append(np.abs(energy - energy[0]).max() / abs(energy[0]))
     assert drifts[0] / drifts[1] > 12.0 and drifts[1] / drifts[2] > 12.0, drifts
     assert drifts[2] < 2e-9, drifts

@@ -158,7 +158,8 @@ def test_cli_montecarlo_writes_report_and_figures(tmp_path):
                                   "--workers", "1", "--out", str(out)])
     assert r.exit_code == 0, r.output
     assert "median [p5, p95]" in r.output
-    assert {"runs.csv", "table.csv", "summary.csv", "study.json", "report.html", "figures"} <= {p.name for p in out.iterdir()}
+    assert ({"runs.csv", "table.csv", "summary.csv", "study.json", "report.html", "figures"}
+            <= {p.name for p in out.iterdir()})
     page = (out / "report.html").read_text()
     assert page.count("data:image/png;base64,") == len(list((out / "figures").glob("*.png")))
     assert "robot.physical.me=normal:0.2:rel" in page

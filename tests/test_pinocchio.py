@@ -347,8 +347,9 @@ def test_panda_sweep_and_shared_compilation(tmp_path):
 
 def test_point_mass_links_and_bad_robot_inputs(tmp_path):
     text = (Path(paper_urdf()).read_text().replace('iyy="0.1272727272727272" iyz="0" izz="0.1272727272727272"',
-                                 'iyy="0" iyz="0" izz="0"').replace('ixx="0.01" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"',
-                                                                    'ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"'))
+                                 'iyy="0" iyz="0" izz="0"')
+            .replace('ixx="0.01" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"',
+                     'ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"'))
     urdf = tmp_path / "point.urdf"
     urdf.write_text(text)
     m = PinocchioModel.from_urdf(urdf, gravity=[0, -9.81, 0])

@@ -188,7 +188,8 @@ def test_sigma_modification_keeps_estimates_bounded_under_noise():
     plant = da.Plant(ARM, FRICTION, actuator=da.Actuator(200.0))
     kw = dict(t_final=120.0, q0=[0.5, 0.5], control_period=1e-3, sensor=da.Sensor(q_noise=3e-3, dq_noise=3e-2, seed=3))
     plain = da.simulate(plant, da.dual_adaptive(NOMINAL), REF, **kw)
-    leaky = da.Controller(NOMINAL, (da.ModelCompensation(gamma=2.0, sigma=0.05), da.FuzzyFriction(rate=20.0, sigma=0.05),
+    leaky = da.Controller(NOMINAL, (da.ModelCompensation(gamma=2.0, sigma=0.05),
+                                    da.FuzzyFriction(rate=20.0, sigma=0.05),
                                     da.SlidingFeedback(kd=50.0), da.RobustTanh(w=0.5, phi=0.05)), lam=5.0)
     sig = da.simulate(plant, leaky, REF, **kw)
     assert plain.ok and sig.ok

@@ -9,9 +9,8 @@ import numpy as np
 import pytest
 
 import dualadapt as da
-from dualadapt.metrics import METRIC_NAMES, compute_metrics
-
 from conftest import PythonTwoLink, make_controllers
+from dualadapt.metrics import METRIC_NAMES, compute_metrics
 
 
 @pytest.fixture(scope="module")
@@ -135,7 +134,8 @@ def test_recorded_friction_estimate_is_the_fuzzy_system(paper_runs):
     res = paper_runs["dual"]
     basis = da.FuzzyBasis.paper()
     for k in range(0, len(res.t), 997):
-        np.testing.assert_allclose(res.friction_estimate[k], basis.evaluate(res.theta[k], res.dq[k]), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(res.friction_estimate[k], basis.evaluate(res.theta[k], res.dq[k]),
+                                   rtol=1e-12, atol=1e-12)
     assert np.abs(res.friction_estimate).max() > 0.1  # it did learn something
 
 

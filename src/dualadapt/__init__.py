@@ -23,28 +23,28 @@ from .controllers import (
     FuzzyFriction,
     Gains,
     LoweredTerm,
-    Safeguards,
     ModelCompensation,
     RobustTanh,
+    Safeguards,
     SlidingFeedback,
     Term,
     adaptive_fuzzy,
-    register_term,
     computed_torque,
     dual_adaptive,
+    register_term,
     slotine_li,
 )
 from .friction import Friction, FrictionModel, NoFriction, Stribeck, ViscousCoulomb, register_friction
 from .fuzzy import FuzzyBasis
+from .layout import StateSpec
 from .metrics import JointMetrics, Metrics, compute_metrics
 from .models import RobotModel, TwoLinkArm
-from .result import DivergedError, SimulationResult, Status
-from .realtime import MeasurementError, RealTimeController
-from .scenario import Scenario, paper_scenario
-from .plant_parts import Actuator, PlantEvent
-from .sensors import Sensor
-from .layout import StateSpec
 from .plant import Plant
+from .plant_parts import Actuator, PlantEvent
+from .realtime import MeasurementError, RealTimeController
+from .result import DivergedError, SimulationResult, Status
+from .scenario import Scenario, paper_scenario
+from .sensors import Sensor
 from .simulate import simulate
 from .trajectories import Quintic, Sinusoid, SumOfSines, Trajectory
 

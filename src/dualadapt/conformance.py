@@ -33,7 +33,8 @@ def check_model(model: RobotModel, *, seed: int = 0, count: int = 20, scale: flo
     for q, dq, dq_r, ddq_r in _states(rng, n, count, scale):
         D, C, G = model.mass_matrix(q), model.coriolis(q, dq), model.gravity(q)
         Y, y0 = model.regressor(q, dq, dq_r, ddq_r)
-        for name, arr, shape in (("D", D, (n, n)), ("C", C, (n, n)), ("G", G, (n,)), ("Y", Y, (n, p)), ("y0", y0, (n,))):
+        for name, arr, shape in (("D", D, (n, n)), ("C", C, (n, n)), ("G", G, (n,)), ("Y", Y, (n, p)),
+                                 ("y0", y0, (n,))):
             assert arr.shape == shape, f"{name} has shape {arr.shape}, expected {shape}"
             assert np.all(np.isfinite(arr)), f"{name} is not finite at q={q}, dq={dq}"
         Y2, y02 = model.regressor(q, dq, dq_r, ddq_r)
@@ -73,10 +74,12 @@ def check_controller(controller: Controller, *, seed: int = 0, count: int = 10, 
     n = controller.n_joints
     st = controller.initial_state()
     layout = controller.state_layout
-    assert st.vector.shape == (controller.n_states,), f"initial state has {st.vector.shape}, expected {controller.n_states}"
+    assert st.vector.shape == (controller.n_states,), (f"initial state has {st.vector.shape}, "
+                                                       f"expected {controller.n_states}")
     for spec in controller.state_specs:
         assert st[spec.name].shape == spec.shape, f"state {spec.name} has shape {st[spec.name].shape}, not {spec.shape}"
-        np.testing.assert_array_equal(st[spec.name], spec.initial, err_msg=f"state {spec.name} is not its initial value")
+        np.testing.assert_array_equal(st[spec.name], spec.initial,
+                                      err_msg=f"state {spec.name} is not its initial value")
     rng = np.random.default_rng(seed)
     for q, dq, q_d, dq_d in _states(rng, n, count, scale):
         ddq_d = rng.uniform(-scale, scale, n)

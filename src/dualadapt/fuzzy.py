@@ -12,7 +12,8 @@ For joint :math:`i` with sets :math:`k = 1..m`, centres :math:`c_{ik}` and width
 The plain quotient is 0/0 once every :math:`\mu` underflows (:math:`|x| \gtrsim 5` rad/s for the
 paper's sets).  Here the exponents are shifted by their maximum before exponentiating,
 
-.. math:: \xi_{ik} = \frac{e^{-(z_k^2 - z_*^2)}}{\sum_j e^{-(z_j^2 - z_*^2)}},\quad z_* = \text{the } z \text{ of smallest } |z|,
+.. math:: \xi_{ik} = \frac{e^{-(z_k^2 - z_*^2)}}{\sum_j e^{-(z_j^2 - z_*^2)}},
+          \quad z_* = \text{the } z \text{ of smallest } |z|,
 
 computed as :math:`(z_k - z_*)(z_k + z_*)`, so the denominator is at least 1 and the basis is exact,
 finite and sums to 1 for every finite velocity (velocities beyond :math:`\pm 10^{100}`, where the

@@ -28,9 +28,7 @@ import functools
 import hashlib
 import itertools
 import json
-import math
 import os
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,10 +36,19 @@ from typing import Callable, Iterable
 
 import numpy as np
 
-from .config import ScenarioError, apply_set, build, parse_value, validate
-from .perturbations import StudyError, Perturbation, get_key, has_key, parse_perturbation, parse_sweep, set_key, set_key_in_place
-from .pools import DaskPool, LocalPool, PoolError, keep_freed_memory
+from .config import ScenarioError, apply_set, build, validate
 from .metrics import METRIC_NAMES, compute_metrics
+from .perturbations import (
+    Perturbation,
+    StudyError,
+    get_key,
+    has_key,
+    parse_perturbation,
+    parse_sweep,
+    set_key,
+    set_key_in_place,
+)
+from .pools import DaskPool, LocalPool, PoolError, keep_freed_memory
 
 __all__ = ["Perturbation", "parse_perturbation", "parse_sweep", "StudySpec", "make_spec", "run_study", "run_sample",
            "summarize", "format_summary", "StudyError", "LocalPool", "DaskPool", "PoolError", "keep_freed_memory"]
@@ -126,7 +133,8 @@ class StudySpec:
         return doc, values
 
 
-def make_spec(document: dict, *, seed: int = 0, n: int = 0, perturb: Iterable[str] = (), vary: Iterable[str] = ()) -> StudySpec:
+def make_spec(document: dict, *, seed: int = 0, n: int = 0, perturb: Iterable[str] = (),
+              vary: Iterable[str] = ()) -> StudySpec:
     """Check the perturbations / sweep against the document; raises :class:`StudyError`."""
     perts = tuple(parse_perturbation(t) for t in perturb)
     grid = tuple((k, tuple(v)) for k, v in (parse_sweep(t) for t in vary))
@@ -359,7 +367,8 @@ def _sorted_rows(done: dict[int, list[dict]], fields) -> list[dict]:
     rows = []
     for i in sorted(done):
         order = {r["controller"]: r for r in done[i]}
-        rows.extend({k: str(order[c].get(k, "")) for k in fields} for c in sorted(order, key=lambda c: _ctrl_key(done[i], c)))
+        rows.extend({k: str(order[c].get(k, "")) for k in fields}
+                    for c in sorted(order, key=lambda c: _ctrl_key(done[i], c)))
     return rows
 
 
@@ -400,13 +409,15 @@ def format_summary(summary: list[dict], n_joints: int,
                    metrics=("rms_error_second_half", "max_error_after_5s", "peak_torque")) -> str:
     head = f"{'controller':<12} {'runs':>5} {'diverged':>8} {'invalid':>7}  " + "  ".join(
         f"{m + f'_{j + 1}':>34}" for j in range(n_joints) for m in metrics)
-    lines = [head, f"{'':<12} {'':>5} {'':>8} {'':>7}  " + "  ".join(f"{'median [p5, p95]':>34}" for _ in range(n_joints * len(metrics)))]
+    lines = [head, f"{'':<12} {'':>5} {'':>8} {'':>7}  " + "  ".join(
+        f"{'median [p5, p95]':>34}" for _ in range(n_joints * len(metrics)))]
     for e in summary:
         cells = []
         for j in range(n_joints):
             for m in metrics:
                 md, lo, hi = (e[f"{m}_{j + 1}_{s}"] for s in ("median", "p5", "p95"))
-                cells.append(f"{'-':>34}" if md == "" else f"{float(md):.3e} [{float(lo):.2e}, {float(hi):.2e}]".rjust(34))
+                cells.append(f"{'-':>34}" if md == ""
+                             else f"{float(md):.3e} [{float(lo):.2e}, {float(hi):.2e}]".rjust(34))
         lines.append(f"{e['controller']:<12} {e['runs']:>5} {e['diverged']:>8} {e['invalid']:>7}  " + "  ".join(cells))
     return "\n".join(lines)
 

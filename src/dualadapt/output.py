@@ -225,7 +225,8 @@ def write_run(out, scenario: Scenario, results: dict[str, SimulationResult], *, 
             w.writerow(["controller", "joint", *METRIC_NAMES, "status", "diverged_at"])
             for name, m in metrics.items():
                 for i, j in enumerate(m.joints):
-                    w.writerow([name, i + 1, *("" if getattr(j, k) is None else repr(getattr(j, k)) for k in METRIC_NAMES),
+                    w.writerow([name, i + 1,
+                                *("" if getattr(j, k) is None else repr(getattr(j, k)) for k in METRIC_NAMES),
                                 m.status, "" if m.diverged_at is None else repr(m.diverged_at)])
         (tmp / "timeseries").mkdir()
         run_jobs([(f"time series {name}", r.to_csv, (tmp / "timeseries" / f"{name}.csv",))

@@ -17,7 +17,8 @@ from dataclasses import dataclass
 
 from .config import key_parts, parse_value
 
-__all__ = ["StudyError", "Perturbation", "parse_perturbation", "parse_sweep", "get_key", "has_key", "set_key", "set_key_in_place"]
+__all__ = ["StudyError", "Perturbation", "parse_perturbation", "parse_sweep", "get_key", "has_key", "set_key",
+           "set_key_in_place"]
 
 
 class StudyError(ValueError):
@@ -42,11 +43,13 @@ class Perturbation:
 def parse_perturbation(text: str) -> Perturbation:
     """``KEY=DIST:SPREAD[:rel|abs]`` (see the module docstring)."""
     if "=" not in text:
-        raise _error(f"perturbation {text!r}: expected KEY=DIST:SPREAD[:rel|abs], e.g. robot.params.alpha=normal:0.1:rel")
+        raise _error(f"perturbation {text!r}: expected KEY=DIST:SPREAD[:rel|abs], "
+                     "e.g. robot.params.alpha=normal:0.1:rel")
     key, spec = (p.strip() for p in text.split("=", 1))
     parts = spec.split(":")
     if not key or len(parts) not in (2, 3):
-        raise _error(f"perturbation {text!r}: expected KEY=DIST:SPREAD[:rel|abs], e.g. robot.params.alpha=normal:0.1:rel")
+        raise _error(f"perturbation {text!r}: expected KEY=DIST:SPREAD[:rel|abs], "
+                     "e.g. robot.params.alpha=normal:0.1:rel")
     dist, spread = parts[0].strip(), parts[1].strip()
     mode = parts[2].strip() if len(parts) == 3 else "rel"
     if dist not in ("normal", "uniform"):

@@ -65,7 +65,8 @@ def _params_table(metrics: dict[str, Metrics]) -> str:
             rows.append(f"<tr><td class='name'>{html.escape(name)}</td>{cells}</tr>")
     if not rows:
         return ""
-    return "<h2>Model parameters at t = T (a^(T) for adaptive controllers, the fixed model otherwise)</h2><table>" + "".join(rows) + "</table>"
+    return ("<h2>Model parameters at t = T (a^(T) for adaptive controllers, the fixed model otherwise)</h2><table>"
+            + "".join(rows) + "</table>")
 
 
 def figure_html(name: str, path, caption: str | None = None) -> str:

@@ -4,7 +4,8 @@
 rad and rad/s) to the measured ``q`` and ``dq``.  With ``velocity="filtered_difference"`` the
 controller does not measure ``dq``; it estimates it from the measured positions,
 
-.. math:: \\hat{\\dot q}_k = \\hat{\\dot q}_{k-1} + \\alpha\\left(\\frac{q^m_k - q^m_{k-1}}{T} - \\hat{\\dot q}_{k-1}\\right),
+.. math:: \\hat{\\dot q}_k = \\hat{\\dot q}_{k-1}
+          + \\alpha\\left(\\frac{q^m_k - q^m_{k-1}}{T} - \\hat{\\dot q}_{k-1}\\right),
           \\qquad \\alpha = \\frac{T}{T + \\tau_f},
 
 a first-order low-pass (time constant :math:`\\tau_f`, ``filter_time_constant``) of the backward
@@ -46,7 +47,8 @@ class Sensor:
         v = np.asarray(getattr(self, name), dtype=np.float64)
         v = np.full(n, float(v)) if v.ndim == 0 else v
         if v.shape != (n,) or not np.all(np.isfinite(v)) or np.any(v < 0):
-            raise ValueError(f"Sensor.{name} must be >= 0, one value or {n} (one per joint), got {getattr(self, name)!r}")
+            raise ValueError(f"Sensor.{name} must be >= 0, one value or {n} (one per joint), "
+                             f"got {getattr(self, name)!r}")
         return v
 
     def noise(self, samples: int, n: int) -> np.ndarray:

@@ -21,9 +21,9 @@ from .controllers import DEFAULT_GAINS, Safeguards, dual_adaptive
 from .friction import ViscousCoulomb
 from .models import TwoLinkArm
 from .output import staged_folder
+from .plant import Plant
 from .plant_parts import Actuator
 from .sensors import Sensor
-from .plant import Plant
 from .simulate import simulate
 from .trajectories import Sinusoid
 
@@ -63,7 +63,8 @@ def _window_rms(t, e, width):
     return np.array(mids), np.array(vals)
 
 
-def run_drift_study(out, *, t_final: float = 300.0, seed: int = 3, overwrite: bool = False, progress=None) -> list[dict]:
+def run_drift_study(out, *, t_final: float = 300.0, seed: int = 3, overwrite: bool = False,
+                    progress=None) -> list[dict]:
     """Run the study and write ``out`` (all or nothing, like a run folder); returns the table rows."""
     import matplotlib
 
@@ -125,11 +126,12 @@ def run_drift_study(out, *, t_final: float = 300.0, seed: int = 3, overwrite: bo
 
 def format_table(rows: list[dict], t_final: float) -> str:
     head = ("| noise q / dq | variant | a^(T) | max abs a^ (2nd half) | max abs Theta | abs(a^(T) - a) "
-            f"| RMS e, last 50 s (j1, j2) |\n|---|---|---|---|---|---|---|\n")
+            "| RMS e, last 50 s (j1, j2) |\n|---|---|---|---|---|---|---|\n")
     lines = []
     for r in rows:
         a = ", ".join(f"{r[k]:.2f}" for k in r if k.startswith("a_hat_"))
         lines.append(f"| {r['q_noise']:g} / {r['dq_noise']:g} | {r['variant']} | {a} | "
                      f"{r['max_abs_a_hat_last_half']:.2f} | {r['max_abs_theta']:.2f} | {r['param_error_final']:.2f} | "
                      f"{r['rms_e1_last_50s']:.2e}, {r['rms_e2_last_50s']:.2e} |")
-    return f"Drift study, {t_final:g} s, dual adaptive controller at 1 kHz, true a = [6.73, 3.4, 3, 0]\n\n" + head + "\n".join(lines) + "\n"
+    return (f"Drift study, {t_final:g} s, dual adaptive controller at 1 kHz, true a = [6.73, 3.4, 3, 0]\n\n"
+            + head + "\n".join(lines) + "\n")

@@ -54,7 +54,8 @@ def write_study_figures(out, table: list[dict], spec: StudySpec, n_joints: int) 
                         xs.append(float(np.mean(v)) if isinstance(v, list) else float(v))
                         ys.append(float(r[f"rms_error_second_half_{j + 1}"]))
                 ax.semilogy(xs, ys, "o", ms=3, alpha=0.6, color=f"C{ci}", label=c)
-            ax.set_xlabel(key + (" (mean over joints)" if isinstance(json.loads(ok[0][key]), list) else "") if ok else key,
+            ax.set_xlabel(key + (" (mean over joints)" if isinstance(json.loads(ok[0][key]), list) else "")
+                          if ok else key,
                           fontsize=8)
             ax.set_ylabel(f"RMS e, 2nd half, joint {j + 1} [rad]", fontsize=8)
             ax.grid(alpha=0.3)

@@ -23,7 +23,8 @@ def write_study_report(out, spec: StudySpec, summary: list[dict], figures: dict[
         for j in range(n_joints):
             for m in ("rms_error_second_half", "max_error_after_5s", "peak_torque"):
                 md, lo, hi = (e[f"{m}_{j + 1}_{s}"] for s in ("median", "p5", "p95"))
-                cells.append("<td>-</td>" if md == "" else f"<td>{float(md):.3g} [{float(lo):.3g}, {float(hi):.3g}]</td>")
+                cells.append("<td>-</td>" if md == ""
+                             else f"<td>{float(md):.3g} [{float(lo):.3g}, {float(hi):.3g}]</td>")
         rows.append(f"<tr><td class='name'>{html.escape(e['controller'])}</td><td>{e['runs']}</td>"
                     f"<td>{e['diverged']}</td><td>{e['invalid']}</td>{''.join(cells)}</tr>")
     head = "".join(f"<th>{m}, joint {j + 1}<br>median [p5, p95]</th>" for j in range(n_joints)
@@ -34,10 +35,12 @@ def write_study_report(out, spec: StudySpec, summary: list[dict], figures: dict[
     page = f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>dualadapt study: {html.escape(spec.document.get('name', ''))}</title>
 <style>{CSS}</style></head><body>
-<h1>dualadapt study: <code>{html.escape(spec.document.get('name', ''))}</code>, {spec.n_samples} samples ({html.escape(kind)})</h1>
+<h1>dualadapt study: <code>{html.escape(spec.document.get('name', ''))}</code>, {spec.n_samples} samples \
+({html.escape(kind)})</h1>
 <p>dualadapt {__version__}{'' if elapsed is None else f', this invocation took {elapsed:.1f} s'}.</p>
 <h2>What varies</h2><pre>{html.escape(what)}</pre>
-<h2>Summary</h2><table><tr><th>controller</th><th>runs</th><th>diverged</th><th>invalid arm</th>{head}</tr>{''.join(rows)}</table>
+<h2>Summary</h2><table><tr><th>controller</th><th>runs</th><th>diverged</th><th>invalid arm</th>\
+{head}</tr>{''.join(rows)}</table>
 <h2>Figures</h2>{figs}
 <h2>Scenario (every controller keeps this model)</h2><pre>{html.escape(json.dumps(spec.document, indent=1))}</pre>
 </body></html>

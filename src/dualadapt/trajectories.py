@@ -128,7 +128,8 @@ class SumOfSines(Trajectory):
             raise ValueError("SumOfSines.amplitudes, frequencies and phases must be numbers, one list of the "
                              "same length per joint (a rectangular table)") from None
         n, K = A.shape
-        w = np.array(self.frequencies, dtype=np.float64).reshape(A.shape) if np.size(self.frequencies) == A.size else None
+        w = (np.array(self.frequencies, dtype=np.float64).reshape(A.shape) if np.size(self.frequencies) == A.size
+             else None)
         if w is None:
             raise ValueError(f"SumOfSines.frequencies must have the shape of amplitudes {A.shape}")
         ph = np.zeros_like(A) if self.phases is None else np.array(self.phases, dtype=np.float64)
@@ -200,7 +201,8 @@ class Quintic(Trajectory):
     kernel = staticmethod(_quintic)
 
     def describe(self) -> str:
-        return f"quintic rest-to-rest from q0={self.q0.tolist()} at t={self.t0:g} s to q1={self.q1.tolist()} at t={self.t1:g} s"
+        return (f"quintic rest-to-rest from q0={self.q0.tolist()} at t={self.t0:g} s "
+                f"to q1={self.q1.tolist()} at t={self.t1:g} s")
 
     @property
     def n_joints(self) -> int:

@@ -19,8 +19,19 @@ from ..plant_parts import Actuator, PlantEvent
 from ..scenario import Scenario
 from ..sensors import Sensor
 from ..trajectories import Quintic, Sinusoid, SumOfSines
-from .schema import (GAINS_USED, MODEL_ALTERNATIVES, ControllerSpec, FuzzySpec, Robot, SafeguardSpec, ScenarioError,
-                     ScenarioSpec, friction_spec, term_spec)
+from .schema import (
+    GAINS_USED,
+    MODEL_ALTERNATIVES,
+    ControllerSpec,
+    FuzzySpec,
+    Reference,
+    Robot,
+    SafeguardSpec,
+    ScenarioError,
+    ScenarioSpec,
+    friction_spec,
+    term_spec,
+)
 
 __all__ = ["build", "build_robot", "nominal_params"]
 
@@ -52,7 +63,8 @@ def build_robot(spec: Robot):
     if spec.model != "two_link":
         given = [k for k in ("params", "physical", "e1", "e2", "coriolis_form") if getattr(spec, k) is not None]
         if given:
-            raise ScenarioError(f"robot: {given} apply to model 'two_link' only; a URDF robot's parameters come from its file")
+            raise ScenarioError(f"robot: {given} apply to model 'two_link' only; a URDF robot's parameters come "
+                                "from its file")
         try:
             from ..models.pinocchio_model import PinocchioModel
         except ImportError as exc:  # pragma: no cover - the module itself imports nothing heavy
@@ -129,7 +141,8 @@ def _model_of(spec: ControllerSpec, arm, key: str):
         raise ScenarioError(f"{key}: give one of model_scale, model_params, model_perturbation, not {chosen}")
     two_link = isinstance(arm, TwoLinkArm)
     if two_link and spec.model_perturbation is not None:
-        raise ScenarioError(f"{key}.model_perturbation: for URDF robots; the two-link arm takes model_scale or model_params")
+        raise ScenarioError(f"{key}.model_perturbation: for URDF robots; the two-link arm takes model_scale or "
+                            "model_params")
     if not two_link and spec.model_constants is not None:
         raise ScenarioError(f"{key}.model_constants: the known constants of the two-link arm; a URDF robot's come "
                             f"from its file")
@@ -261,7 +274,8 @@ def build(spec: ScenarioSpec) -> Scenario:
         steps = spec.control.period / spec.dt
         samples = spec.t_final / spec.control.period
         if abs(steps - round(steps)) > 1e-9 * steps or round(steps) < 1:
-            raise ScenarioError(f"control.period: must be a whole number of dt = {spec.dt:g} (got {spec.control.period!r})")
+            raise ScenarioError(f"control.period: must be a whole number of dt = {spec.dt:g} "
+                                f"(got {spec.control.period!r})")
         if abs(samples - round(samples)) > 1e-9 * samples:
             raise ScenarioError(f"control.period: t_final = {spec.t_final:g} must be a whole number of periods "
                                 f"(got {spec.control.period!r})")

@@ -62,7 +62,8 @@ def _item(node: list, part: str, key: str, list_name: str = ""):
         return int(part)
     what = _ENTRY.get(list_name, "entry")
     names = [str(c.get("name", c.get("kind"))) for c in node if isinstance(c, dict)]
-    there = f"the {list_name} are {', '.join(names)} (or an index 0-{len(node) - 1})" if node else f"there are no {list_name or 'entries'}"
+    there = (f"the {list_name} are {', '.join(names)} (or an index 0-{len(node) - 1})" if node
+             else f"there are no {list_name or 'entries'}")
     raise ScenarioError(f"--set {key}: no {what} {part!r}; {there}")
 
 

@@ -47,9 +47,9 @@ from llvmlite import ir as _ir
 from numba.core import types as _nbtypes
 from numba.extending import intrinsic
 
-from .._validate import as_vector
 from .._jit import JIT_OPTIONS, njit
 from .._jit import jit_enabled as _jit_enabled
+from .._validate import as_vector
 from .base import ModelKernels, RobotModel
 
 __all__ = ["PinocchioModel", "PinocchioConstants", "PARAMETER_NAMES", "paper_urdf"]
@@ -363,7 +363,8 @@ def _constants(py: _Kernels) -> PinocchioConstants:
     """The constants array of the models that share ``py``: sizes, callback addresses, tag."""
     cb = py.callbacks()
     _KEEP_ALIVE.append(cb)
-    addresses = [ctypes.cast(cb[k], ctypes.c_void_p).value for k in ("mass", "coriolis", "gravity", "regressor", "forward")]
+    addresses = [ctypes.cast(cb[k], ctypes.c_void_p).value
+                 for k in ("mass", "coriolis", "gravity", "regressor", "forward")]
     if not all(0 < v < 2 ** 53 for v in addresses):  # exact as float64 (every x86-64 / arm64 user address)
         raise RuntimeError(f"callback addresses {addresses} cannot be held exactly in a float64 array")
     c = np.array([py.n, py.p, *addresses, _TAG], dtype=np.float64).view(PinocchioConstants)
@@ -451,7 +452,8 @@ class PinocchioModel(RobotModel):
         try:
             import example_robot_data as erd
         except ImportError:
-            raise ImportError("example robots need example-robot-data-loaders: pip install 'dualadapt[robots]'") from None
+            raise ImportError("example robots need example-robot-data-loaders: "
+                              "pip install 'dualadapt[robots]'") from None
         model = erd.load(robot).model
         return cls._finish(pin, model, locked_joints, gravity, robot, ("example_robot", robot))
 

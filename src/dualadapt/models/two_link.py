@@ -190,7 +190,8 @@ class TwoLinkArm(RobotModel):
             raise ValueError(
                 "TwoLinkArm parameters give an inertia matrix that is not positive definite for every q: "
                 f"need beta*(alpha-beta) > eps^2 + eta^2, got {self.beta * (self.alpha - self.beta):.6g} "
-                f"<= {self.eps * self.eps + self.eta * self.eta:.6g} (alpha={self.alpha}, beta={self.beta}, eps={self.eps}, eta={self.eta})"
+                f"<= {self.eps * self.eps + self.eta * self.eta:.6g} "
+                f"(alpha={self.alpha}, beta={self.beta}, eps={self.eps}, eta={self.eta})"
             )
         object.__setattr__(self, "_a", np.array([self.alpha, self.beta, self.eps, self.eta], dtype=np.float64))
         object.__setattr__(

@@ -22,7 +22,6 @@ from pydantic import BaseModel
 from ..._jit import bound_template, unbound
 from ..._schema import strict_config
 from ...friction import FrictionModel, friction_builder
-from ...layout import StateSpec
 from ..term import LoweredTerm, Term, register_term
 
 __all__ = ["FrictionFeedforward"]

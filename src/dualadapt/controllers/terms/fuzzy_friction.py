@@ -21,8 +21,8 @@ from typing import Annotated, Any, ClassVar
 import numpy as np
 from pydantic import BaseModel, Field
 
-from ..._linalg import as_matrix
 from ..._jit import higher_order, unbound
+from ..._linalg import as_matrix
 from ..._schema import PerJoint, strict_config
 from ..._validate import as_nonnegative, as_positive_vector
 from ...fuzzy import PAPER_CENTRES, PAPER_WIDTH, FuzzyBasis, basis_weights

@@ -23,11 +23,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Annotated, Any, ClassVar
 
 import numpy as np
 from pydantic import BaseModel, Field
-from typing import Annotated
 
 from ..._jit import higher_order, unbound
 from ..._linalg import as_matrix, matvec_add
