@@ -282,8 +282,10 @@ class Controller:
     def bindings(self) -> tuple:
         """The kernels the law's templates call, as ``instantiate`` bindings: the terms, the
         model's regressor, its sizes."""
-        return (("TERMS", term_chain(self.kernels)), ("REGRESSOR", self.model.kernels.regressor)) \
-            + size_bindings(self.model)
+        lam = self.law.lam
+        return (("TERMS", term_chain(self.kernels, tuple(int(v) for v in self.law.layout))),
+                ("REGRESSOR", self.model.kernels.regressor),
+                ("LAM_DIAGONAL", int(np.array_equal(lam, np.diag(np.diag(lam)))))) + size_bindings(self.model)
 
     def step_function(self):
         """The law with this controller's terms and model bound: compiled when the model is, else

@@ -36,11 +36,14 @@ __all__ = ["Signals", "LawData", "LawWork", "control_law", "controller_step", "s
            "size_bindings", "term_chain", "pack_law", "law_views", "work_views", "LAYOUT_WIDTH"]
 
 #: bound by instantiate(): the controller's terms (term_chain), its model's regressor kernel,
-#: and the model's joint and parameter counts as compile-time constants (see size_bindings)
+#: the model's joint and parameter counts as compile-time constants (see size_bindings), and
+#: whether Lambda is diagonal
 TERMS = unbound("TERMS")
 REGRESSOR = unbound("REGRESSOR")
 N_JOINTS = unbound("N_JOINTS")
 N_PARAMS = unbound("N_PARAMS")
+#: 1 where the controller's Lambda is diagonal (a compile-time constant, bound per controller)
+LAM_DIAGONAL = unbound("LAM_DIAGONAL")
 
 #: entries per term in LawData.layout: [data start, data stop, state start, state stop,
 #: scratch start, scratch stop]
@@ -106,28 +109,37 @@ class LawWork(NamedTuple):
 
 
 # -- the terms, bound at compile time ---------------------------------------------------------
-_CALL = ("    TERM_{k}(S, d[lay[{o}]:lay[{o} + 1]], z[lay[{o} + 2]:lay[{o} + 3]], dz[lay[{o} + 2]:lay[{o} + 3]],\n"
-         "           w[lay[{o} + 4]:lay[{o} + 5]], tau, fhat)\n")
+_CALL = ("    TERM_{k}(S, d[{d0}:{d1}], z[{z0}:{z1}], dz[{z0}:{z1}], w[{w0}:{w1}], tau, fhat)\n")
 
 
 @lru_cache(maxsize=None)
-def _terms_source(count: int) -> str:
-    calls = "".join(_CALL.format(k=k, o=LAYOUT_WIDTH * k) for k in range(count))
+def _terms_source(layout: tuple) -> str:
+    count = len(layout) // LAYOUT_WIDTH
+    calls = "".join(_CALL.format(k=k, d0=layout[LAYOUT_WIDTH * k], d1=layout[LAYOUT_WIDTH * k + 1],
+                                 z0=layout[LAYOUT_WIDTH * k + 2], z1=layout[LAYOUT_WIDTH * k + 3],
+                                 w0=layout[LAYOUT_WIDTH * k + 4], w1=layout[LAYOUT_WIDTH * k + 5])
+                    for k in range(count))
     return ("def apply_terms(S, L, z, dz, w, tau, fhat):\n"
             f"    \"\"\"The {count} terms of a controller in order, each on its slices of the data, the state,\n"
-            "    its derivative and the scratch (``L.layout``).\"\"\"\n"
-            "    lay = L.layout\n    d = L.data\n" + calls + "    return None\n")
+            "    its derivative and the scratch (``L.layout``, written in as constants).\"\"\"\n"
+            "    d = L.data\n" + calls + "    return None\n")
 
 
 @lru_cache(maxsize=None)
-def term_chain(kernels: tuple):
-    """The template that calls ``kernels`` in order (bound as ``TERMS`` in :func:`control_law`).
+def term_chain(kernels: tuple, layout: tuple):
+    """The template that calls ``kernels`` in order (bound as ``TERMS`` in :func:`control_law`),
+    each on its slices of the data, the state and the scratch as ``layout`` (the controller's
+    ``LawData.layout``, :data:`LAYOUT_WIDTH` entries a term) places them.
 
     It is written out flat for the number of terms (one call each, no nesting: numba copies an
     inlined function's IR at every level it is inlined into) with the kernels bound as
-    ``TERM_0, TERM_1, ...``, so that instantiating the law binds the model's kernels in every
-    term and inlines them into one function."""
-    return generated_template(_terms_source(len(kernels)), "apply_terms", globals(),
+    ``TERM_0, TERM_1, ...`` and the slices' bounds as constants (a slice with run-time bounds
+    costs its clamping at every evaluation), so that instantiating the law binds the model's
+    kernels in every term and inlines them into one function."""
+    if len(layout) != LAYOUT_WIDTH * len(kernels):
+        raise ValueError(f"a layout of {LAYOUT_WIDTH} entries per term is needed, got {len(layout)} for "
+                         f"{len(kernels)} terms")
+    return generated_template(_terms_source(tuple(int(v) for v in layout)), "apply_terms", globals(),
                               **{f"TERM_{k}": fn for k, fn in enumerate(kernels)})
 
 
@@ -145,8 +157,13 @@ def control_law(q, dq, z, q_d, dq_d, ddq_d, L, W, tau, dz, s, fhat):
         ddq_r[i] = ddq_d[i]
         tau[i] = 0.0
         fhat[i] = 0.0
-    matvec_add(lam, e, -1.0, dq_r, n, n)
-    matvec_add(lam, de, -1.0, ddq_r, n, n)
+    if LAM_DIAGONAL:  # the usual case: n products, not n^2
+        for i in range(n):
+            dq_r[i] -= lam[i, i] * e[i]
+            ddq_r[i] -= lam[i, i] * de[i]
+    else:
+        matvec_add(lam, e, -1.0, dq_r, n, n)
+        matvec_add(lam, de, -1.0, ddq_r, n, n)
     for i in range(n):
         s[i] = dq[i] - dq_r[i]
     S = Signals(q, dq, q_d, dq_d, ddq_d, e, de, s, dq_r, ddq_r, L.constants)

@@ -99,6 +99,25 @@ def _adaptive_model(S, d, z, dz, w, tau, fhat):
             dz[j] = 0.0
 
 
+@higher_order
+def _plain_adaptive_model(S, d, z, dz, w, tau, fhat):
+    """The paper's law with none of the safeguards and a diagonal Gamma (the usual case):
+    ``tau += Y a^ + y0`` and ``da^/dt = -Gamma Y^T s``; ``d = diag(Gamma)``."""
+    n, p = N_JOINTS, N_PARAMS
+    Y = as_matrix(w, n, p)
+    y0 = w[n * p:n * p + n]
+    s = S.s
+    REGRESSOR(S.q, S.dq, S.dq_r, S.ddq_r, S.constants, Y, y0)
+    for i in range(n):
+        tau[i] += y0[i]
+    matvec_add(Y, z, 1.0, tau, n, p)
+    for j in range(p):
+        acc = 0.0
+        for i in range(n):
+            acc += Y[i, j] * s[i]
+        dz[j] = -d[j] * acc
+
+
 def _bounds(bounds, p: int):
     try:
         lo, hi = bounds
@@ -188,10 +207,13 @@ class ModelCompensation(Term):
         if outside.size:
             raise ValueError(f"the initial estimate (the model's parameters) lies outside the projection bounds in "
                              f"{[model.param_names[j] for j in outside]}; start inside the box")
-        data = np.concatenate([[sigma, dead, float(is_diagonal(gamma))], gamma.ravel(), lo, hi])
         state = StateSpec("a_hat", a0, tuple(model.param_names), lo, hi, freeze_when_saturated=self.anti_windup)
-        return LoweredTerm(_adaptive_model, data, state, scratch=n * p + n + p,
-                           values={"gamma": gamma, "sigma": sigma, "dead_zone": dead, "lower": lo, "upper": hi})
+        values = {"gamma": gamma, "sigma": sigma, "dead_zone": dead, "lower": lo, "upper": hi}
+        if is_diagonal(gamma) and sigma == 0 and dead == 0 and self.bounds is None:
+            # (the same numbers as the general kernel, without its branches)
+            return LoweredTerm(_plain_adaptive_model, np.diag(gamma).copy(), state, scratch=n * p + n, values=values)
+        data = np.concatenate([[sigma, dead, float(is_diagonal(gamma))], gamma.ravel(), lo, hi])
+        return LoweredTerm(_adaptive_model, data, state, scratch=n * p + n + p, values=values)
 
     def describe(self, lowered: LoweredTerm) -> str:
         v = lowered.values

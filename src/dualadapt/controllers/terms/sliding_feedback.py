@@ -6,6 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
+import numpy as np
 from pydantic import BaseModel
 
 from ..._jit import higher_order, unbound
@@ -26,6 +27,14 @@ def _sliding_feedback(S, d, z, dz, w, tau, fhat):
     matvec_add(as_matrix(d, n, n), S.s, -1.0, tau, n, n)
 
 
+@higher_order
+def _diagonal_feedback(S, d, z, dz, w, tau, fhat):
+    """``d = diag(K_D)`` (n): the usual case, n products rather than n^2."""
+    s = S.s
+    for i in range(N_JOINTS):
+        tau[i] -= d[i] * s[i]
+
+
 class SlidingFeedbackSpec(BaseModel):
     model_config = strict_config()
     kd: Gain = 50.0
@@ -42,6 +51,8 @@ class SlidingFeedback(Term):
 
     def lower(self, model) -> LoweredTerm:
         kd = as_gain_matrix("kd (feedback gain K_D)", self.kd, model.n_joints)
+        if np.array_equal(kd, np.diag(np.diag(kd))):
+            return LoweredTerm(_diagonal_feedback, np.diag(kd).copy(), values={"kd": kd})
         return LoweredTerm(_sliding_feedback, kd.ravel(), values={"kd": kd})
 
     def describe(self, lowered: LoweredTerm) -> str:
