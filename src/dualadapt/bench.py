@@ -191,7 +191,7 @@ def _step_cost(sc, c, steps: int = 20000) -> dict:
     for k in range(2000):
         rt.step(k * 1e-3, q0, np.zeros(7), state)
     result["panda_dual"] = (time.perf_counter() - t0) / 2000 * 1e6
-    # what the issue allows on top of: Pinocchio's three joint-torque-regressor calls themselves
+    # what the Panda target allows on top of: Pinocchio's three joint-torque-regressor calls themselves
     pin, pm = panda._py.pin, panda.pinocchio_model
     pd, zero, v = pm.createData(), np.zeros(7), np.full(7, 0.1)
     t0 = time.perf_counter()

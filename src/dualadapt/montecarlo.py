@@ -347,10 +347,18 @@ def run_study(spec: StudySpec, out, *, pool=None, workers: int | None = None,
 
 
 def _warm_up(spec: StudySpec) -> None:
+    """Compile (or load) every controller's closed loop in this process, so that forked workers
+    inherit them.  With an empty cache the loops are first compiled side by side in forked
+    processes (each writes its own to the disk cache), then loaded here."""
+    from ._forked import available_cpus
+
     sc = build(validate(spec.document))
     step = sc.dt if sc.control_period is None else sc.control_period
-    for c in sc.controllers:
-        sc.simulate(c.name, t_final=step)
+    names = [c.name for c in sc.controllers]
+    if len(names) > 1:
+        sc.run(names, workers=available_cpus(), t_final=step)
+    for name in names:
+        sc.simulate(name, t_final=step)
 
 
 def _rows_text(rows, fields) -> str:

@@ -17,6 +17,7 @@ paper leaves out, printed with every result
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -85,8 +86,9 @@ class Scenario:
         kw.update(overrides)
         return simulate(self.plant, controller, self.reference, **kw)
 
-    def run(self, names=None, *, workers: int = 1) -> dict[str, SimulationResult]:
+    def run(self, names=None, *, workers: int = 1, **overrides) -> dict[str, SimulationResult]:
         """Simulate the named controllers (all by default); the results in that order.
+        ``overrides`` as in :meth:`simulate` (``t_final=...``).
 
         With ``workers > 1`` (on Linux) the controllers run at once in forked processes
         (:func:`dualadapt._forked.run_jobs`), the largest law first.  Each controller has its
@@ -99,7 +101,8 @@ class Scenario:
             self.controller(name)  # (an unknown name: KeyError here, not in a worker)
         # the longest compilation first: the law with the most terms and states
         order = sorted(chosen, key=lambda n: -(len(self.controller(n).terms) + self.controller(n).n_states))
-        done = run_jobs([(f"controller {n}", self.simulate, (n,)) for n in order], workers)
+        simulate = functools.partial(self.simulate, **overrides) if overrides else self.simulate
+        done = run_jobs([(f"controller {n}", simulate, (n,)) for n in order], workers)
         results = dict(zip(order, done))
         return {name: results[name] for name in chosen}
 
