@@ -368,9 +368,19 @@ _AB_ROWS = (("warm_dual", "warm paper run, dual", 1e3, "ms"),
             ("cold_run_paper", "cold `dualadapt run paper`", 1.0, "s"))
 
 
+def _this_checkout() -> Path:
+    """The source checkout this package runs from, or ValueError (an installed copy)."""
+    root = Path(__file__).resolve().parents[2]
+    if not (root / "src" / "dualadapt" / "__init__.py").is_file():
+        raise ValueError("--baseline compares two source checkouts, and this dualadapt is not run from one "
+                         "(install it with pip install -e from a clone)")
+    return root
+
+
 def check_checkout(path) -> Path:
     """``path`` as the root of a dualadapt source checkout (``src/dualadapt`` in it), or
-    ValueError saying what is missing."""
+    ValueError saying what is missing (also when this package is not run from a checkout)."""
+    _this_checkout()
     root = Path(path)
     if not (root / "src" / "dualadapt" / "__init__.py").is_file():
         raise ValueError(f"--baseline: {root} is not a dualadapt checkout (no src/dualadapt/__init__.py); "
@@ -399,7 +409,7 @@ def compare_checkouts(baseline, *, rounds: int = 3, repeat: int = 7, cold: bool 
     times; the best of each.  Returns ``{"baseline": label, "this": label, "rows": {key:
     {"baseline": s, "this": s, "ratio": this / baseline}}}``."""
     base_root = check_checkout(baseline)
-    this_root = Path(__file__).resolve().parents[2]
+    this_root = _this_checkout()
     try:
         import pinocchio  # noqa: F401
     except ImportError:

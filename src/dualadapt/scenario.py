@@ -141,7 +141,7 @@ class Scenario:
                              + (f" (filter {sn.filter_time_constant:g} s)" if sn.velocity != "measured" else ""))
         for c in self.controllers:
             lines.append("  " + c.describe())
-            lines.append("    model a_hat(0): "
+            lines.append(("    model a_hat(0): " if c.has_state("a_hat") else "    fixed model: ")
                          + ", ".join(f"{k}={v:.6g}" for k, v in zip(c.model.param_names, c.model.params)))
         lines += [f"  note: {n}" for n in self.notes]
         return "\n".join(lines)
