@@ -31,6 +31,18 @@ def _die():
     os._exit(3)
 
 
+def test_meanwhile_runs_once_here_while_the_workers_work():
+    import time
+
+    calls = []
+    jobs = [(f"job {k}", _pid_and, (k,)) for k in range(4)]
+    for workers in (1, 2):
+        calls.clear()
+        out = _forked.run_jobs(jobs, workers, meanwhile=lambda: (time.sleep(0.05), calls.append(os.getpid())))
+        assert calls == [os.getpid()]  # once, in this process
+        assert [v for _, v in out] == list(range(4))
+
+
 def test_results_come_back_in_order_from_other_processes():
     jobs = [(f"job {k}", _pid_and, (k,)) for k in range(12)]
     out = _forked.run_jobs(jobs, workers=2)

@@ -55,8 +55,11 @@ def _run(index: int):
         raise RuntimeError(f"{label}: {type(exc).__name__}: {exc}\n{traceback.format_exc()}") from None
 
 
-def run_jobs(jobs: list, workers: int) -> list:
+def run_jobs(jobs: list, workers: int, meanwhile=None) -> list:
     """``[fn(*args) for label, fn, args in jobs]``, on up to ``workers`` forked processes.
+
+    ``meanwhile()``, if given, runs in this process while the workers work (once they are all
+    forked; first, when the jobs run here): work of the caller's that needs none of the results.
 
     ``workers`` is capped by :func:`available_cpus` and the number of jobs.  A job that raises
     fails the call with a RuntimeError naming its ``label`` (the remaining jobs are cancelled);
@@ -64,6 +67,8 @@ def run_jobs(jobs: list, workers: int) -> list:
     own pool and job list, so concurrent calls from several threads do not mix."""
     workers = min(int(workers), available_cpus(), len(jobs))
     if workers <= 1 or not sys.platform.startswith("linux"):
+        if meanwhile is not None:
+            meanwhile()
         return [fn(*args) for _, fn, args in jobs]
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
@@ -75,6 +80,8 @@ def run_jobs(jobs: list, workers: int) -> list:
         futures = [ex.submit(_run, i) for i in range(len(jobs))]
         out = []
         try:
+            if meanwhile is not None:  # (every worker is forked by now: submit forks them)
+                meanwhile()
             for (label, _, _), f in zip(jobs, futures):
                 try:
                     out.append(f.result())

@@ -111,6 +111,7 @@ def run_cmd(scenario, out, controllers, sets, overwrite, no_figures, quiet):
 
     Exit status: 0 done, 2 bad input (nothing run), 1 a simulation diverged.
     """
+    from .output import prepare as prepare_output
     from .output import write_run
 
     sc, doc = _load(scenario, sets)
@@ -134,7 +135,7 @@ def run_cmd(scenario, out, controllers, sets, overwrite, no_figures, quiet):
     t0 = time.perf_counter()
     if not quiet:
         click.echo(f"simulating {', '.join(names)} ...", err=True)
-    results = sc.run(names, workers=_WORKERS)
+    results = sc.run(names, workers=_WORKERS, meanwhile=lambda: prepare_output(not no_figures))
     elapsed = time.perf_counter() - t0
     if not no_figures and not quiet:
         click.echo("drawing figures and the report ...", err=True)

@@ -29,7 +29,7 @@ import numpy as np
 from ._jit import helper
 from .result import SimulationResult
 
-__all__ = ["JointMetrics", "Metrics", "compute_metrics", "SETTLING_TOLERANCE", "METRIC_NAMES"]
+__all__ = ["JointMetrics", "Metrics", "compute_metrics", "compile_ahead", "SETTLING_TOLERANCE", "METRIC_NAMES"]
 
 SETTLING_TOLERANCE = 0.01  # rad
 METRIC_NAMES = (
@@ -82,6 +82,13 @@ class Metrics:
             vals = [getattr(j, k) for k in METRIC_NAMES]
             rows.append(f"{i + 1:>5} " + " ".join(f"{'-' if v is None else f'{v:.4e}':>22}" for v in vals))
         return "\n".join(rows)
+
+
+def compile_ahead() -> None:
+    """Compile (or load) the metrics' kernel for the arrays of a result that came from another
+    process (C-contiguous), so that the first :func:`compute_metrics` does not wait for it."""
+    a = np.zeros((3, 2))
+    joint_metrics(np.arange(3.0), a, a, a, a, a, 0, 1.0, SETTLING_TOLERANCE, np.empty(len(METRIC_NAMES)))
 
 
 @helper

@@ -32,7 +32,7 @@ from .metrics import METRIC_NAMES, Metrics, compute_metrics
 from .result import SimulationResult
 from .scenario import Scenario
 
-__all__ = ["RunSummary", "write_run", "metrics_document", "staged_folder"]
+__all__ = ["RunSummary", "write_run", "prepare", "metrics_document", "staged_folder"]
 
 
 @contextmanager
@@ -234,6 +234,16 @@ def write_run(out, scenario: Scenario, results: dict[str, SimulationResult], *, 
         if draw is not None:
             draw(tmp, scenario, results, metrics, elapsed, workers)
     return RunSummary(out, metrics, _table(metrics), skipped, out / "report.html" if draw is not None else None)
+
+
+def prepare(figures: bool = True) -> None:
+    """What :func:`write_run` will need that no result does, done ahead (while the simulations run
+    elsewhere): the metrics' kernel compiled or loaded, and matplotlib imported for the figures
+    (where it is installed)."""
+    from .metrics import compile_ahead
+
+    compile_ahead()
+    _figure_writer(figures)
 
 
 def _figure_writer(wanted: bool):

@@ -86,9 +86,10 @@ class Scenario:
         kw.update(overrides)
         return simulate(self.plant, controller, self.reference, **kw)
 
-    def run(self, names=None, *, workers: int = 1, **overrides) -> dict[str, SimulationResult]:
+    def run(self, names=None, *, workers: int = 1, meanwhile=None, **overrides) -> dict[str, SimulationResult]:
         """Simulate the named controllers (all by default); the results in that order.
-        ``overrides`` as in :meth:`simulate` (``t_final=...``).
+        ``overrides`` as in :meth:`simulate` (``t_final=...``); ``meanwhile()``, if given, runs in
+        this process while the workers simulate.
 
         With ``workers > 1`` (on Linux) the controllers run at once in forked processes
         (:func:`dualadapt._forked.run_jobs`), the largest law first.  Each controller has its
@@ -102,7 +103,7 @@ class Scenario:
         # the longest compilation first: the law with the most terms and states
         order = sorted(chosen, key=lambda n: -(len(self.controller(n).terms) + self.controller(n).n_states))
         simulate = functools.partial(self.simulate, **overrides) if overrides else self.simulate
-        done = run_jobs([(f"controller {n}", simulate, (n,)) for n in order], workers)
+        done = run_jobs([(f"controller {n}", simulate, (n,)) for n in order], workers, meanwhile)
         results = dict(zip(order, done))
         return {name: results[name] for name in chosen}
 
