@@ -231,7 +231,7 @@ class EventSpec(_Strict):
 
 
 class MonteCarloSpec(_Strict):
-    #: perturbations ``KEY=DIST:SPREAD[:rel|abs]`` used by `dualadapt montecarlo` (see montecarlo.py)
+    #: perturbations ``KEY=DIST:SPREAD[:rel|abs]`` used by `dualadapt montecarlo` (see perturbations.py)
     perturb: list[str] = Field(default_factory=list)
 
 
