@@ -135,3 +135,31 @@ def test_output_rejects_bad_measurements():
         ctrl.output([0, 0], [0, 0], st.replace(theta=np.full((2, 5), np.nan)), [0, 0], [0, 0], [0, 0])
     with pytest.raises(ValueError, match=r"state has the states \['a_hat'\]"):
         ctrl.output([0, 0], [0, 0], da.slotine_li(MODELS["paper"]).initial_state(), [0, 0], [0, 0], [0, 0])
+
+
+@pytest.mark.parametrize("full", [True, False], ids=["full-gains", "diagonal-gains"])
+def test_the_law_with_full_or_diagonal_gains_is_the_law_written_out(model, full):
+    """tau = Y a^ + y0 - K_D s and da^/dt = -Gamma Y^T s with s = de + Lambda e, for gain
+    matrices with off-diagonal entries (the general kernels) and without (the diagonal ones)."""
+    rng = np.random.default_rng(7)
+    p = model.n_params
+    if full:
+        lam = np.array([[5.0, 1.0], [1.0, 4.0]])
+        kd = np.array([[50.0, 5.0], [5.0, 40.0]])
+        m = rng.normal(size=(p, p))
+        gamma = m @ m.T + p * np.eye(p)
+    else:
+        lam, kd, gamma = np.diag([5.0, 4.0]), np.diag([50.0, 40.0]), np.diag(np.arange(1.0, p + 1))
+    c = da.Controller(model, (da.ModelCompensation(gamma=gamma), da.SlidingFeedback(kd=kd)), lam=lam)
+    a = model.params * 0.9 + 0.1
+    state = c.state(a_hat=a)
+    for _ in range(5):
+        q, dq, q_d, dq_d, ddq_d = (rng.uniform(-2, 2, 2) for _ in range(5))
+        out = c.output(q, dq, state, q_d, dq_d, ddq_d)
+        e, de = q - q_d, dq - dq_d
+        dq_r, ddq_r = dq_d - lam @ e, ddq_d - lam @ de
+        s = dq - dq_r
+        Y, y0 = model.regressor(q, dq, dq_r, ddq_r)
+        np.testing.assert_allclose(out.s, s, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(out.tau, Y @ a + y0 - kd @ s, rtol=1e-11, atol=1e-10)
+        np.testing.assert_allclose(out.state_derivative.a_hat, -gamma @ (Y.T @ s), rtol=1e-11, atol=1e-10)
