@@ -179,3 +179,60 @@ def test_every_built_in_scenario_survives_show_and_validate(name, tmp_path):
     sc2, doc2 = load_scenario(str(path))
     assert doc2 == doc == resolve(validate(tomllib.loads(path.read_text())))
     assert [c.name for c in sc2.controllers] == [c.name for c in sc.controllers]
+
+
+def test_set_model_params_switches_a_controller_from_model_scale():
+    """One parameter set by name starts from the model the controller had; the other ways of
+    stating the model are dropped, and only that controller changes."""
+    from dualadapt.config import load_scenario
+
+    base, _ = load_scenario("paper")
+    sc, doc = load_scenario("paper", ["controllers.dual.model_params.alpha=5.0"])
+    c = doc["controllers"][0]
+    assert "model_scale" not in c and "model_perturbation" not in c
+    before = base.controller("dual").model.params
+    np.testing.assert_array_equal(sc.controller("dual").model.params, [5.0, *before[1:]])
+    assert c["model_params"] == dict(zip(("alpha", "beta", "eps", "eta"), [5.0, *before[1:]]))
+    np.testing.assert_array_equal(sc.controller("slotine_li").model.params, base.controller("slotine_li").model.params)
+    with pytest.raises(ScenarioError, match=re.escape("model_params: ['mass'] are not parameters of the model")):
+        load_scenario("paper", ["controllers.dual.model_params.mass=5.0"])
+
+
+def test_model_params_by_name_on_a_urdf_robot():
+    pytest.importorskip("pinocchio", reason="the robots extra is not installed")
+    from dualadapt.config import load_scenario
+
+    base, _ = load_scenario("panda")
+    sc, doc = load_scenario("panda", ['controllers.dual.model_params."panda_joint1.m"=3.0'])
+    a0, a = base.controller("dual").model.params, sc.controller("dual").model.params
+    assert a[0] == 3.0 and np.array_equal(a[1:], a0[1:])  # the perturbed model, one mass changed
+    assert "model_perturbation" not in doc["controllers"][0]
+    with pytest.raises(ScenarioError, match=re.escape("['panda_link1.m'] are not parameters of the model; it has "
+                                                      "panda_joint1.m")):
+        load_scenario("panda", ['controllers.dual.model_params."panda_link1.m"=3.0'])
+
+
+def test_a_preset_written_as_its_terms_runs_the_same():
+    """The dual preset and the same four terms listed in a file are one controller."""
+
+    doc = copy.deepcopy(PAPER_DOCUMENT)
+    doc["t_final"] = 1.0
+    doc["controllers"] = [
+        {"name": "dual", "kind": "dual", "model_scale": 0.7},
+        {"name": "listed", "lam": 5.0, "model_scale": 0.7,
+         "terms": [{"kind": "model_compensation", "gamma": 2.0}, {"kind": "fuzzy_friction", "rate": 20.0},
+                   {"kind": "sliding_feedback", "kd": 50.0}, {"kind": "robust_tanh", "w": 0.5, "phi": 0.05}]},
+    ]
+    sc = build(validate(doc))
+    a, b = sc.simulate("dual"), sc.simulate("listed")
+    np.testing.assert_array_equal(a.q, b.q)
+    np.testing.assert_array_equal(a.theta, b.theta)
+    # the resolved document states every term's keys and re-runs to the same numbers
+    again = build(validate(resolve(validate(doc))))
+    np.testing.assert_array_equal(again.simulate("listed").q, b.q)
+    assert [t["kind"] for t in resolve(validate(doc))["controllers"][1]["terms"]] == [
+        "model_compensation", "fuzzy_friction", "sliding_feedback", "robust_tanh"]
+    # --set reaches a listed term by its kind
+    doc2 = apply_set(doc, "controllers.listed.terms.sliding_feedback.kd=80")
+    assert doc2["controllers"][1]["terms"][2]["kd"] == 80
+    assert "K_D = 80 I" in build(validate(doc2)).controller("listed").describe()

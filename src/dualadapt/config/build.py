@@ -153,7 +153,7 @@ def _model_of(spec: ControllerSpec, arm, key: str):
         c = spec.model_constants
         arm = _wrap(f"{key}.model_constants", dataclasses.replace, arm, e1=c.e1, e2=c.e2)
     if spec.model_params is not None:
-        return _wrap(f"{key}.model_params", arm.with_params, _params_by_name(spec.model_params, arm))
+        return _wrap(f"{key}.model_params", lambda: arm.with_params(_params_by_name(spec.model_params, arm)))
     scale = 1.0 if spec.model_scale is None else spec.model_scale
     if not (math.isfinite(scale) and scale > 0):
         raise ScenarioError(f"{key}.model_scale: must be a finite number > 0 (got {scale!r})")
