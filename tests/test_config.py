@@ -236,3 +236,25 @@ def test_a_preset_written_as_its_terms_runs_the_same():
     doc2 = apply_set(doc, "controllers.listed.terms.sliding_feedback.kd=80")
     assert doc2["controllers"][1]["terms"][2]["kd"] == 80
     assert "K_D = 80 I" in build(validate(doc2)).controller("listed").describe()
+
+
+@pytest.mark.parametrize("terms, match", [
+    ([{"kind": "friction_feedforward", "friction": {"model": "stribeck", "static": 0.1}}],
+     "terms[0] (friction_feedforward): friction.stribeck_velocity: Field required"),
+    ([{"kind": "friction_feedforward", "friction": {"model": "x"}}], "friction.model: unknown friction model 'x'"),
+    ([{"kind": "friction_feedforward", "friction": "other"}], "give \"plant\" (the plant's own model)"),
+    ([{"kind": "sliding_feedback", "kd": -1.0}], "kd (feedback gain K_D) must be positive definite"),
+    ([{"kind": "sliding_feedback", "kx": 1.0}], "terms[0].kx: not a key of term 'sliding_feedback' (its keys: kd)"),
+    ([{"kind": "nope"}], "terms[0].kind: unknown term kind 'nope'; registered: "),
+])
+def test_a_bad_term_in_a_file_is_named_with_what_is_allowed(terms, match):
+    doc = copy.deepcopy(PAPER_DOCUMENT)
+    doc["controllers"] = [{"name": "mine", "model_scale": 0.7, "terms": terms}]
+    with pytest.raises(ScenarioError, match=re.escape(match)):
+        build(validate(doc))
+
+
+def test_set_into_the_terms_of_a_preset_says_it_has_none():
+    with pytest.raises(ScenarioError, match=re.escape("controller 'dual' has no list of terms (it is the preset "
+                                                      "'dual': its gains are under gains)")):
+        apply_set(PAPER_DOCUMENT, "controllers.dual.terms.sliding_feedback.kd=1")

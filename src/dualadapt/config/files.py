@@ -93,6 +93,10 @@ def apply_set(doc: dict, assignment: str) -> dict:
                 raise ScenarioError(f"--set {key}: {'.'.join(parts[:i])} is a value, not a table")
             if i == 2 and parts[0] == "controllers" and part in MODEL_ALTERNATIVES:
                 _switch_model(out, node, part, key)
+            if i == 2 and parts[0] == "controllers" and part == "terms" and not isinstance(node.get("terms"), list):
+                raise ScenarioError(f"--set {key}: controller {node.get('name', parts[1])!r} has no list of terms "
+                                    f"(it is the preset {node.get('kind')!r}: its gains are under gains); set "
+                                    f"controllers.{parts[1]}.terms to a whole list to replace it")
             node = node.setdefault(part, {})
     if isinstance(node, list):
         node[_item(node, parts[-1], key, parts[-2] if len(parts) > 1 else "")] = parse_value(text.strip())

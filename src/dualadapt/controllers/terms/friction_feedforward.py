@@ -17,7 +17,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any, ClassVar, Union
 
-from pydantic import BaseModel
+from pydantic import BaseModel, ValidationError
 
 from ..._jit import bound_template, unbound
 from ..._schema import strict_config
@@ -82,5 +82,13 @@ class FrictionFeedforward(Term):
             return cls(context.plant_friction)
         fr = dict(fr)
         kind = fr.pop("model", "viscous_coulomb")
-        schema, build = friction_builder(kind)
-        return cls(build(schema.model_validate(fr).model_dump(), n))
+        try:
+            schema, build = friction_builder(kind)
+        except KeyError as exc:
+            raise ValueError(f"friction.model: {exc.args[0]}") from None
+        try:
+            coeffs = schema.model_validate(fr).model_dump()
+        except ValidationError as exc:
+            raise ValueError("; ".join(f"friction.{'.'.join(str(p) for p in e['loc'])}: {e['msg']}"
+                                       for e in exc.errors())) from None
+        return cls(build(coeffs, n))
