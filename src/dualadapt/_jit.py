@@ -68,7 +68,7 @@ def _linear_ir_copy():
 
     numba copies an inlined callee's IR block by block, each with a deep copy of its own, and
     every variable's deep copy takes the whole scope with it: the copy grows with blocks times
-    variables (numba issue 8989, "Spurious deep copies in inlining").  One deep copy of all the
+    variables (reported to numba as "Spurious deep copies in inlining").  One deep copy of all the
     blocks copies each object once and shares the scope between the blocks, as the original does
     (``docs/performance.md`` has the figures)."""
     import textwrap

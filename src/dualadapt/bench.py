@@ -118,6 +118,7 @@ def _solve_ivp(scenario, name: str):
 
     from ._jit import instantiate
     from .controllers.law import LawWork
+    from .layout import stacked
     from .plant import PlantWork
     from .simulate import closed_loop_rhs, loop_bindings
 
@@ -134,8 +135,8 @@ def _solve_ivp(scenario, name: str):
         f(t, True, np.ascontiguousarray(x), dx, pdata, ref.data, c.law, work, pwork)
         return dx
 
-    zp0 = [s.initial.reshape(-1) for s in plant.state_specs]
-    x0 = np.concatenate([scenario.q0, scenario.dq0, *zp0, c.initial_state().vector])
+    zp0 = stacked(plant.state_specs, "initial")
+    x0 = np.concatenate([scenario.q0, scenario.dq0, zp0, c.initial_state().vector])
     t_eval = np.arange(int(round(scenario.t_final / scenario.dt)) + 1) * scenario.dt
     rhs(0.0, x0)  # compile outside the timing
 
@@ -320,6 +321,7 @@ def _montecarlo(samples: int) -> dict:
             "speedup_2_workers": out[1] / out[2]}
 
 
+# (written out, not imported from this module: it runs against the other checkout's API too)
 _AB_SNIPPET = """
 import json, statistics, sys, time
 import numpy as np

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["StateSpec", "StateSlice", "StateLayout", "closed_loop_layout", "RESERVED_NAMES"]
+__all__ = ["StateSpec", "StateSlice", "StateLayout", "stacked", "closed_loop_layout", "RESERVED_NAMES"]
 
 #: names a state may not take: they are the result's own fields and columns
 RESERVED_NAMES = frozenset({"t", "q", "dq", "q_d", "dq_d", "ddq_d", "e", "de", "tau", "s", "friction",
@@ -88,6 +88,13 @@ class StateSpec:
     @property
     def size(self) -> int:
         return int(self.initial.size)
+
+
+def stacked(specs, what: str) -> np.ndarray:
+    """The ``initial`` values, or the ``lower`` or ``upper`` bounds, of ``specs`` (a sequence of
+    :class:`StateSpec`) flattened and laid end to end as their layout places them."""
+    parts = [np.asarray(getattr(s, what), dtype=np.float64).reshape(-1) for s in specs]
+    return np.ascontiguousarray(np.concatenate(parts)) if parts else np.zeros(0)
 
 
 def _default_labels(shape: tuple[int, ...]) -> tuple[str, ...]:

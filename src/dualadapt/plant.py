@@ -23,6 +23,7 @@ import numpy as np
 from ._jit import helper, higher_order, unbound
 from ._linalg import cholesky_solve
 from .friction import FrictionModel, NoFriction
+from .layout import stacked
 from .models.base import RobotModel
 from .plant_parts import Actuator, PlantEvent
 
@@ -96,12 +97,11 @@ class Plant:
             frictions.append(frictions[-1] if ev.friction is None else ev.friction.data)
         limits = (self.actuator or Actuator()).limits(self.n_joints)
         specs = self.state_specs
-        lo = np.concatenate([s.lower for s in specs]) if specs else np.zeros(0)
-        hi = np.concatenate([s.upper for s in specs]) if specs else np.zeros(0)
         return PlantData(
             np.ascontiguousarray(np.array(params)), np.ascontiguousarray(np.array(frictions)),
             np.array([ev.t for ev in self.events], dtype=np.float64),
-            np.require(self.model.constants, np.float64, "C"), limits, lo, hi,
+            np.require(self.model.constants, np.float64, "C"), limits, stacked(specs, "lower"),
+            stacked(specs, "upper"),
         )
 
 

@@ -33,7 +33,7 @@ from ._linalg import all_finite
 from ._validate import as_positive, as_vector
 from .controllers.controller import Controller, ControllerState
 from .controllers.law import N_JOINTS, LawWork, control_law, controller_step, freeze, project, saturate
-from .layout import closed_loop_layout
+from .layout import closed_loop_layout, stacked
 from .plant import Plant, PlantWork, plant_acceleration, plant_bindings, plant_friction
 from .result import SimulationResult, Status
 from .sensors import Sensor
@@ -342,8 +342,8 @@ def simulate(
                          | (controller.state_layout.view(z0, name) > controller.state_layout.view(law.z_hi, name)))]
     if outside:
         raise ValueError(f"state0.{outside[0]} lies outside the controller's projection bounds")
-    zp0 = [s.initial.reshape(-1) for s in plant.state_specs]
-    x0 = np.ascontiguousarray(np.concatenate([q0, dq0, *zp0, z0]))
+    zp0 = stacked(plant.state_specs, "initial")
+    x0 = np.ascontiguousarray(np.concatenate([q0, dq0, zp0, z0]))
 
     work = LawWork.allocate(n, controller.scratch_size)
     pwork = PlantWork.allocate(n, layout.plant.size)

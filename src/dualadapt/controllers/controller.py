@@ -16,7 +16,7 @@ import numpy as np
 
 from .._jit import instantiate, jit_enabled
 from .._validate import as_gain_matrix, as_vector
-from ..layout import StateLayout
+from ..layout import StateLayout, stacked
 from ..models.base import RobotModel
 from .law import LAYOUT_WIDTH, LawData, LawWork, control_law, size_bindings, term_chain
 from .term import LoweredTerm, Term, format_gain
@@ -162,7 +162,7 @@ class Controller:
             layout=np.array(rows, dtype=np.int64).reshape(len(lowered) * LAYOUT_WIDTH),
             # (np.require keeps the array's class: a Pinocchio model's refuses to be pickled)
             constants=np.require(self.model.constants, np.float64, "C"),
-            z_lo=cat([s.lower for s in specs]), z_hi=cat([s.upper for s in specs]),
+            z_lo=stacked(specs, "lower"), z_hi=stacked(specs, "upper"),
             freeze=np.ascontiguousarray(np.concatenate(
                 [np.full(s.size, int(s.freeze_when_saturated), dtype=np.int64) for s in specs])
                 if specs else np.zeros(0, dtype=np.int64)),
@@ -227,8 +227,7 @@ class Controller:
 
     def initial_state(self) -> ControllerState:
         """Every term's initial state (``a_hat(0)`` = the controller model's parameters, ...)."""
-        parts = [s.initial.reshape(-1) for s in self.state_specs]
-        return ControllerState(self.state_layout, np.concatenate(parts) if parts else np.zeros(0))
+        return ControllerState(self.state_layout, stacked(self.state_specs, "initial"))
 
     def state(self, **slices) -> ControllerState:
         """A controller state from every named slice (``a_hat=..., theta=...``)."""
