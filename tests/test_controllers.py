@@ -163,3 +163,21 @@ def test_the_law_with_full_or_diagonal_gains_is_the_law_written_out(model, full)
         np.testing.assert_allclose(out.s, s, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(out.tau, Y @ a + y0 - kd @ s, rtol=1e-11, atol=1e-10)
         np.testing.assert_allclose(out.state_derivative.a_hat, -gamma @ (Y.T @ s), rtol=1e-11, atol=1e-10)
+
+
+_NOMINAL = da.TwoLinkArm.paper().with_params(0.7 * da.TwoLinkArm.paper().params)
+
+
+def test_two_laws_of_the_same_terms_at_other_offsets_get_their_own_compiled_loop():
+    """The compiled loop's name (its cache key) covers where each term's data and state lie, not
+    only which kernels run: 5 and 3 fuzzy sets are two loops."""
+    def dual(centres):
+        return da.Controller(_NOMINAL, (da.ModelCompensation(gamma=2.0),
+                                       da.FuzzyFriction(basis=da.FuzzyBasis.uniform(2, centres, 0.5), rate=20.0),
+                                       da.SlidingFeedback(50.0)), lam=5.0, name="d")
+
+    from dualadapt.simulate import loop_function
+
+    five = loop_function(da.paper_scenario().plant, dual([-1.0, -0.5, 0.0, 0.5, 1.0]), da.Sinusoid(2))
+    three = loop_function(da.paper_scenario().plant, dual([-1.0, 0.0, 1.0]), da.Sinusoid(2))
+    assert five.py_func.__qualname__ != three.py_func.__qualname__

@@ -202,9 +202,16 @@ def _bound_template(template, bound: tuple):
     glb.update(dict(bound))
     fn = _pytypes.FunctionType(template.__code__, glb, template.__name__, template.__defaults__,
                                template.__closure__)
-    digest = hashlib.sha1("|".join(f"{k}={_stamp(v)}" for k, v in bound).encode()).hexdigest()[:16]
+    # a generated template's source (its slice bounds, say) is part of what it is: it goes into
+    # the name beside what is bound, and stays its stamp (two chains that bind the same kernels
+    # at other offsets must never share a cache entry)
+    source = getattr(template, "__generated_source__", None)
+    text = "|".join(f"{k}={_stamp(v)}" for k, v in bound) + ("" if source is None else "|" + source)
+    digest = hashlib.sha1(text.encode()).hexdigest()[:16]
     fn.__qualname__ = f"{template.__qualname__}__{digest}"
     fn.__module__ = template.__module__
+    if source is not None:
+        fn.__generated_source__ = source
     _TEMPLATES.add(id(fn))  # (the cache keeps fn alive, so its id stays its own)
     return fn
 
