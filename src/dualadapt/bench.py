@@ -215,16 +215,16 @@ def _compiled_law_cost(controller, q0, evaluations: int = 4000) -> float:
     n = controller.n_joints
     q0_first = float(q0[0])
 
-    def drive(count, q, dq, z, qd, dqd, ddqd, L, W, tau, dz, s, fh):  # (law, q0_first: closure)
+    def drive(count, q, dq, z, qd, dqd, ddqd, L, W, limit, tau, dz, s, fh):  # (law, q0_first: closure)
         for k in range(count):
             q[0] = q0_first + 1e-6 * k  # a new state every call
-            law(q, dq, z, qd, dqd, ddqd, L, W, tau, dz, s, fh)
+            law(q, dq, z, qd, dqd, ddqd, L, W, limit, tau, dz, s, fh)
 
     fn = njit(drive, **dict(JIT_OPTIONS, cache=False))
     args = (np.array(q0, dtype=float), np.full(n, 0.1), controller.initial_state().vector.copy(),
             np.array(q0, dtype=float), np.zeros(n), np.zeros(n), controller.law,
-            LawWork.allocate(n, controller.scratch_size), np.empty(n), np.empty(controller.n_states),
-            np.empty(n), np.empty(n))
+            LawWork.allocate(n, controller.scratch_size), np.full(n, np.inf), np.empty(n),
+            np.empty(controller.n_states), np.empty(n), np.empty(n))
     fn(10, *args)
     t0 = time.perf_counter()
     fn(evaluations, *args)

@@ -32,7 +32,7 @@ from ._jit import helper, higher_order, instantiate, jit_enabled, unbound
 from ._linalg import all_finite
 from ._validate import as_positive, as_vector
 from .controllers.controller import Controller, ControllerState
-from .controllers.law import N_JOINTS, LawWork, control_law, controller_step, freeze, project, saturate
+from .controllers.law import N_JOINTS, LawWork, control_law, controller_step, project
 from .layout import closed_loop_layout, stacked
 from .plant import Plant, PlantWork, plant_acceleration, plant_bindings, plant_friction
 from .result import SimulationResult, Status
@@ -95,9 +95,7 @@ def closed_loop_rhs(t, new_t, x, dx, PD, r, L, W, P):
     if new_t:
         REFERENCE(t, r, q_d, dq_d, ddq_d)
     dz = dx[pe:]
-    control_law(q, dq, x[pe:], q_d, dq_d, ddq_d, L, W, tau, dz, P.s, P.fhat)
-    if saturate(tau, PD.torque_limit, n):
-        freeze(dz, L.freeze)
+    control_law(q, dq, x[pe:], q_d, dq_d, ddq_d, L, W, PD.torque_limit, tau, dz, P.s, P.fhat)
     for i in range(n):
         dx[i] = dq[i]
     return plant_acceleration(t, q, dq, x[2 * n:pe], tau, PD, P, dx[n:2 * n], dx[2 * n:pe])

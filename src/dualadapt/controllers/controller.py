@@ -147,11 +147,11 @@ class Controller:
             if not isinstance(lt, LoweredTerm):
                 raise TypeError(f"{type(t).__name__}.lower must return a LoweredTerm, got {type(lt).__name__}")
             lowered.append(lt)
-        specs = [lt.state for lt in lowered if lt.state is not None]
+        specs = [st for lt in lowered for st in lt.states]
         layout = StateLayout.of(specs)
         rows, d0, w0 = [], 0, 0
         for lt in lowered:
-            z0 = layout[lt.state.name].start if lt.state is not None else 0
+            z0 = layout[lt.states[0].name].start if lt.states else 0
             rows += [d0, d0 + lt.data.shape[0], z0, z0 + lt.state_size, w0, w0 + lt.scratch]
             d0 += lt.data.shape[0]
             w0 += lt.scratch
@@ -197,7 +197,7 @@ class Controller:
     @property
     def state_specs(self) -> tuple:
         """The :class:`~dualadapt.layout.StateSpec` of every term that has a state, in order."""
-        return tuple(lt.state for lt in self.lowered if lt.state is not None)
+        return tuple(st for lt in self.lowered for st in lt.states)
 
     def has_state(self, name: str) -> bool:
         return name in self.state_layout
@@ -221,7 +221,7 @@ class Controller:
     def state_owner(self, name: str) -> Term:
         """The term whose state is ``name``."""
         for t, lt in zip(self.terms, self.lowered):
-            if lt.state is not None and lt.state.name == name:
+            if any(st.name == name for st in lt.states):
                 return t
         raise KeyError(f"{self.name!r} has no state {name!r}; its states are {list(self.state_layout.names)}")
 
@@ -274,15 +274,19 @@ class Controller:
         refs = [as_vector(k, v, n) for k, v in (("q_d", q_d), ("dq_d", dq_d), ("ddq_d", ddq_d))]
         tau, s, fhat, dz = np.empty(n), np.empty(n), np.empty(n), np.empty(self.n_states)
         work = LawWork.allocate(n, self.scratch_size)
-        self.step_function()(args[0], args[1], z, *refs, self.law, work, tau, dz, s, fhat)
+        self.step_function()(args[0], args[1], z, *refs, self.law, work, np.full(n, np.inf), tau, dz, s, fhat)
         self.model.raise_kernel_error()
         return ControlOutput(tau, s, fhat, ControllerState(self.state_layout, dz))
 
     def bindings(self) -> tuple:
         """The kernels the law's templates call, as ``instantiate`` bindings: the terms, the
-        model's regressor, its sizes."""
+        finishing kernels of those that have one, the model's regressor, its sizes."""
         lam = self.law.lam
-        return (("TERMS", term_chain(self.kernels, tuple(int(v) for v in self.law.layout))),
+        layout = tuple(int(v) for v in self.law.layout)
+        done = [k for k, lt in enumerate(self.lowered) if lt.finish is not None]
+        finish = term_chain(tuple(self.lowered[k].finish for k in done),
+                            sum((layout[LAYOUT_WIDTH * k:LAYOUT_WIDTH * (k + 1)] for k in done), ()))
+        return (("TERMS", term_chain(self.kernels, layout)), ("FINISH", finish),
                 ("REGRESSOR", self.model.kernels.regressor),
                 ("LAM_DIAGONAL", int(np.array_equal(lam, np.diag(np.diag(lam)))))) + size_bindings(self.model)
 

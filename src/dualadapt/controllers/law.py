@@ -35,10 +35,12 @@ from .._linalg import as_matrix, matvec_add
 __all__ = ["Signals", "LawData", "LawWork", "control_law", "controller_step", "saturate", "project", "freeze",
            "size_bindings", "term_chain", "pack_law", "law_views", "work_views", "LAYOUT_WIDTH"]
 
-#: bound by instantiate(): the controller's terms (term_chain), its model's regressor kernel,
+#: bound by instantiate(): the controller's terms (term_chain), the finishing kernels of those
+#: that have one (term_chain again), its model's regressor kernel,
 #: the model's joint and parameter counts as compile-time constants (see size_bindings), and
 #: whether Lambda is diagonal
 TERMS = unbound("TERMS")
+FINISH = unbound("FINISH")
 REGRESSOR = unbound("REGRESSOR")
 N_JOINTS = unbound("N_JOINTS")
 N_PARAMS = unbound("N_PARAMS")
@@ -144,9 +146,13 @@ def term_chain(kernels: tuple, layout: tuple):
 
 
 @higher_order
-def control_law(q, dq, z, q_d, dq_d, ddq_d, L, W, tau, dz, s, fhat):
-    """Evaluate the law: fills ``tau``, ``dz`` (= dz/dt of the controller state ``z``), ``s`` and
-    ``fhat`` (the friction compensation)."""
+def control_law(q, dq, z, q_d, dq_d, ddq_d, L, W, limit, tau, dz, s, fhat):
+    """Evaluate the law: fills ``tau`` (clipped to ``[-limit, limit]``), ``dz`` (= dz/dt of the
+    controller state ``z``, the states with anti-windup held while clipped), ``s`` and ``fhat``
+    (the friction compensation); returns True if the torque was clipped.
+
+    The terms run in order; then the torque is clipped, and the terms that follow the applied
+    torque finish their state derivatives (``LoweredTerm.finish``)."""
     n = N_JOINTS
     lam = L.lam
     e, de, dq_r, ddq_r = W.e, W.de, W.dq_r, W.ddq_r
@@ -168,6 +174,11 @@ def control_law(q, dq, z, q_d, dq_d, ddq_d, L, W, tau, dz, s, fhat):
         s[i] = dq[i] - dq_r[i]
     S = Signals(q, dq, q_d, dq_d, ddq_d, e, de, s, dq_r, ddq_r, L.constants)
     TERMS(S, L, z, dz, W.scratch, tau, fhat)
+    hit = saturate(tau, limit, n)
+    if hit:
+        freeze(dz, L.freeze)
+    FINISH(S, L, z, dz, W.scratch, tau, fhat)
+    return hit
 
 
 @helper
@@ -211,12 +222,10 @@ def controller_step(q, dq, z, q_d, dq_d, ddq_d, L, W, period, limit, tau, z_next
     with anti-windup held while saturated; every state kept in its box).  Returns True if the
     torque was clipped.
     """
-    control_law(q, dq, z, q_d, dq_d, ddq_d, L, W, tau, dz, s, fhat)
-    hit = saturate(tau, limit, N_JOINTS)
-    mask = L.freeze
+    hit = control_law(q, dq, z, q_d, dq_d, ddq_d, L, W, limit, tau, dz, s, fhat)
     nz = z.shape[0]
-    for j in range(nz):
-        z_next[j] = z[j] if (hit and mask[j] != 0) else z[j] + period * dz[j]
+    for j in range(nz):  # (held states have dz = 0: z_next = z exactly)
+        z_next[j] = z[j] + period * dz[j]
     project(z_next[0:nz], L.z_lo, L.z_hi)
     return hit
 

@@ -6,7 +6,8 @@ controller's model (:meth:`Term.lower`) it gives a :class:`LoweredTerm`:
 
 * ``data``: its validated gains and constants packed in one float64 vector, laid out by the term;
 * ``state``: the :class:`~dualadapt.layout.StateSpec` of its own adaptive state (name, shape,
-  initial value, labels, bounds, anti-windup), or ``None`` for a static term;
+  initial value, labels, bounds, anti-windup), a tuple of them for a term with several named
+  states (laid end to end in its slice ``z``), or ``None`` for a static term;
 * ``scratch``: how many float64 work entries its kernel needs;
 * ``kernel``: one compiled function with the signature every term shares::
 
@@ -18,7 +19,11 @@ controller's model (:meth:`Term.lower`) it gives a :class:`LoweredTerm`:
   scratch; it **adds** its torque into ``tau`` (and, for a friction compensator, into the
   friction estimate ``fhat``).  A kernel that calls the controller model's regressor is a
   template (:func:`dualadapt._jit.higher_order`) calling ``REGRESSOR``; the joint and parameter
-  counts are the compile-time constants ``N_JOINTS`` and ``N_PARAMS``.
+  counts are the compile-time constants ``N_JOINTS`` and ``N_PARAMS``;
+* ``finish`` (optional): a second kernel with the same signature, called once the torque is
+  final (every term summed, clipped by the actuator, anti-windup applied), for a term whose state
+  follows the applied torque (the filtered torque of composite adaptation).  ``tau`` is then the
+  applied torque, to be read only; it writes the entries of ``dz`` the first kernel left.
 
 The law binds the kernels of a controller's terms at compile time, in order, and inlines them
 (:mod:`dualadapt.controllers.law`); nothing is dispatched at run time.
@@ -60,33 +65,43 @@ class LoweredTerm:
 
     kernel: Callable
     data: np.ndarray
-    state: StateSpec | None = None
+    state: StateSpec | tuple[StateSpec, ...] | None = None
     scratch: int = 0
     #: the validated gains by name (what :meth:`Term.describe` and tests read)
     values: dict = field(default_factory=dict)
+    finish: Callable | None = None
 
     def __post_init__(self):
         d = np.ascontiguousarray(np.asarray(self.data, dtype=np.float64).reshape(-1))
         if np.any(np.isnan(d)):
             raise ValueError("a term's data must not hold NaN")
         object.__setattr__(self, "data", d)
-        if self.state is not None and not isinstance(self.state, StateSpec):
-            raise TypeError(f"LoweredTerm.state must be a StateSpec or None, got {type(self.state).__name__}")
+        states = (self.state,) if isinstance(self.state, StateSpec) else tuple(self.state or ())
+        if not all(isinstance(st, StateSpec) for st in states):
+            raise TypeError("LoweredTerm.state must be a StateSpec, a tuple of them or None, got "
+                            f"{self.state!r}")
+        object.__setattr__(self, "state", states[0] if len(states) == 1 else (states or None))
         if not (isinstance(self.scratch, (int, np.integer)) and self.scratch >= 0):
             raise ValueError(f"LoweredTerm.scratch must be an integer >= 0, got {self.scratch!r}")
 
     @property
+    def states(self) -> tuple[StateSpec, ...]:
+        """The term's states in the order they lie in its slice (empty for a static term)."""
+        return (self.state,) if isinstance(self.state, StateSpec) else tuple(self.state or ())
+
+    @property
     def state_size(self) -> int:
-        return 0 if self.state is None else self.state.size
+        return sum(st.size for st in self.states)
 
 
 class BuildContext(NamedTuple):
     """What a term may need from the scenario when built from a file: the controller's model, the
-    plant's friction model (a known-friction term may name it) and the reference."""
+    plant's friction model (a known-friction term may name it), the reference and the horizon."""
 
     model: Any
     plant_friction: Any = None
     reference: Any = None
+    t_final: float | None = None
 
 
 class Term:
