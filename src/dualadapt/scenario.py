@@ -68,6 +68,24 @@ class Scenario:
         names = [c.name for c in self.controllers]
         if len(set(names)) != len(names):
             raise ValueError(f"scenario {self.name!r}: controller names must be unique, got {names}")
+        self._check_step_resolves_friction(dt, t_final)
+
+    def _check_step_resolves_friction(self, dt: float, t_final: float) -> None:
+        """Refuse a step too long for a dynamic friction model (LuGre's bristles), naming the
+        step it needs: judged on the smallest inertia and the largest speed along the reference."""
+        models = [self.plant.friction] + [ev.friction for ev in self.plant.events]
+        models = [f for f in models if f is not None and hasattr(f, "largest_step")]
+        if not models:
+            return
+        t = np.linspace(0.0, t_final, 2001)
+        q, dq, _ = self.reference.sample(t)
+        speed = 1.2 * max(float(np.max(np.abs(dq))), float(np.max(np.abs(self.dq0))))
+        inertia = min(float(np.linalg.eigvalsh(self.plant.model.mass_matrix(qk))[0]) for qk in [self.q0, *q[::100]])
+        need = min(f.largest_step(inertia, speed) for f in models)
+        if dt > need:
+            raise ValueError(f"scenario {self.name!r}: the plant's {type(models[0]).__name__} friction needs a step "
+                             f"dt <= {need:.3g} s to resolve its bristle dynamics (smallest inertia {inertia:.3g} "
+                             f"kg m^2, speeds up to {speed:.3g} rad/s); the scenario has dt = {dt:g} s")
 
     def controller(self, name: str) -> Controller:
         for c in self.controllers:

@@ -2,8 +2,9 @@
 (:mod:`dualadapt.friction.model`); the Stribeck family, the paper's viscous + Coulomb model
 among them (:mod:`dualadapt.friction.stribeck`)."""
 
+from .lugre import LuGre, lugre_friction
 from .model import FrictionModel, friction_builder, friction_kinds, register_friction
 from .stribeck import Friction, NoFriction, Stribeck, ViscousCoulomb, stribeck_friction
 
 __all__ = ["FrictionModel", "register_friction", "friction_kinds", "friction_builder",
-           "Friction", "ViscousCoulomb", "Stribeck", "NoFriction", "stribeck_friction"]
+           "Friction", "ViscousCoulomb", "Stribeck", "NoFriction", "stribeck_friction", "LuGre", "lugre_friction"]
