@@ -58,10 +58,24 @@ def skew_model(request):
     return SKEW_MODELS[request.param]
 
 
+#: built-in controllers that need the Christoffel form of C (they refuse the paper's printed matrix)
+NEEDS_CHRISTOFFEL = ("composite",)
+
+
 def make_controllers(true_model):
-    """Every built-in controller on a 0.7-scaled nominal model of ``true_model``."""
+    """Every built-in controller on a 0.7-scaled nominal model of ``true_model`` (those of
+    :data:`NEEDS_CHRISTOFFEL` only on a model whose C is the Christoffel form; on the others,
+    building them is checked to fail with the message that says so)."""
     nominal = true_model.with_params(0.7 * true_model.params)
-    return {name: factory(nominal) for name, factory in da.CONTROLLERS.items()}
+    skew = true_model is not MODELS["paper-printed-C"]
+    out = {}
+    for name, factory in da.CONTROLLERS.items():
+        if name in NEEDS_CHRISTOFFEL and not skew:
+            with pytest.raises(ValueError, match="needs the Christoffel form of C"):
+                factory(nominal)
+            continue
+        out[name] = factory(nominal)
+    return out
 
 
 @pytest.fixture(params=sorted(da.CONTROLLERS), ids=str)

@@ -17,7 +17,9 @@ def test_model_conformance(model):
 
 
 def test_controller_conformance(model, controller_name):
-    check_controller(make_controllers(model)[controller_name])
+    built = make_controllers(model)
+    if controller_name in built:  # (else make_controllers checked that it refuses the model)
+        check_controller(built[controller_name])
 
 
 def _law_by_hand(ctrl, model, q, dq, state, q_d, dq_d, ddq_d, gains, basis):

@@ -22,7 +22,10 @@ def test_every_controller_runs_on_every_model(model, controller_name):
     """Each built-in controller on each model (printed C and Python kernels included) completes a
     short run of the paper's motion with finite data and a consistent record."""
     plant = da.Plant(model, da.ViscousCoulomb(0.5, 0.2, n=2))
-    c = make_controllers(model)[controller_name]
+    built = make_controllers(model)
+    if controller_name not in built:  # (make_controllers checked that it refuses the model)
+        return
+    c = built[controller_name]
     res = da.simulate(plant, c, da.Sinusoid(2), t_final=1.0, q0=[0.5, 0.5])
     assert res.ok, res.message
     assert res.t.shape == (1001,) and res.q.shape == (1001, 2)

@@ -15,11 +15,13 @@ from importlib.metadata import PackageNotFoundError, version
 from .controllers import (
     CONTROLLERS,
     DEFAULT_GAINS,
+    CompositeAdaptation,
     ComputedTorque,
     Controller,
     ControllerState,
     ControlOutput,
     FrictionFeedforward,
+    FrictionRegressor,
     FuzzyFriction,
     Gains,
     LoweredTerm,
@@ -29,12 +31,13 @@ from .controllers import (
     SlidingFeedback,
     Term,
     adaptive_fuzzy,
+    composite,
     computed_torque,
     dual_adaptive,
     register_term,
     slotine_li,
 )
-from .friction import Friction, FrictionModel, NoFriction, Stribeck, ViscousCoulomb, register_friction
+from .friction import Friction, FrictionModel, LuGre, NoFriction, Stribeck, ViscousCoulomb, register_friction
 from .fuzzy import FuzzyBasis
 from .layout import StateSpec
 from .metrics import JointMetrics, Metrics, compute_metrics
@@ -56,13 +59,14 @@ except PackageNotFoundError:  # pragma: no cover - running from a source tree
 __all__ = [
     "__version__",
     "RobotModel", "TwoLinkArm",
-    "FrictionModel", "register_friction", "Friction", "ViscousCoulomb", "Stribeck", "NoFriction",
+    "FrictionModel", "register_friction", "Friction", "ViscousCoulomb", "Stribeck", "NoFriction", "LuGre",
     "FuzzyBasis",
     "Trajectory", "SumOfSines", "Sinusoid", "Quintic",
     "Controller", "ControllerState", "ControlOutput", "Term", "LoweredTerm", "StateSpec", "register_term",
-    "ModelCompensation", "ComputedTorque", "FuzzyFriction", "FrictionFeedforward", "SlidingFeedback", "RobustTanh",
+    "ModelCompensation", "CompositeAdaptation", "FrictionRegressor", "ComputedTorque", "FuzzyFriction",
+    "FrictionFeedforward", "SlidingFeedback", "RobustTanh",
     "Gains", "DEFAULT_GAINS", "Safeguards", "CONTROLLERS",
-    "dual_adaptive", "slotine_li", "adaptive_fuzzy", "computed_torque",
+    "dual_adaptive", "slotine_li", "adaptive_fuzzy", "composite", "computed_torque",
     "Plant", "simulate", "SimulationResult", "Status", "DivergedError",
     "Metrics", "JointMetrics", "compute_metrics", "Actuator", "PlantEvent", "Sensor",
     "Scenario", "paper_scenario", "RealTimeController", "MeasurementError",

@@ -7,14 +7,17 @@ from .presets import (
     Gains,
     Safeguards,
     adaptive_fuzzy,
+    composite,
     computed_torque,
     dual_adaptive,
     slotine_li,
 )
 from .term import BuildContext, LoweredTerm, Term, register_term, term_class, term_kinds
 from .terms import (
+    CompositeAdaptation,
     ComputedTorque,
     FrictionFeedforward,
+    FrictionRegressor,
     FuzzyFriction,
     ModelCompensation,
     RobustTanh,
@@ -32,6 +35,8 @@ __all__ = [
     "term_kinds",
     "term_class",
     "ModelCompensation",
+    "CompositeAdaptation",
+    "FrictionRegressor",
     "ComputedTorque",
     "FuzzyFriction",
     "FrictionFeedforward",
@@ -43,6 +48,7 @@ __all__ = [
     "dual_adaptive",
     "slotine_li",
     "adaptive_fuzzy",
+    "composite",
     "computed_torque",
     "CONTROLLERS",
 ]

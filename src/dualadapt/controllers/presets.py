@@ -7,6 +7,8 @@ name               terms
                    friction + ``-K_D s`` + ``-W tanh(s/phi)``
 ``slotine_li``     adaptive model compensation + ``-K_D s`` (Slotine and Li, 1987)
 ``fuzzy``          fixed nominal model + adaptive fuzzy friction + ``-K_D s`` + robust term
+``composite``      composite adaptive model compensation (the tracking and a filtered torque
+                   prediction error drive ``a^``) + ``-K_D s`` (Slotine and Li, 1989)
 ``ctc``            computed torque with the fixed nominal model, no friction compensation
                    (the paper's comparison, Figs 7-10)
 =================  ============================================================================
@@ -25,7 +27,15 @@ from ..friction import Friction
 from ..fuzzy import FuzzyBasis
 from ..models.base import RobotModel
 from .controller import Controller
-from .terms import ComputedTorque, FrictionFeedforward, FuzzyFriction, ModelCompensation, RobustTanh, SlidingFeedback
+from .terms import (
+    CompositeAdaptation,
+    ComputedTorque,
+    FrictionFeedforward,
+    FuzzyFriction,
+    ModelCompensation,
+    RobustTanh,
+    SlidingFeedback,
+)
 
 __all__ = [
     "Gains",
@@ -34,6 +44,7 @@ __all__ = [
     "dual_adaptive",
     "slotine_li",
     "adaptive_fuzzy",
+    "composite",
     "computed_torque",
     "CONTROLLERS",
 ]
@@ -138,6 +149,18 @@ def adaptive_fuzzy(model: RobotModel, gains: Gains = DEFAULT_GAINS, *, basis: Fu
     )
 
 
+def composite(model: RobotModel, gains: Gains = DEFAULT_GAINS, *, safeguards: Safeguards = NO_SAFEGUARDS,
+              name: str = "composite") -> Controller:
+    """Composite adaptive control: ``tau = Y a^ + y0 - K_D s`` with
+    ``da^/dt = -Gamma (Y^T s + W^T eps)``, ``eps`` the filtered torque prediction error
+    (:class:`CompositeAdaptation` with its default filter and a constant gain)."""
+    if safeguards.sigma or safeguards.dead_zone or safeguards.fuzzy_sigma or safeguards.fuzzy_dead_zone:
+        raise ValueError("composite takes bounds and anti_windup; sigma and dead zones do not apply")
+    return Controller(model, (CompositeAdaptation(gamma=gains.gamma, bounds=safeguards.bounds,
+                                                  anti_windup=safeguards.anti_windup),
+                              SlidingFeedback(kd=gains.kd)), lam=gains.lam, name=name)
+
+
 def computed_torque(model: RobotModel, gains: Gains = DEFAULT_GAINS, *, friction: Friction | None = None,
                     safeguards: Safeguards = NO_SAFEGUARDS, name: str = "ctc") -> Controller:
     """Computed torque ``tau = D^(ddq_d - Kv de - Kp e) + C^ dq + G^`` with the fixed nominal
@@ -156,5 +179,6 @@ CONTROLLERS: dict[str, Callable[..., Controller]] = {
     "dual": dual_adaptive,
     "slotine_li": slotine_li,
     "fuzzy": adaptive_fuzzy,
+    "composite": composite,
     "ctc": computed_torque,
 }

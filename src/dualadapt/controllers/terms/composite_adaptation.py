@@ -1,0 +1,389 @@
+r"""Composite adaptation: the tracking error and a torque prediction error drive the estimates.
+
+Slotine and Li (1989) filter both sides of the rigid-body model written with the momentum,
+
+.. math::
+
+    \tau = \frac{d}{dt}\bigl(D(q)\dot q\bigr) + G(q) - C(q, \dot q)^T\dot q + F(\dot q)
+         = \frac{d}{dt}\bigl(P(q,\dot q)\,a + p_0\bigr) + H(q, \dot q)\,a + h_0
+           + Y_f(\dot q)\,a_f ,
+
+(:math:`\dot D = C + C^T` for the Christoffel form of ``C``), by the first-order filter
+:math:`\lambda_f/(p + \lambda_f)`.  The derivative then falls on the filter, so no acceleration
+is needed:
+
+.. math::
+
+    W\theta + w_0 = \tau_f,\qquad \theta = [a;\ a_f],\qquad
+    [W \mid w_0] = \lambda_f [P \mid 0 \mid p_0] - Z,\qquad
+    \dot Z = \lambda_f\bigl(\lambda_f [P \mid 0 \mid p_0] - [H \mid Y_f \mid h_0] - Z\bigr),\qquad
+    \dot\tau_f = \lambda_f(\tau - \tau_f),
+
+exact for every trajectory that starts at rest with :math:`Z(0) = 0, \tau_f(0) = 0` (from a
+moving start the identity holds after a transient :math:`e^{-\lambda_f t}`).  The prediction error
+:math:`\varepsilon = W\hat\theta + w_0 - \tau_f = W\tilde\theta` then drives the update beside
+:math:`s` (Slotine and Li 1989; *Applied Nonlinear Control*, 1991, chapter 9, composite adaptive
+control of manipulators):
+
+.. math::
+
+    \tau_{\text{model}} = Y\hat a + y_0 + Y_f\hat a_f,\qquad
+    \dot{\hat\theta} = -P_\theta\bigl(\bar Y^T s + \kappa W^T\varepsilon\bigr),\qquad
+    \bar Y = [Y \mid Y_f],
+
+with either a constant gain :math:`P_\theta = \Gamma`, or least squares with bounded-gain
+forgetting (ibid., chapter 8)
+
+.. math::
+
+    \dot P_\theta = \lambda(t) P_\theta - \kappa P_\theta W^T W P_\theta,\qquad
+    \lambda(t) = \lambda_0\Bigl(1 - \frac{\lVert P_\theta\rVert_F}{k_0}\Bigr),
+
+which keeps :math:`\lVert P_\theta\rVert_F \le k_0` and forgets old data only while the gain is
+below its bound.  With :math:`V = \tfrac12 s^T D s + \tfrac12\tilde\theta^T P_\theta^{-1}\tilde\theta`
+and a frictionless plant (or one whose friction the columns represent exactly),
+:math:`\dot V = -s^T K_D s - \kappa\lvert W\tilde\theta\rvert^2` for the constant gain and
+:math:`\dot V = -s^T K_D s - \tfrac\kappa2\lvert W\tilde\theta\rvert^2
+- \tfrac{\lambda}{2}\tilde\theta^T P_\theta^{-1}\tilde\theta` for least squares: both decrease,
+and the estimates converge wherever :math:`W` is persistently exciting.
+
+``H`` and ``P`` come from the model's regressor kernel alone (:math:`n + 2` more evaluations,
+using :math:`C(q, \dot q)\dot q_r` linear in :math:`\dot q_r`), so the term works for every model;
+it refuses a model whose ``C`` is not the Christoffel form (the paper's printed matrix).
+
+States, in order: ``a_hat`` (the model's parameters), ``friction_hat`` (with ``friction``), ``gain``
+(:math:`P_\theta`, least squares only), ``regressor_filter`` (:math:`Z`, ``n x (m + 1)``) and
+``torque_filter`` (:math:`\tau_f`, the filtered applied torque: after the actuator's clipping).
+
+References
+----------
+Slotine, J.-J. E. and Li, W., "Composite adaptive control of robot manipulators", Automatica 25(4),
+1989.  Slotine, J.-J. E. and Li, W., *Applied Nonlinear Control*, Prentice Hall, 1991.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Annotated, Any, ClassVar, Literal
+
+import numpy as np
+from pydantic import BaseModel, Field
+
+from ..._jit import higher_order, unbound
+from ..._linalg import as_matrix, matvec_add
+from ..._schema import Gain, strict_config
+from ..._validate import as_gain_matrix, as_positive
+from ...layout import StateSpec
+from ..term import LoweredTerm, Term, format_gain, register_term
+from .friction_regressor import FrictionRegressor, FrictionRegressorSpec, friction_columns
+from .model_compensation import _bounds, bounds_by_name
+
+__all__ = ["CompositeAdaptation"]
+
+REGRESSOR = unbound("REGRESSOR")
+N_JOINTS = unbound("N_JOINTS")
+N_PARAMS = unbound("N_PARAMS")
+
+#: data: [lambda_f, kappa, lambda_0, k_0, least squares?, friction columns per joint k, v_c, 0,
+#:        v_s (n), Gamma (m x m), lower (m), upper (m)]
+_HEADER = 8
+
+
+@higher_order
+def _composite(S, d, z, dz, w, tau, fhat):
+    n, p = N_JOINTS, N_PARAMS
+    lamf, kappa = d[0], d[1]
+    least_squares = d[4] != 0.0
+    k = int(d[5])
+    vc = d[6]
+    m = p + k * n
+    m1 = m + 1
+    vs = d[_HEADER:_HEADER + n]
+    og = _HEADER + n
+    lo = d[og + m * m:og + m * m + m]
+    hi = d[og + m * m + m:og + m * m + 2 * m]
+    # state: theta = [a_hat, friction_hat], gain (least squares), Z (n x m1), tau_f (n)
+    oz = m + m * m if least_squares else m
+    gain = as_matrix(z[m:], m, m) if least_squares else as_matrix(d[og:], m, m)
+    Z = as_matrix(z[oz:], n, m1)
+    tau_f = z[oz + n * m1:oz + n * m1 + n]
+    # scratch
+    Y = as_matrix(w, n, p)
+    y0 = w[n * p:n * p + n]
+    o = n * p + n
+    B = as_matrix(w[o:], n, p)
+    b0 = w[o + n * p:o + n * p + n]
+    o += n * p + n
+    Yg = as_matrix(w[o:], n, p)
+    yg0 = w[o + n * p:o + n * p + n]
+    o += n * p + n
+    Pe = as_matrix(w[o:], n, m1)
+    o += n * m1
+    He = as_matrix(w[o:], n, m1)
+    o += n * m1
+    eps = w[o:o + n]
+    g = w[o + n:o + n + m]
+    va = w[o + n + m:o + 2 * n + m]
+    ra = w[o + 2 * n + m:o + 3 * n + m]
+    aa = w[o + 3 * n + m:o + 4 * n + m]
+    o += 4 * n + m
+    yf = w[o:o + n * k]
+    Q = as_matrix(w[o + n * k:], n, m)
+    q, dq, s = S.q, S.dq, S.s
+
+    # the torque: Y a^ + y0 + Y_f a_f^
+    REGRESSOR(q, dq, S.dq_r, S.ddq_r, S.constants, Y, y0)
+    for i in range(n):
+        tau[i] += y0[i]
+    matvec_add(Y, z, 1.0, tau, n, p)
+    for i in range(n):
+        if k > 0:
+            friction_columns(dq[i], vc, vs[i], k, yf, k * i)
+            f = 0.0
+            for j in range(k):
+                f += yf[k * i + j] * z[p + k * i + j]
+            tau[i] += f
+            fhat[i] += f
+
+    # [P | 0 | p0] and [H | Y_f | h0] from the regressor: G (c = 0), D dq + G (c = 1) and
+    # C(q, dq) e_j + G (c = 2 + j); one call site, so the regressor is inlined once
+    for c in range(n + 2):
+        for i in range(n):
+            va[i] = dq[i] if c >= 2 else 0.0
+            ra[i] = 1.0 if c >= 2 and i == c - 2 else 0.0
+            aa[i] = dq[i] if c == 1 else 0.0
+        REGRESSOR(q, va, ra, aa, S.constants, B, b0)
+        if c == 0:
+            for i in range(n):
+                yg0[i] = b0[i]
+                for j in range(p):
+                    Yg[i, j] = B[i, j]
+        elif c == 1:
+            for i in range(n):
+                Pe[i, m] = b0[i] - yg0[i]
+                for j in range(p):
+                    Pe[i, j] = B[i, j] - Yg[i, j]
+                for j in range(p, m):
+                    Pe[i, j] = 0.0
+        else:
+            r = c - 2  # row r of G - C^T dq: (C^T dq)_r = dq . (C e_r)
+            acc0 = yg0[r]
+            for i in range(n):
+                acc0 -= dq[i] * (b0[i] - yg0[i])
+            He[r, m] = acc0
+            for j in range(p):
+                acc = Yg[r, j]
+                for i in range(n):
+                    acc -= dq[i] * (B[i, j] - Yg[i, j])
+                He[r, j] = acc
+            for j in range(p, m):
+                He[r, j] = 0.0
+            for j in range(k):
+                He[r, p + k * r + j] = yf[k * r + j]
+
+    # the filters and the prediction error eps = W theta^ + w0 - tau_f, with [W | w0] = lam_f Pe - Z
+    for i in range(n):
+        acc = lamf * Pe[i, m] - Z[i, m] - tau_f[i]
+        for j in range(m1):
+            wij = lamf * Pe[i, j] - Z[i, j]
+            dz[oz + i * m1 + j] = lamf * (wij - He[i, j])
+            if j < m:
+                acc += wij * z[j]
+        eps[i] = acc
+    # g = Ybar^T s + kappa W^T eps
+    for j in range(m):
+        acc = 0.0
+        for i in range(n):
+            acc += kappa * (lamf * Pe[i, j] - Z[i, j]) * eps[i]
+        if j < p:
+            for i in range(n):
+                acc += Y[i, j] * s[i]
+        else:
+            i = (j - p) // k
+            acc += yf[j - p] * s[i]
+        g[j] = acc
+    for u in range(m):
+        acc = 0.0
+        for j in range(m):
+            acc -= gain[u, j] * g[j]
+        if (z[u] >= hi[u] and acc > 0.0) or (z[u] <= lo[u] and acc < 0.0):
+            acc = 0.0
+        dz[u] = acc
+    if least_squares:
+        # dP = lambda(t) P - kappa (W P)^T (W P), lambda(t) = lambda_0 (1 - |P|_F / k_0)
+        norm = 0.0
+        for u in range(m):
+            for j in range(m):
+                norm += gain[u, j] * gain[u, j]
+        forget = d[2] * (1.0 - math.sqrt(norm) / d[3])
+        for i in range(n):
+            for j in range(m):
+                acc = 0.0
+                for u in range(m):
+                    acc += (lamf * Pe[i, u] - Z[i, u]) * gain[u, j]
+                Q[i, j] = acc
+        for u in range(m):
+            for j in range(m):
+                acc = forget * gain[u, j]
+                for i in range(n):
+                    acc -= kappa * Q[i, u] * Q[i, j]
+                dz[m + u * m + j] = acc
+
+
+@higher_order
+def _composite_finish(S, d, z, dz, w, tau, fhat):
+    """``d tau_f / dt = lambda_f (tau - tau_f)`` with the applied torque."""
+    n, p = N_JOINTS, N_PARAMS
+    m = p + int(d[5]) * n
+    o = (m + m * m if d[4] != 0.0 else m) + n * (m + 1)
+    for i in range(n):
+        dz[o + i] = d[0] * (tau[i] - z[o + i])
+
+
+def _check_christoffel(model) -> None:
+    """Refuse a model whose regressor's ``C`` breaks :math:`\\dot D = C + C^T` (the filtered form
+    needs it): checked at two states against a central difference of ``D``."""
+    n = model.n_joints
+    rng = np.random.default_rng(12345)
+    a = model.params
+    for _ in range(2):
+        q, dq = rng.uniform(-1.5, 1.5, n), rng.uniform(-1.0, 1.0, n)
+        h = 1e-6
+        ddot = (model.mass_matrix(q + h * dq) - model.mass_matrix(q - h * dq)) / (2 * h)
+        Yg, yg0 = model.regressor(q, np.zeros(n), np.zeros(n), np.zeros(n))
+        C = np.empty((n, n))
+        for j in range(n):
+            Yc, yc0 = model.regressor(q, dq, np.eye(n)[j], np.zeros(n))
+            C[:, j] = (Yc - Yg) @ a + (yc0 - yg0)
+        err = np.max(np.abs(ddot - C - C.T))
+        if not err <= 1e-5 * (1.0 + np.max(np.abs(ddot))):
+            raise ValueError("composite adaptation needs the Christoffel form of C (dD/dt = C + C^T); the "
+                             f"controller's model breaks it by {err:.3g} (a TwoLinkArm with "
+                             "coriolis_form='printed'?)")
+
+
+class CompositeAdaptationSpec(BaseModel):
+    model_config = strict_config()
+    gamma: Gain = 2.0
+    filter: Annotated[float, Field(gt=0, allow_inf_nan=False)] = 10.0
+    weight: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 1.0
+    gain: Literal["constant", "least_squares"] = "least_squares"
+    forgetting: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 1.0
+    gain_bound: Annotated[float, Field(gt=0, allow_inf_nan=False)] | None = None
+    friction: FrictionRegressorSpec | None = None
+    lower: dict[str, float] | None = None
+    upper: dict[str, float] | None = None
+    anti_windup: bool = False
+
+
+@register_term
+@dataclass(frozen=True)
+class CompositeAdaptation(Term):
+    """Regressor model compensation adapted by the composite law (module docstring).
+
+    Parameters
+    ----------
+    gamma : float, vector or (p, p) matrix
+        :math:`\\Gamma` of the model's parameters: the constant gain, or the initial gain
+        :math:`P_\\theta(0)` of least squares.
+    filter : float
+        :math:`\\lambda_f` (rad/s) of the filter :math:`\\lambda_f / (p + \\lambda_f)`.
+    weight : float
+        :math:`\\kappa`, the weight of the prediction error against ``s`` (0: the Slotine-Li law).
+    gain : {"constant", "least_squares"}
+        A constant gain, or least squares with bounded-gain forgetting.
+    forgetting : float
+        :math:`\\lambda_0` (1/s), the forgetting rate of least squares while its gain is small.
+    gain_bound : float, optional
+        :math:`k_0`, the bound of :math:`\\lVert P_\\theta\\rVert_F`; default its initial norm.
+    friction : FrictionRegressor, optional
+        Friction columns adapted with the model (their ``gamma`` is their block of the gain).
+    bounds : (lower, upper), optional
+        Projection of :math:`\\hat a` onto a box (arrays of length p).
+    anti_windup : bool
+        Hold the estimates (and the least-squares gain) while the actuator clips any joint's
+        torque; the filters always run.
+    """
+
+    gamma: Any = 2.0
+    filter: float = 10.0
+    weight: float = 1.0
+    gain: str = "least_squares"
+    forgetting: float = 1.0
+    gain_bound: float | None = None
+    friction: FrictionRegressor | None = None
+    bounds: Any = None
+    anti_windup: bool = False
+    kind: ClassVar[str] = "composite_adaptation"
+    schema: ClassVar[type] = CompositeAdaptationSpec
+
+    def lower(self, model) -> LoweredTerm:
+        n, p = model.n_joints, model.n_params
+        if self.gain not in ("constant", "least_squares"):
+            raise ValueError(f"CompositeAdaptation.gain must be 'constant' or 'least_squares', got {self.gain!r}")
+        if self.friction is not None and not isinstance(self.friction, FrictionRegressor):
+            raise TypeError(f"CompositeAdaptation.friction must be a FrictionRegressor, got "
+                            f"{type(self.friction).__name__}")
+        _check_christoffel(model)
+        lamf = as_positive("filter (lambda_f of the composite law's filter)", self.filter)
+        kappa = float(self.weight)
+        if not (math.isfinite(kappa) and kappa >= 0):
+            raise ValueError(f"weight (kappa of the prediction error) must be a finite number >= 0, "
+                             f"got {self.weight!r}")
+        gamma = as_gain_matrix("gamma (adaptation gain Gamma)", self.gamma, p)
+        fr = self.friction
+        k = 0 if fr is None else fr.columns
+        m = p + k * n
+        P0 = np.zeros((m, m))
+        P0[:p, :p] = gamma
+        states = [StateSpec("a_hat", model.params, tuple(model.param_names), freeze_when_saturated=self.anti_windup)]
+        lo, hi = np.full(m, -np.inf), np.full(m, np.inf)
+        if self.bounds is not None:
+            lo[:p], hi[:p] = _bounds(self.bounds, p)
+            outside = np.nonzero((model.params < lo[:p]) | (model.params > hi[:p]))[0]
+            if outside.size:
+                raise ValueError(f"the initial estimate (the model's parameters) lies outside the projection bounds "
+                                 f"in {[model.param_names[j] for j in outside]}; start inside the box")
+            states[0] = StateSpec("a_hat", model.params, tuple(model.param_names), lo[:p], hi[:p],
+                                  freeze_when_saturated=self.anti_windup)
+        column = np.concatenate([[0.0, 1.0], np.ones(n)])
+        if fr is not None:
+            P0[p:, p:] = np.diag(fr.gains(n))
+            spec = fr.state_spec(n)
+            states.append(StateSpec(spec.name, spec.initial, spec.labels, spec.lower, spec.upper,
+                                    freeze_when_saturated=self.anti_windup))
+            lo[p:], hi[p:] = spec.lower, spec.upper
+            column = fr.column_data(n)
+        least_squares = self.gain == "least_squares"
+        k0 = float(np.linalg.norm(P0)) if self.gain_bound is None else as_positive(
+            "gain_bound (k_0 of bounded-gain forgetting)", self.gain_bound)
+        lam0 = float(self.forgetting)
+        if not (math.isfinite(lam0) and lam0 >= 0):
+            raise ValueError(f"forgetting (lambda_0) must be a finite number >= 0, got {self.forgetting!r}")
+        if least_squares:
+            states.append(StateSpec("gain", P0, freeze_when_saturated=self.anti_windup))
+        labels = tuple(f"{i + 1}_{j + 1}" for i in range(n) for j in range(m + 1))
+        states.append(StateSpec("regressor_filter", np.zeros((n, m + 1)), labels))
+        states.append(StateSpec("torque_filter", np.zeros(n)))
+        head = [lamf, kappa, lam0, k0, float(least_squares), float(k), column[1], 0.0]
+        data = np.concatenate([head, column[2:], P0.ravel(), lo, hi])
+        scratch = 3 * (n * p + n) + 2 * n * (m + 1) + 4 * n + m + n * k + n * m
+        values = {"gamma": gamma, "filter": lamf, "weight": kappa, "gain": self.gain, "forgetting": lam0,
+                  "gain_bound": k0, "columns": k, "initial_gain": P0}
+        return LoweredTerm(_composite, data, tuple(states), scratch=scratch, values=values, finish=_composite_finish)
+
+    def describe(self, lowered: LoweredTerm) -> str:
+        v = lowered.values
+        law = ("least squares with bounded-gain forgetting "
+               f"(lambda_0 = {v['forgetting']:g}, k_0 = {v['gain_bound']:.3g})" if self.gain == "least_squares"
+               else "constant gain")
+        fr = "" if self.friction is None else " + friction columns"
+        return (f"composite adaptation Y a^ + y0{fr} ({law}; Gamma = {format_gain(v['gamma'])}, "
+                f"filter {v['filter']:g} rad/s, weight {v['weight']:g})")
+
+    @classmethod
+    def from_spec(cls, spec: dict, context) -> "CompositeAdaptation":
+        bounds = bounds_by_name(spec.pop("lower"), spec.pop("upper"), context.model.param_names)
+        fr = spec.pop("friction")
+        return cls(bounds=bounds, friction=None if fr is None else FrictionRegressor(**fr), **spec)
