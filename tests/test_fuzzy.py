@@ -112,3 +112,17 @@ def test_nan_velocity_gives_nan_not_a_stray_write():
     for b in BASES.values():
         xi = b(0, float("nan"))
         assert xi.shape == (b.n_sets,) and np.all(np.isnan(xi))
+
+
+def test_fitted_sets_span_the_velocities_the_reference_visits():
+    """sin t visits |dq| <= 1 on each joint: five sets from -1.4 to 1.4 (a 20 % margin of the
+    range on each side), width half the spacing (the paper's ratio)."""
+    b = da.FuzzyBasis.fitted(da.Sinusoid(2), 20.0)
+    np.testing.assert_allclose(b.centres, [[-1.4, -0.7, 0.0, 0.7, 1.4]] * 2, atol=1e-5)
+    np.testing.assert_allclose(b.widths, 0.35, atol=1e-5)
+    # an asymmetric motion: the sets follow it, per joint
+    ref = da.Sinusoid(2, amplitude=[0.5, 2.0], frequency=[1.0, 0.5], offset=0.0)
+    b = da.FuzzyBasis.fitted(ref, 20.0, n_sets=3, margin=0.0)
+    np.testing.assert_allclose(b.centres[:, [0, 2]], [[-0.5, 0.5], [-1.0, 1.0]], atol=1e-4)
+    with pytest.raises(ValueError, match="n_sets >= 2"):
+        da.FuzzyBasis.fitted(ref, 20.0, n_sets=1)

@@ -234,6 +234,27 @@ class FuzzyBasis:
         c = np.linspace(-v_max, v_max, n_sets)
         return cls.uniform(n_joints, c, (c[1] - c[0]) / 2.0)
 
+    @classmethod
+    def fitted(cls, reference, t_final: float, n_sets: int = 5, margin: float = 0.2,
+               samples: int = 2001) -> "FuzzyBasis":
+        """``n_sets`` evenly spaced sets per joint over the velocities ``reference`` visits on
+        ``[0, t_final]``, widened by ``margin`` (a fraction of the range) on each side, with the
+        paper's width-to-spacing ratio (1/2): the sets cover the motion the compensator must
+        learn, where the paper's cover only ``|dq| < 0.6`` rad/s."""
+        if not (isinstance(n_sets, (int, np.integer)) and n_sets >= 2):
+            raise ValueError(f"fitted fuzzy sets need n_sets >= 2, got {n_sets!r}")
+        if not (math.isfinite(margin) and margin >= 0):
+            raise ValueError(f"fitted fuzzy sets need a margin >= 0, got {margin!r}")
+        if not (math.isfinite(t_final) and t_final > 0):
+            raise ValueError(f"fitted fuzzy sets need t_final > 0, got {t_final!r}")
+        dq = reference.sample(np.linspace(0.0, t_final, samples))[1]
+        lo, hi = dq.min(axis=0), dq.max(axis=0)
+        span = np.maximum(hi - lo, 1e-3)  # (a joint at rest: a narrow set of sets about its velocity)
+        lo, hi = lo - margin * span, hi + margin * span
+        centres = np.linspace(lo, hi, n_sets, axis=1)
+        widths = np.repeat(((hi - lo) / (n_sets - 1) / 2.0)[:, None], n_sets, axis=1)
+        return cls(centres, widths)
+
     @property
     def n_joints(self) -> int:
         return int(self.centres.shape[0])

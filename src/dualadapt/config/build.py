@@ -12,7 +12,7 @@ import numpy as np
 from ..controllers import CONTROLLERS, BuildContext, Controller, Gains, Safeguards
 from ..controllers.terms.model_compensation import bounds_by_name
 from ..friction import friction_builder
-from ..fuzzy import FuzzyBasis
+from ..fuzzy import PAPER_CENTRES, PAPER_WIDTH, FuzzyBasis
 from ..models import TwoLinkArm
 from ..plant import Plant
 from ..plant_parts import Actuator, PlantEvent
@@ -187,7 +187,7 @@ def _controller(spec: ControllerSpec, arm, index: int, context: BuildContext):
         return _terms_controller(spec, nominal, key, context)
     if spec.lam is not None:
         raise ScenarioError(f"{key}.lam: a preset takes Lambda in its gains (gains.lam)")
-    return _preset_controller(spec, arm, nominal, key)
+    return _preset_controller(spec, arm, nominal, key, context)
 
 
 def _terms_controller(spec: ControllerSpec, nominal, key: str, context: BuildContext):
@@ -206,7 +206,23 @@ def _terms_controller(spec: ControllerSpec, nominal, key: str, context: BuildCon
     return _wrap(key, Controller, nominal, tuple(terms), lam=lam, name=spec.name)
 
 
-def _preset_controller(spec: ControllerSpec, arm, nominal, key: str):
+def fuzzy_basis(f: dict, given, n: int, context: BuildContext, key: str) -> FuzzyBasis:
+    """The sets a fuzzy table states: its ``centres`` and ``width``, or with ``sets = "fitted"``
+    :meth:`FuzzyBasis.fitted` to the scenario's reference over its horizon."""
+    if f.get("sets") != "fitted":
+        extra = [k for k in ("n_sets", "margin") if f.get(k) is not None]
+        if extra:
+            raise ScenarioError(f"{key}: {extra} apply to sets = \"fitted\" only")
+        return _wrap(key, FuzzyBasis.uniform, n, f["centres"], f["width"])
+    both = sorted(k for k, default in (("centres", list(PAPER_CENTRES)), ("width", PAPER_WIDTH))
+                  if k in given and f[k] != default)
+    if both:
+        raise ScenarioError(f"{key}: sets = \"fitted\" places the sets itself; drop {both}")
+    return _wrap(key, FuzzyBasis.fitted, context.reference, context.t_final, f.get("n_sets") or 5,
+                 0.2 if f.get("margin") is None else f["margin"])
+
+
+def _preset_controller(spec: ControllerSpec, arm, nominal, key: str, context: BuildContext):
     if spec.gains is not None:
         unused = set(spec.gains.model_fields_set) - set(GAINS_USED[spec.kind])
         if unused:
@@ -225,7 +241,7 @@ def _preset_controller(spec: ControllerSpec, arm, nominal, key: str):
                                           anti_windup=spec.anti_windup)
     if spec.kind in ("dual", "fuzzy"):
         f = spec.fuzzy or FuzzySpec()
-        kwargs["basis"] = _wrap(f"{key}.fuzzy", FuzzyBasis.uniform, arm.n_joints, f.centres, f.width)
+        kwargs["basis"] = fuzzy_basis(f.model_dump(), f.model_fields_set, arm.n_joints, context, f"{key}.fuzzy")
     elif spec.fuzzy is not None:
         raise ScenarioError(f"{key}.fuzzy: controller kind {spec.kind!r} has no fuzzy term")
     return _wrap(key, CONTROLLERS[spec.kind], nominal, gains, name=spec.name, **kwargs)
@@ -288,7 +304,7 @@ def build(spec: ScenarioSpec) -> Scenario:
     dup = sorted({x for x in names if names.count(x) > 1})
     if dup:
         raise ScenarioError(f"controllers: names must be unique, repeated {dup}")
-    context = BuildContext(arm, friction, ref)
+    context = BuildContext(arm, friction, ref, spec.t_final)
     controllers = tuple(_controller(c, arm, i, context) for i, c in enumerate(spec.controllers))
     return _wrap("scenario", Scenario, name=spec.name, plant=plant, reference=ref, controllers=controllers,
                  q0=q0, dq0=dq0, t_final=spec.t_final, dt=spec.dt,

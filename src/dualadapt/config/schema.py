@@ -33,12 +33,13 @@ allowed, no other)::
 
     [[controllers]]                # a preset ...
     name = "dual"
-    kind = "dual"                  # dual, slotine_li, fuzzy, ctc
+    kind = "dual"                  # dual, slotine_li, fuzzy, composite, ctc
     model_scale = 0.7              # the controller's model: model_scale * the true params,
     # model_params = {...}         # or stated outright by the model's parameter names,
     # model_perturbation = {spread = 0.2, seed = 1}    # or a consistent wrong one (URDF robots)
     gains = {lam = 5.0, kd = 50.0, gamma = 2.0, fuzzy_rate = 20.0, w = 0.5, phi = 0.05, kp = 25.0, kv = 10.0}
     fuzzy = {centres = [-0.5236, -0.2618, 0.0, 0.2618, 0.5236], width = 0.1309}
+    # fuzzy = {sets = "fitted", n_sets = 5, margin = 0.2}   # spread over the reference's velocities
     # anti_windup = true; [controllers.safeguards] sigma, dead_zone, lower, upper (by parameter
     # name), fuzzy_sigma, fuzzy_dead_zone
 
@@ -157,6 +158,7 @@ GAINS_USED = {
     "dual": ("lam", "kd", "gamma", "fuzzy_rate", "w", "phi"),
     "slotine_li": ("lam", "kd", "gamma"),
     "fuzzy": ("lam", "kd", "fuzzy_rate", "w", "phi"),
+    "composite": ("lam", "kd", "gamma"),
     "ctc": ("kp", "kv"),
 }
 PRESETS = tuple(GAINS_USED)
@@ -168,6 +170,11 @@ MODEL_ALTERNATIVES = ("model_scale", "model_params", "model_perturbation")
 class FuzzySpec(_Strict):
     centres: list[float] = Field(default_factory=lambda: list(PAPER_CENTRES))
     width: PerJoint = PAPER_WIDTH
+    #: "fitted": n_sets sets spread over the velocities the reference visits (FuzzyBasis.fitted),
+    #: in place of centres and width
+    sets: Literal["fitted"] | None = None
+    n_sets: Annotated[int, Field(ge=2, le=50)] | None = None
+    margin: Annotated[float, Field(ge=0, allow_inf_nan=False)] | None = None
 
 
 class SafeguardSpec(_Strict):
@@ -190,7 +197,7 @@ class ModelConstants(_Strict):
 class ControllerSpec(_Strict):
     name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_.-]+$", max_length=64)]
     #: a preset; or give ``terms`` (and ``lam``) instead
-    kind: Literal["dual", "slotine_li", "fuzzy", "ctc"] | None = None
+    kind: Literal["dual", "slotine_li", "fuzzy", "composite", "ctc"] | None = None
     terms: list[dict[str, Any]] | None = None
     lam: Gain | None = None
     model_scale: float | None = None
@@ -398,9 +405,15 @@ def resolve(spec: ScenarioSpec) -> dict:
         if cs.kind is not None:
             c["gains"] = {k: v for k, v in (cs.gains or GainsSpec()).model_dump().items() if k in GAINS_USED[cs.kind]}
             if cs.kind in ("dual", "fuzzy") and "fuzzy" not in c:
-                c["fuzzy"] = FuzzySpec().model_dump()
+                c["fuzzy"] = _drop_none(FuzzySpec().model_dump())
+            if c.get("fuzzy", {}).get("sets") == "fitted":  # (the sets come from the reference)
+                c["fuzzy"] = {k: v for k, v in c["fuzzy"].items() if k not in ("centres", "width")}
         else:
             c["terms"] = [{"kind": entry["kind"], **_drop_none(term_spec(entry, ())[1])} for entry in cs.terms or ()]
+            for t in c["terms"]:
+                if t.get("sets") == "fitted":  # (the sets come from the reference)
+                    t.pop("centres", None)
+                    t.pop("width", None)
             c.setdefault("lam", DEFAULT_GAINS.lam)
         if all(getattr(cs, k) is None for k in MODEL_ALTERNATIVES):
             c["model_scale"] = 1.0

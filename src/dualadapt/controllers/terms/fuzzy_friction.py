@@ -16,7 +16,7 @@ learning ``rate`` the weights stay at ``theta0``: a fixed compensator with no st
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Annotated, Any, ClassVar
+from typing import Annotated, Any, ClassVar, Literal
 
 import numpy as np
 from pydantic import BaseModel, Field
@@ -100,6 +100,10 @@ class FuzzyFrictionSpec(BaseModel):
     #: the sets' centres (rad/s, the same on every joint) and width (one, or one per set)
     centres: list[float] = Field(default_factory=lambda: list(PAPER_CENTRES))
     width: PerJoint = PAPER_WIDTH
+    #: "fitted": spread over the velocities the reference visits (FuzzyBasis.fitted)
+    sets: Literal["fitted"] | None = None
+    n_sets: Annotated[int, Field(ge=2, le=50)] | None = None
+    margin: Annotated[float, Field(ge=0, allow_inf_nan=False)] | None = None
     rate: PerJoint | None = None
     theta0: list[list[float]] | None = None
     sigma: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.0
@@ -189,5 +193,15 @@ class FuzzyFriction(Term):
     @classmethod
     def from_spec(cls, spec: dict, context) -> "FuzzyFriction":
         n = context.model.n_joints
-        basis = FuzzyBasis.uniform(n, spec.pop("centres"), spec.pop("width"))
+        centres, width = spec.pop("centres"), spec.pop("width")
+        sets, n_sets, margin = spec.pop("sets"), spec.pop("n_sets"), spec.pop("margin")
+        if sets == "fitted":
+            if centres != list(PAPER_CENTRES) or width != PAPER_WIDTH:
+                raise ValueError('sets = "fitted" places the sets itself; drop centres and width')
+            basis = FuzzyBasis.fitted(context.reference, context.t_final, n_sets or 5,
+                                      0.2 if margin is None else margin)
+        else:
+            if n_sets is not None or margin is not None:
+                raise ValueError('n_sets and margin apply to sets = "fitted" only')
+            basis = FuzzyBasis.uniform(n, centres, width)
         return cls(basis=basis, **spec)
