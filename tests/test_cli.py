@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 
 import numpy as np
 import pytest
@@ -22,8 +23,8 @@ def invoke(*args):
     return CliRunner().invoke(main, list(args), catch_exceptions=False)
 
 
-@pytest.mark.parametrize("command", [[], ["run"], ["scenarios"], ["bench"], ["show"], ["validate"], ["study"],
-                                     ["study", "drift"]])
+@pytest.mark.parametrize("command", [[], ["run"], ["scenarios"], ["bench"], ["show"], ["validate"], ["excite"],
+                                     ["study"], ["study", "drift"]])
 def test_help_of_every_command(command):
     r = invoke(*command, "--help")
     assert r.exit_code == 0 and "Usage:" in r.output
@@ -215,3 +216,26 @@ def test_drift_study_writes_its_table_and_figures(tmp_path):
             est = np.array([float(row[f"a_hat_{k}"]) for k in ("alpha", "beta", "eps", "eta")])
             assert np.all(est >= 0.5 * a - 0.5 - 1e-12) and np.all(est <= 1.5 * a + 0.5 + 1e-12)
     assert invoke("study", "drift", "--t-final", "10", "--out", str(out)).exit_code == 2  # not overwritten
+
+
+def test_excite_writes_a_scenario_whose_reference_is_better_conditioned(tmp_path):
+    from dualadapt.config import load_scenario
+    from dualadapt.excitation import condition_number
+
+    out = tmp_path / "exciting.toml"
+    res = invoke("excite", "paper", "--out", str(out), "--harmonics", "3", "--dq-max", "1.2")
+    assert res.exit_code == 0, res.output
+    line = next(x for x in res.output.splitlines() if x.startswith("condition number"))
+    before, after = (float(v) for v in re.findall(r": ([0-9.]+)(?:;|$)", line))
+    assert before == pytest.approx(32.81, abs=0.01)  # sin t over the 20 s
+    assert after < before / 3
+    sc, _ = load_scenario(str(out))
+    assert condition_number(sc.plant.model, sc.reference, period=20.0, samples=400) == pytest.approx(after, rel=1e-3)
+    q, dq, ddq = sc.reference.sample(np.linspace(0.0, 20.0, 4001))
+    assert np.max(np.abs(q)) <= 1.0 + 1e-9 and np.max(np.abs(dq)) <= 1.2 + 1e-9 and np.max(np.abs(ddq)) <= 3.0 + 1e-9
+    np.testing.assert_allclose(sc.q0, q[0])
+    np.testing.assert_allclose(sc.dq0, dq[0])
+    assert [c.name for c in sc.controllers] == ["dual", "slotine_li", "fuzzy", "ctc"]
+    # it does not replace a file it did not write
+    again = invoke("excite", "paper", "--out", str(out))
+    assert again.exit_code == 2 and "exists" in again.output

@@ -322,6 +322,105 @@ def drift_cmd(out, t_final, seed, overwrite):
     click.echo(f"wrote {out}")
 
 
+@study_group.command("learning")
+@click.option("--out", type=click.Path(path_type=Path), default=None,
+              help="Folder to write (default results/learning-<timestamp>/); must not exist.")
+@click.option("--t-final", type=click.FloatRange(min=2.0), default=20.0, show_default=True,
+              help="Simulated time of each run, s.")
+@click.option("--workers", type=click.IntRange(min=1), default=None,
+              help="Processes to run on (default: every CPU this process may use).")
+@click.option("--overwrite", is_flag=True, help="Replace an existing output folder.")
+def learning_cmd(out, t_final, workers, overwrite):
+    """Which law learns the arm and its friction: the gradient (Slotine-Li) and dual laws against
+    composite adaptation and friction columns, on the paper's reference and an exciting one, with
+    and without friction, and in a realistic digital loop with LuGre friction.  Writes
+    learning.json, learning.md, the figures and report.html."""
+    try:
+        import matplotlib  # noqa: F401
+
+        from .learning import format_table, run_learning_study
+    except ImportError:
+        _bad_input("the study draws figures: pip install 'dualadapt[plot]'")
+    if out is None:
+        out = Path("results") / f"learning-{time.strftime('%Y%m%d-%H%M%S')}"
+    if out.exists() and not overwrite:
+        _bad_input(f"--out {out} exists; choose another folder or pass --overwrite")
+    t0 = time.perf_counter()
+    doc = run_learning_study(out, t_final=t_final, workers=workers or available_cpus(), overwrite=overwrite,
+                             progress=lambda msg: click.echo(msg, err=True))
+    click.echo(format_table(doc), nl=False)
+    click.echo(f"wrote {out / 'report.html'} ({time.perf_counter() - t0:.0f} s)")
+
+
+@main.command("excite")
+@click.argument("scenario")
+@click.option("--out", "out", type=click.Path(path_type=Path), required=True,
+              help="Scenario file to write (TOML): SCENARIO with the exciting reference; must not exist.")
+@click.option("--harmonics", default=5, show_default=True, type=click.IntRange(1, 20),
+              help="Harmonics of the Fourier series.")
+@click.option("--period", default=10.0, show_default=True, type=click.FloatRange(min=0.0, min_open=True),
+              help="Fundamental period (s).")
+@click.option("--q-range", default=1.0, show_default=True, type=click.FloatRange(min=0.0, min_open=True),
+              help="Largest |q - centre| (rad); the centre is the mean of SCENARIO's reference.")
+@click.option("--dq-max", default=1.5, show_default=True, type=click.FloatRange(min=0.0, min_open=True),
+              help="Largest |dq| (rad/s).")
+@click.option("--ddq-max", default=3.0, show_default=True, type=click.FloatRange(min=0.0, min_open=True),
+              help="Largest |ddq| (rad/s^2).")
+@click.option("--friction", is_flag=True, help="Also excite the viscous and Coulomb friction columns.")
+@click.option("--seed", default=0, show_default=True, type=int, help="Seed of the optimiser's starts.")
+@click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", help=_SET_HELP)
+@click.option("--overwrite", is_flag=True, help="Replace an existing --out file.")
+def excite_cmd(scenario, out, harmonics, period, q_range, dq_max, ddq_max, friction, seed, sets, overwrite):
+    """Write SCENARIO with a reference that excites its arm's parameters: the finite Fourier series
+    of Swevers et al. (1997) whose coefficients minimise the condition number of the stacked
+    regressor within the position, velocity and acceleration limits (SciPy).  The initial state is
+    set on the new reference.  Prints the condition number of SCENARIO's reference and of the
+    new one over the horizon.
+
+    Exit status: 0 done, 2 bad input (nothing written)."""
+    import numpy as np
+
+    from .config import dumps
+    from .excitation import ExcitationLimits, condition_number, exciting_reference
+
+    if out.exists() and not overwrite:
+        _bad_input(f"--out {out} exists; choose another file or pass --overwrite")
+    if out.exists() and out.is_dir():
+        _bad_input(f"--out {out} is a folder; give a file name such as {out / 'exciting.toml'}")
+    if not out.parent.is_dir():
+        _bad_input(f"--out {out}: the folder {out.parent} does not exist")
+    sc, doc = _load(scenario, sets)
+    model, horizon = sc.plant.model, sc.t_final
+    samples = max(200, int(20 * horizon))
+    centre = sc.reference.sample(np.linspace(0.0, horizon, samples))[0].mean(axis=0)
+    limits = ExcitationLimits(centre=centre, q_range=q_range, dq_max=dq_max, ddq_max=ddq_max)
+    before = condition_number(model, sc.reference, period=horizon, samples=samples, friction=friction)
+    click.echo(f"optimising {2 * model.n_joints * harmonics} Fourier coefficients ...", err=True)
+    ref, _ = exciting_reference(model, limits=limits, harmonics=harmonics, period=period, friction=friction,
+                                seed=seed)
+    after = condition_number(model, ref, period=horizon, samples=samples, friction=friction)
+    q, dq, _ = ref(0.0)
+    doc = dict(doc, name=f"{doc['name']}-exciting",
+               reference={"kind": "sum_of_sines", "amplitudes": ref.amplitudes.tolist(),
+                          "frequencies": ref.frequencies.tolist(), "phases": ref.phases.tolist(),
+                          "offset": ref.offset.tolist()},
+               initial={"q": q.tolist(), "dq": dq.tolist()})
+    text = (f"# {sc.name} with an exciting reference (dualadapt excite): condition number "
+            f"{after:.4g} against {before:.4g}\n" + dumps(doc))
+    tmp = out.with_name(f".{out.name}.partial")
+    try:
+        tmp.write_text(text, encoding="utf-8")
+        tmp.replace(out)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        click.echo(f"error: cannot write {out}: {exc.strerror or exc}", err=True)
+        sys.exit(EXIT_BAD_INPUT)
+    what = "stacked regressor" + (" with friction columns" if friction else "")
+    click.echo(f"condition number of the {what} over {horizon:g} s: {sc.reference.describe()}: {before:.4g}; "
+               f"exciting reference: {after:.4g}")
+    click.echo(f"wrote {out}")
+
+
 @main.command("bench")
 @click.option("--repeat", type=click.IntRange(1, 1000), default=7, show_default=True,
               help="Timed runs per controller.")
