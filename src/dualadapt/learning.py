@@ -1,0 +1,224 @@
+r"""The learning study (``dualadapt study learning``): which law learns the arm and its friction,
+and where each piece pays.
+
+Cases (20 s each, the paper's arm, :math:`\hat a(0) = 0.7a`, :math:`\Lambda = 5I`):
+
+=====================  ==========================================================================
+``sin``                the paper's reference :math:`q_d = \sin t`, frictionless
+``sin_friction``       the paper's study: :math:`0.5\dot q + 0.2\operatorname{sign}\dot q`
+``exciting``           the reference of :func:`~dualadapt.excitation.exciting_reference`
+                       (condition number about 5 against 33), frictionless
+``exciting_friction``  the same with the paper's friction
+``realistic``          ``sin t`` at 1 kHz with sensor noise, :math:`K_D = 10I`, LuGre friction with
+                       twice the paper's Coulomb level
+=====================  ==========================================================================
+
+Controllers: ``slotine_li`` (the gradient law), ``dual`` (the paper's sets), ``dual_fitted``
+(sets fitted to the reference), ``composite`` (least squares with bounded-gain forgetting),
+``composite_friction`` (with the friction columns) and ``slotine_li_friction`` (the gradient law
+with the friction columns).
+
+For each pair it records ``param_error_final`` :math:`|\hat a - a| / |a|` at the end, the learnt
+friction coefficients (``[Fv, Fc]`` per joint, for the controllers with friction columns), the RMS
+distance of the learnt friction curve from the plant's steady-state curve over the velocities the
+reference visits (every controller with a friction estimate), and the second-half RMS error.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .controllers import (
+    CompositeAdaptation,
+    Controller,
+    FrictionRegressor,
+    FuzzyFriction,
+    ModelCompensation,
+    RobustTanh,
+    SlidingFeedback,
+)
+from .controllers.terms.friction_regressor import friction_columns
+from .excitation import condition_number, exciting_reference
+from .friction import LuGre, NoFriction, ViscousCoulomb
+from .fuzzy import FuzzyBasis
+from .models import TwoLinkArm
+from .plant import Plant
+from .sensors import Sensor
+from .simulate import simulate
+from .trajectories import Sinusoid, Trajectory
+
+__all__ = ["CASES", "CONTROLLERS", "run_learning_study", "Case"]
+
+CASES = ("sin", "sin_friction", "exciting", "exciting_friction", "realistic")
+CONTROLLERS = ("slotine_li", "dual", "dual_fitted", "composite", "composite_friction", "slotine_li_friction")
+
+#: gains of every controller (the project's defaults; the composite law's initial gain is larger:
+#: least squares shrinks it as it learns, where the gradient law's gain stays)
+LAM, KD, GAMMA, GAMMA_LS, GAMMA_FRICTION, FUZZY_RATE = 5.0, 50.0, 2.0, 10.0, 2.0, 20.0
+#: the realistic case's LuGre friction: twice the paper's Coulomb level, the paper's viscous term
+REALISTIC_LUGRE = dict(sigma0=1000.0, sigma1=5.0, sigma2=0.5, coulomb=0.4, static=0.5, stribeck_velocity=0.1)
+
+
+@dataclass(frozen=True)
+class Case:
+    name: str
+    plant: Plant
+    reference: Trajectory
+    q0: np.ndarray
+    kd: float = KD
+    dt: float = 1e-3
+    control_period: float | None = None
+    sensor: Sensor | None = None
+
+
+def cases(exciting: Trajectory, t_final: float) -> dict[str, Case]:
+    arm = TwoLinkArm.paper()
+    sin = Sinusoid(2)
+    paper_friction = ViscousCoulomb(0.5, 0.2, n=2)
+    start = lambda ref: ref(0.0)[0] + 0.5  # noqa: E731 - e(0) = 0.5 rad, at rest, as in the paper
+    lugre = LuGre(**{k: [v, v] for k, v in REALISTIC_LUGRE.items()})
+    return {
+        "sin": Case("sin", Plant(arm, NoFriction(2)), sin, start(sin)),
+        "sin_friction": Case("sin_friction", Plant(arm, paper_friction), sin, start(sin)),
+        "exciting": Case("exciting", Plant(arm, NoFriction(2)), exciting, start(exciting)),
+        "exciting_friction": Case("exciting_friction", Plant(arm, paper_friction), exciting, start(exciting)),
+        "realistic": Case("realistic", Plant(arm, lugre), sin, start(sin), kd=10.0, dt=2e-4, control_period=1e-3,
+                          sensor=Sensor(q_noise=1e-4, dq_noise=1e-3, seed=7)),
+    }
+
+
+def controller(name: str, case: Case, t_final: float) -> Controller:
+    arm = case.plant.model
+    nominal = arm.with_params(0.7 * arm.params)
+    kd = SlidingFeedback(case.kd)
+    fuzzy_tail = (SlidingFeedback(case.kd), RobustTanh(w=0.5, phi=0.05))
+    terms = {
+        "slotine_li": (ModelCompensation(gamma=GAMMA), kd),
+        "dual": (ModelCompensation(gamma=GAMMA), FuzzyFriction(basis=FuzzyBasis.paper(2), rate=FUZZY_RATE))
+        + fuzzy_tail,
+        "dual_fitted": (ModelCompensation(gamma=GAMMA),
+                        FuzzyFriction(basis=FuzzyBasis.fitted(case.reference, t_final), rate=FUZZY_RATE)) + fuzzy_tail,
+        "composite": (CompositeAdaptation(gamma=GAMMA_LS), kd),
+        "composite_friction": (CompositeAdaptation(gamma=GAMMA_LS, friction=FrictionRegressor(gamma=GAMMA_FRICTION)),
+                               kd),
+        "slotine_li_friction": (ModelCompensation(gamma=GAMMA), FrictionRegressor(gamma=GAMMA_FRICTION), kd),
+    }[name]
+    return Controller(nominal, terms, lam=LAM, name=name)
+
+
+def _visited(reference: Trajectory, t_final: float, points: int = 201) -> np.ndarray:
+    """Velocities the reference visits, per joint: ``(points, n)`` from its slowest to its fastest."""
+    dq = reference.sample(np.linspace(0.0, t_final, 4001))[1]
+    return np.linspace(dq.min(axis=0), dq.max(axis=0), points)
+
+
+def learnt_friction(c: Controller, res, v: np.ndarray) -> np.ndarray | None:
+    """The controller's learnt friction curve at velocities ``v`` (``(points, n)``), or None."""
+    n = v.shape[1]
+    fr = c.term(FuzzyFriction)
+    if fr is not None:
+        basis = c.lowered_term(fr).values["basis"]
+        theta = res.theta[-1]
+        return np.stack([basis(i, v[:, i]) @ theta[i] for i in range(n)], axis=1)
+    if "friction_hat" in res.states:
+        af = res.states["friction_hat"][-1]
+        term = c.term(FrictionRegressor) or c.term(CompositeAdaptation).friction
+        cols = np.empty(2)
+        out = np.empty_like(v)
+        for i in range(n):
+            for j, x in enumerate(v[:, i]):
+                friction_columns(float(x), float(term.smoothing), 1.0, 2, cols, 0)
+                out[j, i] = cols @ af[i]
+        return out
+    return None
+
+
+def run_one(case: Case, name: str, t_final: float) -> dict:
+    """One run, reduced to what the study reports (the time series it plots, subsampled)."""
+    c = controller(name, case, t_final)
+    kw = dict(t_final=t_final, dt=case.dt, q0=case.q0, dq0=np.zeros(2))
+    if case.control_period is not None:
+        kw.update(control_period=case.control_period, sensor=case.sensor)
+    res = simulate(case.plant, c, case.reference, **kw)
+    a = case.plant.model.params
+    err = np.linalg.norm(res.a_hat - a, axis=1) / np.linalg.norm(a)
+    step = max(1, len(res.t) // 1000)
+    out = {"status": "ok" if res.ok else res.message, "t": res.t[::step].tolist(), "param_error": err[::step].tolist()}
+    if not res.ok:
+        return dict(out, param_error_final=None, friction_params=None, friction_curve_rms_error=None,
+                    rms_error_second_half=None, curve=None)
+    v = _visited(case.reference, t_final)
+    truth = np.stack([case.plant.friction_model.steady_state(row) for row in v])
+    curve = learnt_friction(c, res, v)
+    half = res.t >= t_final / 2
+    return dict(
+        out,
+        param_error_final=float(err[-1]),
+        friction_params=(res.states["friction_hat"][-1].tolist() if "friction_hat" in res.states else None),
+        friction_curve_rms_error=(None if curve is None else np.sqrt(np.mean((curve - truth) ** 2, axis=0)).tolist()),
+        rms_error_second_half=np.sqrt(np.mean(res.e[half] ** 2, axis=0)).tolist(),
+        curve=None if curve is None else {"v": v.tolist(), "learnt": curve.tolist(), "true": truth.tolist()},
+    )
+
+
+def run_learning_study(out, *, t_final: float = 20.0, workers: int = 1, overwrite: bool = False,
+                       progress=None) -> dict:
+    """Run every case and controller, write ``out`` (``learning.json``, ``learning.md``, the figures
+    and ``report.html``; all or nothing) and return the JSON document."""
+    from ._forked import run_jobs
+    from .learning_report import write_report
+    from .output import staged_folder
+
+    out = Path(out)
+    arm = TwoLinkArm.paper()
+    exciting, kappa = exciting_reference(arm)
+    all_cases = cases(exciting, t_final)
+    kappa_sin = condition_number(arm, Sinusoid(2), period=2 * math.pi)
+    jobs = [(f"{cn} / {name}", run_one, (all_cases[cn], name, t_final)) for cn in CASES for name in CONTROLLERS]
+    if progress:
+        progress(f"{len(jobs)} runs of {t_final:g} s on {workers} worker(s) ...")
+    done = run_jobs(jobs, workers)
+    runs = {cn: {} for cn in CASES}
+    for (label, _, (case, name, _)), r in zip(jobs, done):
+        runs[case.name][name] = r
+    keys = ("param_error_final", "friction_params", "friction_curve_rms_error", "rms_error_second_half", "status")
+    doc = {
+        "t_final": t_final,
+        "condition_number": {"sin": kappa_sin, "exciting": kappa},
+        "exciting_reference": {"amplitudes": exciting.amplitudes.tolist(),
+                               "frequencies": exciting.frequencies.tolist(), "phases": exciting.phases.tolist()},
+        "cases": {cn: {"controllers": {name: {k: r[k] for k in keys} for name, r in runs[cn].items()}}
+                  for cn in CASES},
+    }
+    with staged_folder(out, overwrite=overwrite) as tmp:
+        (tmp / "learning.json").write_text(json.dumps(doc, indent=1))
+        (tmp / "learning.md").write_text(format_table(doc))
+        write_report(tmp, doc, runs)
+    return doc
+
+
+def _fmt(x, spec=".3g"):
+    return "-" if x is None else format(x, spec)
+
+
+def format_table(doc: dict) -> str:
+    """The metrics table (Markdown), one row per case and controller."""
+    lines = ["| case | controller | param error (end) | Fv, Fc learnt (per joint) | friction curve RMS error "
+             "[N m] | 2nd-half RMS e [rad] |", "|---|---|---|---|---|---|"]
+    for cn, case in doc["cases"].items():
+        for name, r in case["controllers"].items():
+            if r["status"] != "ok":
+                lines.append(f"| {cn} | {name} | {r['status']} | | | |")
+                continue
+            fp = "-" if r["friction_params"] is None else "; ".join(
+                f"{fv:.3f}, {fc:.3f}" for fv, fc in r["friction_params"])
+            fe = "-" if r["friction_curve_rms_error"] is None else ", ".join(
+                f"{x:.3f}" for x in r["friction_curve_rms_error"])
+            e2 = ", ".join(f"{x:.2e}" for x in r["rms_error_second_half"])
+            lines.append(f"| {cn} | {name} | {_fmt(r['param_error_final'], '.2e')} | {fp} | {fe} | {e2} |")
+    return "\n".join(lines) + "\n"

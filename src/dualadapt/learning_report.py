@@ -1,0 +1,139 @@
+"""Figures and the report page of the learning study (:mod:`dualadapt.learning`)."""
+
+from __future__ import annotations
+
+import html
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["write_report", "verdicts"]
+
+_LABELS = {
+    "slotine_li": "Slotine-Li (gradient)",
+    "dual": "dual, paper's sets",
+    "dual_fitted": "dual, fitted sets",
+    "composite": "composite (least squares)",
+    "composite_friction": "composite + friction columns",
+    "slotine_li_friction": "Slotine-Li + friction columns",
+}
+_CASE_TITLES = {
+    "sin": "sin t, frictionless",
+    "sin_friction": "sin t, the paper's friction (the paper's study)",
+    "exciting": "exciting reference, frictionless",
+    "exciting_friction": "exciting reference, the paper's friction",
+    "realistic": "realistic: 1 kHz, noise, K_D = 10 I, LuGre friction",
+}
+
+
+def _figures(tmp: Path, runs: dict) -> list[tuple[str, str]]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    made = []
+    fig, axes = plt.subplots(len(runs), 1, figsize=(8, 2.3 * len(runs) + 0.8), sharex=True)
+    for ax, (cn, by_name) in zip(axes, runs.items()):
+        for k, (name, r) in enumerate(by_name.items()):
+            err = np.maximum(np.asarray(r["param_error"]), 1e-7)
+            ax.semilogy(r["t"], err, color=f"C{k}", lw=1.2, label=_LABELS[name])
+        ax.set_title(_CASE_TITLES[cn], fontsize=9, loc="left")
+        ax.set_ylabel("|a^ - a| / |a|")
+        ax.set_ylim(1e-7, 2.0)
+        ax.grid(alpha=0.3, which="both")
+    axes[-1].set_xlabel("t [s]")
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="upper center", ncol=3, fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.5 / fig.get_figheight()))
+    for ext in ("png", "svg"):
+        fig.savefig(tmp / f"parameter-error.{ext}", dpi=100)
+    plt.close(fig)
+    made.append(("parameter-error.png", "Relative error of the inertial estimates against time, per case (log "
+                                        "scale; 1e-7 is the floor drawn)."))
+
+    shown = [cn for cn in ("sin_friction", "exciting_friction", "realistic") if cn in runs]
+    fig, axes = plt.subplots(len(shown), 2, figsize=(9, 2.8 * len(shown) + 0.8), squeeze=False)
+    for row, cn in zip(axes, shown):
+        truth = None
+        for k, (name, r) in enumerate(runs[cn].items()):
+            cv = r.get("curve")
+            if cv is None:
+                continue
+            v, learnt = np.asarray(cv["v"]), np.asarray(cv["learnt"])
+            truth = np.asarray(cv["true"])
+            for j in range(2):
+                row[j].plot(v[:, j], learnt[:, j], color=f"C{k}", lw=1.2, label=_LABELS[name])
+        if truth is not None:
+            for j in range(2):
+                row[j].plot(v[:, j], truth[:, j], color="0.55", lw=5, alpha=0.5, zorder=0,
+                            label="plant (steady state)")
+        for j in range(2):
+            row[j].set_title(f"{_CASE_TITLES[cn]}: joint {j + 1}", fontsize=8, loc="left")
+            row[j].set_xlabel("dq [rad/s]")
+            row[j].set_ylabel("friction [N m]")
+            row[j].grid(alpha=0.3)
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="upper center", ncol=3, fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.6 / fig.get_figheight()))
+    for ext in ("png", "svg"):
+        fig.savefig(tmp / f"friction-curves.{ext}", dpi=100)
+    plt.close(fig)
+    made.append(("friction-curves.png", "Learnt friction against the plant's steady-state curve over the velocities "
+                                        "each reference visits, for every controller with a friction estimate."))
+    return made
+
+
+def verdicts(doc: dict) -> list[str]:
+    """Plain sentences read off the numbers: who learns the parameters, the friction, who tracks."""
+    out = []
+    for cn, case in doc["cases"].items():
+        ok = {k: r for k, r in case["controllers"].items() if r["status"] == "ok"}
+        failed = sorted(set(case["controllers"]) - set(ok))
+        if not ok:
+            out.append(f"{cn}: every controller diverged.")
+            continue
+        best = min(ok, key=lambda k: ok[k]["param_error_final"])
+        grad = ok.get("slotine_li")
+        line = (f"{cn}: the parameters are learnt best by {_LABELS[best]} "
+                f"({ok[best]['param_error_final']:.1e} relative error at the end")
+        line += f"; the gradient law ends at {grad['param_error_final']:.2f})" if grad else ")"
+        fr = {k: r for k, r in ok.items() if r["friction_curve_rms_error"] is not None}
+        if fr:
+            fb = min(fr, key=lambda k: max(fr[k]["friction_curve_rms_error"]))
+            line += (f"; the friction curve by {_LABELS[fb]} (RMS error "
+                     f"{max(fr[fb]['friction_curve_rms_error']):.3f} N m, worse joint)")
+        tb = min(ok, key=lambda k: max(ok[k]["rms_error_second_half"]))
+        line += f"; the tracking by {_LABELS[tb]} ({max(ok[tb]['rms_error_second_half']):.1e} rad)."
+        if failed:
+            line += f" Diverged: {', '.join(failed)}."
+        out.append(line)
+    return out
+
+
+def write_report(tmp: Path, doc: dict, runs: dict) -> None:
+    """``report.html`` and its figures in ``tmp``."""
+    from .learning import format_table
+
+    figures = _figures(tmp, runs)
+    rows = format_table(doc).splitlines()
+    head = [c.strip() for c in rows[0].strip("|").split("|")]
+    body = [[c.strip() for c in r.strip("|").split("|")] for r in rows[2:]]
+    table = ("<table><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in head) + "</tr>"
+             + "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>" for r in body)
+             + "</table>")
+    kappa = doc["condition_number"]
+    page = f"""<!doctype html><html><head><meta charset="utf-8"><title>dualadapt: learning study</title>
+<style>body{{font-family:sans-serif;max-width:1000px;margin:2em auto;line-height:1.4}}
+table{{border-collapse:collapse;font-size:0.85em}}td,th{{border:1px solid #ccc;padding:3px 6px}}
+img{{max-width:100%}}figcaption{{font-size:0.9em;color:#444}}</style></head><body>
+<h1>Learning study: estimates that converge, friction that is learnt</h1>
+<p>The paper's arm, {doc['t_final']:g} s per run, every controller from a 0.7-scaled model. Condition number of
+the stacked regressor: sin t {kappa['sin']:.3g}, the exciting reference {kappa['exciting']:.3g}.</p>
+<h2>What the numbers say</h2><ul>{''.join(f'<li>{html.escape(v)}</li>' for v in verdicts(doc))}</ul>
+{''.join(f'<figure><img src="{f}" alt="{html.escape(cap)}"><figcaption>{html.escape(cap)}</figcaption></figure>'
+         for f, cap in figures)}
+<h2>Metrics</h2>{table}
+<p>learning.json holds these numbers; docs/beyond-the-paper.md explains them.</p></body></html>
+"""
+    (tmp / "report.html").write_text(page, encoding="utf-8")

@@ -1,0 +1,56 @@
+"""The learning study's claims on the paper's own study (sin t with the paper's friction), measured
+by the study's own code; the whole study (30 runs) is `dualadapt study learning`."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from dualadapt.learning import cases, format_table, run_one
+from dualadapt.learning_report import verdicts
+from dualadapt.trajectories import Sinusoid
+
+T = 20.0
+
+
+@pytest.fixture(scope="module")
+def sin_friction():
+    case = cases(Sinusoid(2), T)["sin_friction"]  # (the exciting reference is not needed here)
+    return {name: run_one(case, name, T) for name in ("slotine_li", "dual", "dual_fitted", "composite_friction")}
+
+
+def test_the_papers_controller_made_to_learn_on_the_papers_study(sin_friction):
+    """composite + friction columns: inertial parameters within 1 % and Fv, Fc within 5 %, where
+    the gradient law ends 10-50 % off."""
+    learner, grad = sin_friction["composite_friction"], sin_friction["slotine_li"]
+    assert learner["status"] == "ok"
+    assert learner["param_error_final"] <= 0.01
+    np.testing.assert_allclose(learner["friction_params"], [[0.5, 0.2], [0.5, 0.2]], rtol=0.05)
+    assert 0.10 <= grad["param_error_final"] <= 0.5
+    assert sin_friction["dual"]["param_error_final"] >= 0.10
+    # adaptation that learns does not cost tracking here: it tracks better than the gradient law
+    assert max(learner["rms_error_second_half"]) < max(grad["rms_error_second_half"])
+
+
+def test_fitted_sets_bring_the_fuzzy_curve_closer_to_the_friction(sin_friction):
+    paper, fitted = sin_friction["dual"], sin_friction["dual_fitted"]
+    assert all(f < p for f, p in zip(fitted["friction_curve_rms_error"], paper["friction_curve_rms_error"]))
+    # and the learnt regressor curve is closer than either
+    assert max(sin_friction["composite_friction"]["friction_curve_rms_error"]) < 0.05
+
+
+def test_the_study_document_has_the_layout_it_promises(sin_friction):
+    keys = ("param_error_final", "friction_params", "friction_curve_rms_error", "rms_error_second_half", "status")
+    doc = {"t_final": T, "condition_number": {"sin": 32.0, "exciting": 5.0},
+           "cases": {"sin_friction": {"controllers": {k: {f: r[f] for f in keys} for k, r in sin_friction.items()}}}}
+    again = json.loads(json.dumps(doc))
+    rows = again["cases"]["sin_friction"]["controllers"]
+    assert rows["slotine_li"]["friction_params"] is None and rows["slotine_li"]["friction_curve_rms_error"] is None
+    assert np.shape(rows["composite_friction"]["friction_params"]) == (2, 2)
+    assert len(rows["dual"]["friction_curve_rms_error"]) == 2 and rows["dual"]["friction_params"] is None
+    table = format_table(again)
+    assert table.count("\n") == 2 + len(rows)
+    said = verdicts(again)[0]
+    assert said.startswith("sin_friction: the parameters are learnt best by composite + friction columns")
