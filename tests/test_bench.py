@@ -30,6 +30,10 @@ def test_benchmark_baselines_agree_on_the_answer():
     assert data["fused_dual"]["max_abs_state_difference"] < 1e-9
     np.testing.assert_allclose(rows[("fused", "dual")]["rms_error_second_half"], compiled, rtol=1e-9)
     assert "fused dual loop" in text
+    assert "learning study" not in text  # (only with studies=True: a few minutes)
+    data["learning_study"] = {"empty_cache_s": 95.2, "warm_cache_s": 47.9}
+    assert ("learning study (dualadapt study learning: 30 runs of 20 s, a fresh process): 95 s with an empty "
+            "compilation cache, 48 s with it filled (target: 120 s)") in format_report(data)
 
 
 def test_numpy_loop_baseline_is_the_same_closed_loop():

@@ -434,7 +434,10 @@ def excite_cmd(scenario, out, harmonics, period, q_range, dq_max, ddq_max, frict
                    "warm runs, step API, Panda and the cold first `run paper`, in fresh processes, alternated.")
 @click.option("--rounds", type=click.IntRange(1, 100), default=3, show_default=True,
               help="With --baseline: fresh processes per side (the best of each is compared).")
-def bench_cmd(repeat, json_path, no_cold, mc_samples, baseline, rounds):
+@click.option("--studies", is_flag=True,
+              help="Also time `dualadapt study learning` in a fresh process, with an empty compilation cache and a "
+                   "filled one (a few minutes).")
+def bench_cmd(repeat, json_path, no_cold, mc_samples, baseline, rounds, studies):
     """Time the simulator against a NumPy loop, solve_ivp and two hand-written numba loops (the
     calibration loop and the fused dual law), measured in the same run."""
     from .bench import (
@@ -454,7 +457,7 @@ def bench_cmd(repeat, json_path, no_cold, mc_samples, baseline, rounds):
             check_checkout(baseline)
     except ValueError as err:
         _bad_input(str(err))
-    data = run_benchmarks(repeat=repeat, cold=not no_cold, mc_samples=mc_samples)
+    data = run_benchmarks(repeat=repeat, cold=not no_cold, mc_samples=mc_samples, studies=studies)
     click.echo(format_report(data))  # first: a failed write below does not lose the figures
     if baseline is not None:
         data["comparison"] = compare_checkouts(baseline, rounds=rounds, repeat=repeat, cold=not no_cold)
