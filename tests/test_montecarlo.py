@@ -313,3 +313,16 @@ def test_overlapping_perturbation_keys_record_their_own_draws():
     sample, values = s.sample_document(0)
     assert values["initial.q"][0] != values["initial.q.0"]
     assert sample["initial"]["q"][0] == values["initial.q.0"] and sample["initial"]["q"][1] == values["initial.q"][1]
+
+
+def test_every_built_in_scenarios_own_perturbations_make_valid_samples():
+    """A scenario's [montecarlo] list must give arms its events accept (paper-realistic's payload
+    event states link 1 as it is: its known constants are not perturbed)."""
+    from dualadapt.config import SCENARIOS, load_scenario
+
+    for name in SCENARIOS:
+        _, doc = load_scenario(name)
+        perturb = (doc.get("montecarlo") or {}).get("perturb")
+        if perturb:
+            spec = mc.make_spec(doc, seed=0, n=3, perturb=perturb)
+            assert spec.n_samples == 3, name

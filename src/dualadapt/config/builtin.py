@@ -48,6 +48,9 @@ def _realistic_document() -> dict:
     doc["events"] = [{"t": 10.0, "label": "payload: link 2 mass +50 %",
                       "physical": {"m1": 1.0, "l1": 1.0, "lc1": 0.5, "I1": 1.0 / 12.0, "me": 4.5, "lce": 1.0,
                                    "Ie": 0.6, "delta_e": 0.0, "g": 9.81}}]
+    # the payload event states link 1 as it is, so a study must not perturb link 1's known
+    # constants (m1, l1, lc1, I1 make e1): the end body, the friction and the start vary
+    doc["montecarlo"] = {"perturb": [p for p in doc["montecarlo"]["perturb"] if not p.startswith("robot.physical.I1")]}
     doc["controllers"] = [
         {"name": "dual", "kind": "dual", "model_scale": 0.7, "anti_windup": True},
         {"name": "dual_no_aw", "kind": "dual", "model_scale": 0.7},
