@@ -352,6 +352,60 @@ def learning_cmd(out, t_final, workers, overwrite):
     click.echo(f"wrote {out / 'report.html'} ({time.perf_counter() - t0:.0f} s)")
 
 
+@main.command("tune")
+@click.argument("scenario")
+@click.option("--controller", "controller", required=True, metavar="NAME", help="The scenario's controller to tune.")
+@click.option("--trials", type=click.IntRange(min=1), default=200, show_default=True,
+              help="Finished trials to reach (a resumed study counts those it has).")
+@click.option("--out", type=click.Path(path_type=Path), default=None,
+              help="Study folder (default results/tune-<scenario>-<controller>/); the same folder resumes the study.")
+@click.option("--workers", type=click.IntRange(min=1), default=None,
+              help="Processes running trials (default: every CPU this process may use).")
+@click.option("--robust", type=click.IntRange(min=0), default=0, show_default=True, metavar="M",
+              help="Score each trial on the scenario and M arms perturbed by its [montecarlo] perturbations, by a "
+                   "quantile of the runs ([tune] quantile, default 0.9).")
+@click.option("--objective", "objectives", multiple=True, metavar="METRIC",
+              help="An objective (a metric name, worst joint), repeatable; default rms_error_second_half and "
+                   "rms_torque.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the sampler and the perturbed arms.")
+@click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", help=_SET_HELP)
+def tune_cmd(scenario, controller, trials, out, workers, robust, objectives, seed, sets):
+    """Tune CONTROLLER's gains on SCENARIO: a multi-objective Optuna study (tracking against torque by
+    default) over every gain, log-scaled from a tenth to ten times the scenario's value unless the
+    scenario's [tune] table gives ranges.  Writes the study (study.db, resumable: run the same
+    command again), trials.csv, the Pareto front (pareto.csv, pareto.png), best.toml (the scenario
+    with the chosen gains: `dualadapt run best.toml` re-runs them) and report.html.
+
+    Exit status: 0 done, 2 bad input (nothing run)."""
+    try:
+        import optuna  # noqa: F401
+    except ImportError:
+        _bad_input("tuning needs Optuna: pip install 'dualadapt[tune]'")
+    from .tuning import TuneError, make_setup, run_tuning
+    from .tuning_report import format_summary
+
+    sc, doc = _load(scenario, sets)
+    try:
+        setup = make_setup(doc, controller, robust=robust, objectives=objectives or None, seed=seed)
+    except TuneError as exc:
+        _bad_input(str(exc))
+    if out is None:
+        out = Path("results") / f"tune-{sc.name}-{controller}"
+    if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not (out / "study.db").exists())):
+        _bad_input(f"--out {out} exists and holds no tuning study; choose another folder")
+    click.echo(f"tuning {controller} on {sc.name}: " + ", ".join(f"{g.name} in [{g.low:.3g}, {g.high:.3g}]"
+                                                           + (" (x the scenario's)" if g.factor else "")
+                                                           for g in setup.gains), err=True)
+    try:
+        summary = run_tuning(out, setup, trials=trials, workers=workers or available_cpus(), seed=seed,
+                             progress=lambda line: click.echo("\r" + line, nl=False, err=True), original=doc)
+    except TuneError as exc:
+        _bad_input(str(exc))
+    click.echo("", err=True)
+    click.echo(format_summary(summary))
+    click.echo(f"wrote {out / 'best.toml'} and {out / 'report.html'}")
+
+
 @main.command("excite")
 @click.argument("scenario")
 @click.option("--out", "out", type=click.Path(path_type=Path), required=True,
@@ -435,8 +489,8 @@ def excite_cmd(scenario, out, harmonics, period, q_range, dq_max, ddq_max, frict
 @click.option("--rounds", type=click.IntRange(1, 100), default=3, show_default=True,
               help="With --baseline: fresh processes per side (the best of each is compared).")
 @click.option("--studies", is_flag=True,
-              help="Also time `dualadapt study learning` in a fresh process, with an empty compilation cache and a "
-                   "filled one (a few minutes).")
+              help="Also time `dualadapt study learning` (with an empty compilation cache and a filled one) and "
+                   "`dualadapt tune paper --controller dual --trials 200` in fresh processes (a few minutes).")
 def bench_cmd(repeat, json_path, no_cold, mc_samples, baseline, rounds, studies):
     """Time the simulator against a NumPy loop, solve_ivp and two hand-written numba loops (the
     calibration loop and the fused dual law), measured in the same run."""

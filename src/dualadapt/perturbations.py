@@ -79,7 +79,8 @@ def parse_sweep(text: str) -> tuple[str, list]:
 
 
 def get_key(doc: dict, key: str):
-    """The value at dotted ``key`` (controllers by name or index); KeyError naming the part."""
+    """The value at dotted ``key`` (controllers by name or index, a controller's terms by kind);
+    KeyError naming the part."""
     return _get_parts(doc, key_parts(key))
 
 
@@ -88,6 +89,7 @@ def _get_parts(doc: dict, parts):
     for part in parts:
         if isinstance(node, list):
             hit = [c for c in node if isinstance(c, dict) and c.get("name") == part]
+            hit = hit or [c for c in node if isinstance(c, dict) and "name" not in c and c.get("kind") == part]
             if hit:
                 node = hit[0]
             elif part.isdigit() and int(part) < len(node):

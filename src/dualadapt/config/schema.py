@@ -242,6 +242,16 @@ class MonteCarloSpec(_Strict):
     perturb: list[str] = Field(default_factory=list)
 
 
+class TuneSpec(_Strict):
+    """``dualadapt tune``'s settings for this scenario: search ranges by gain name (the tuned
+    controller's, as ``dualadapt tune`` lists them: ``gains.kd``, ``lam``,
+    ``terms.sliding_feedback.kd``), the objectives (metric names) and the robust quantile."""
+
+    ranges: dict[str, list[float]] = Field(default_factory=dict)
+    objectives: list[str] | None = None
+    quantile: Annotated[float, Field(gt=0, le=1)] | None = None
+
+
 class ScenarioSpec(_Strict):
     name: str = "custom"
     t_final: Annotated[float, Field(gt=0)] = 20.0
@@ -258,6 +268,7 @@ class ScenarioSpec(_Strict):
     events: list[EventSpec] = Field(default_factory=list)
     controllers: list[ControllerSpec] = Field(min_length=1)
     montecarlo: MonteCarloSpec | None = None
+    tune: TuneSpec | None = None
 
     @field_validator("t_final", "dt", "divergence_bound")
     @classmethod

@@ -112,6 +112,8 @@ class Term:
 
     kind: ClassVar[str] = ""
     schema: ClassVar[type | None] = None
+    #: the keys of its gains (positive numbers, or vectors / matrices of them) that a tuner may search
+    tunable: ClassVar[tuple[str, ...]] = ()
 
     def lower(self, model) -> LoweredTerm:  # pragma: no cover - abstract
         """The term bound to the controller's ``model``: validated data, state and kernel."""

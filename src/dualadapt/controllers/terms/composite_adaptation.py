@@ -317,6 +317,7 @@ class CompositeAdaptation(Term):
     anti_windup: bool = False
     kind: ClassVar[str] = "composite_adaptation"
     schema: ClassVar[type] = CompositeAdaptationSpec
+    tunable: ClassVar[tuple[str, ...]] = ("gamma", "filter", "weight", "forgetting")
 
     def lower(self, model) -> LoweredTerm:
         n, p = model.n_joints, model.n_params

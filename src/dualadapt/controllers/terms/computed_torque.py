@@ -66,6 +66,7 @@ class ComputedTorque(Term):
     kv: Any = 10.0
     kind: ClassVar[str] = "computed_torque"
     schema: ClassVar[type] = ComputedTorqueSpec
+    tunable: ClassVar[tuple[str, ...]] = ("kp", "kv")
 
     def lower(self, model) -> LoweredTerm:
         n, p = model.n_joints, model.n_params

@@ -133,6 +133,7 @@ class FrictionRegressor(Term):
     anti_windup: bool = False
     kind: ClassVar[str] = "friction_regressor"
     schema: ClassVar[type] = FrictionRegressorSpec
+    tunable: ClassVar[tuple[str, ...]] = ("gamma",)
 
     @property
     def columns(self) -> int:

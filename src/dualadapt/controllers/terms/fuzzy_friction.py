@@ -140,6 +140,7 @@ class FuzzyFriction(Term):
     anti_windup: bool = False
     kind: ClassVar[str] = "fuzzy_friction"
     schema: ClassVar[type] = FuzzyFrictionSpec
+    tunable: ClassVar[tuple[str, ...]] = ("rate",)
 
     def resolved_basis(self, n: int) -> FuzzyBasis:
         basis = FuzzyBasis.paper(n) if self.basis is None else self.basis

@@ -190,6 +190,7 @@ class ModelCompensation(Term):
     anti_windup: bool = False
     kind: ClassVar[str] = "model_compensation"
     schema: ClassVar[type] = ModelCompensationSpec
+    tunable: ClassVar[tuple[str, ...]] = ("gamma",)
 
     def lower(self, model) -> LoweredTerm:
         n, p = model.n_joints, model.n_params

@@ -45,6 +45,7 @@ class RobustTanh(Term):
     phi: Any = 0.05
     kind: ClassVar[str] = "robust_tanh"
     schema: ClassVar[type] = RobustTanhSpec
+    tunable: ClassVar[tuple[str, ...]] = ("w", "phi")
 
     def lower(self, model) -> LoweredTerm:
         n = model.n_joints

@@ -48,6 +48,7 @@ class SlidingFeedback(Term):
     kd: Any = 50.0
     kind: ClassVar[str] = "sliding_feedback"
     schema: ClassVar[type] = SlidingFeedbackSpec
+    tunable: ClassVar[tuple[str, ...]] = ("kd",)
 
     def lower(self, model) -> LoweredTerm:
         kd = as_gain_matrix("kd (feedback gain K_D)", self.kd, model.n_joints)

@@ -1,0 +1,162 @@
+"""The outputs of a tuning study (:mod:`dualadapt.tuning`): the trials, the Pareto front as a
+table and a figure, the chosen trade-off as ``best.toml``, ``tune.json`` and a report page."""
+
+from __future__ import annotations
+
+import csv
+import html
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .tuning import TuneSetup, best_document, choose, pareto_front
+
+__all__ = ["write_outputs"]
+
+
+def _rows(study) -> tuple[list[dict], dict | None]:
+    import optuna
+
+    rows, default = [], None
+    for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)):
+        row = {"number": t.number, "params": dict(t.params), "values": list(t.values),
+               "feasible": bool(t.user_attrs.get("feasible")), "why": t.user_attrs.get("why", ""),
+               "joints": t.user_attrs.get("joints"), "nominal": t.user_attrs.get("nominal"),
+               "default": bool(t.user_attrs.get("default"))}
+        rows.append(row)
+        if row["default"] and row["joints"] is not None and default is None:
+            default = row  # (scored even where infeasible: a torque at the actuator's limit)
+    return rows, default
+
+
+def _write_csv(path: Path, setup: TuneSetup, rows: list[dict]) -> None:
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["trial", "feasible", "default"] + [g.name for g in setup.gains] + list(setup.objectives) + ["note"])
+        for r in rows:
+            w.writerow([r["number"], int(r["feasible"]), int(r["default"])]
+                       + [repr(r["params"][g.name]) for g in setup.gains] + [repr(v) for v in r["values"]] + [r["why"]])
+
+
+#: the unit of each metric, for axis labels
+_UNITS = {"rms_error": "rad", "rms_error_second_half": "rad", "max_error_after_5s": "rad", "settling_time": "s",
+          "rms_velocity_error": "rad/s", "rms_torque": "N m", "peak_torque": "N m", "torque_variation_per_s": "N m/s"}
+
+
+def _figure(out: Path, setup: TuneSetup, feasible: list[dict], front: np.ndarray, chosen: int | None,
+            default: dict | None) -> str:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    vals = np.array([r["values"] for r in feasible], dtype=float)
+    if vals.shape[1] == 1:  # one objective: the trials in order, the best marked
+        vals = np.column_stack([[r["number"] + 1 for r in feasible], vals[:, 0]])
+        default = None if default is None else dict(default, values=[default["number"] + 1, default["values"][0]])
+    fig, ax = plt.subplots(figsize=(7, 5))
+    ax.loglog(vals[:, 0], vals[:, 1], "o", color="0.7", ms=4, label="feasible trials")
+    fr = vals[front][np.argsort(vals[front][:, 0])]
+    ax.loglog(fr[:, 0], fr[:, 1], "o-", color="C0", ms=5, lw=1.2, label="Pareto front")
+    if default is not None:
+        ax.loglog(*default["values"][:2], "s", color="C3", ms=9, label="default gains")
+    if chosen is not None:
+        ax.loglog(*vals[chosen][:2], "*", color="C2", ms=16, label="chosen (best.toml)")
+    what = f"{setup.quantile:.0%} quantile over the arms, " if setup.robust else ""
+    axes = setup.objectives[:2] if len(setup.objectives) > 1 else ("trial",) + setup.objectives
+    for axis, o in ((ax.set_xlabel, axes[0]), (ax.set_ylabel, axes[1])):
+        axis(o if o == "trial" else f"{o} [{_UNITS.get(o, '')}] ({what}worst joint)")
+    ax.set_title(f"tuning {setup.controller}: {len(vals)} feasible trials", fontsize=10)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8, loc="best")
+    fig.tight_layout()
+    for ext in ("png", "svg"):
+        fig.savefig(out / f"pareto.{ext}", dpi=100)
+    plt.close(fig)
+    return "pareto.png"
+
+
+def write_outputs(out: Path, setup: TuneSetup, study, *, original: dict | None = None) -> dict:
+    """Write every output into ``out`` (each file written whole, then moved into place) and
+    return the summary."""
+    rows, default = _rows(study)
+    feasible = [r for r in rows if r["feasible"]]
+    _atomic(out / "trials.csv", lambda p: _write_csv(p, setup, rows))
+    summary = {"controller": setup.controller, "objectives": list(setup.objectives), "robust": setup.robust,
+               "quantile": setup.quantile if setup.robust else None, "trials": len(rows),
+               "feasible": len(feasible), "gains": {g.name: [g.low, g.high] for g in setup.gains},
+               "default": None if default is None else {"values": default["values"], "joints": default["joints"],
+                                                         "feasible": default["feasible"], "why": default["why"]},
+               "chosen": None, "rule": None, "front": []}
+    if not feasible:
+        _atomic(out / "tune.json", lambda p: p.write_text(json.dumps(summary, indent=1)))
+        return summary
+    vals = np.array([r["values"] for r in feasible], dtype=float)
+    front = pareto_front(vals)
+    k, rule = choose(feasible, default)
+    best = feasible[k]
+    summary.update(chosen={"trial": best["number"], "params": best["params"], "values": best["values"],
+                           "joints": best["joints"], "nominal": best["nominal"]}, rule=rule,
+                   front=[{"trial": feasible[i]["number"], "params": feasible[i]["params"],
+                           "values": feasible[i]["values"]} for i in front])
+    doc = setup.document if original is None else original
+    _atomic(out / "best.toml", lambda p: p.write_text(
+        f"# dualadapt tune: {setup.controller}'s gains of trial {best['number']} ({rule})\n"
+        + best_document(setup, doc, best["params"]), encoding="utf-8"))
+    with_front = [dict(feasible[i], on_front=True) for i in front]
+    _atomic(out / "pareto.csv", lambda p: _write_csv(p, setup, with_front))
+    figure = _figure(out, setup, feasible, front, k, default)
+    _atomic(out / "tune.json", lambda p: p.write_text(json.dumps(summary, indent=1)))
+    _atomic(out / "report.html", lambda p: p.write_text(_page(setup, summary, figure), encoding="utf-8"))
+    return summary
+
+
+def _atomic(path: Path, write) -> None:
+    tmp = path.with_name(f".{path.name}.partial")
+    write(tmp)
+    tmp.replace(path)
+
+
+def format_summary(summary: dict) -> str:
+    """The chosen gains against the defaults, as text."""
+    lines = [f"{summary['trials']} trials ({summary['feasible']} feasible) of {summary['controller']}"
+             + (f", robust: {summary['robust']} perturbed arms, {summary['quantile']:.0%} quantile"
+                if summary["robust"] else "")]
+    if summary["chosen"] is None:
+        return "\n".join(lines + ["no feasible trial: no gains chosen"])
+    c, d = summary["chosen"], summary["default"]
+    lines.append(f"chosen: trial {c['trial']} ({summary['rule']})")
+    if d is None:
+        lines.append("  the default gains diverged: no reference to compare with")
+    elif not d["feasible"]:
+        lines.append(f"  the default gains are infeasible ({d['why']}); compared all the same")
+    lines.append("  " + ", ".join(f"{k} = {v:.4g}" for k, v in c["params"].items()))
+    for i, o in enumerate(summary["objectives"]):
+        per = ", ".join(f"{v:.4g}" for v in c["joints"][o])
+        ref = "" if d is None else "   default: " + ", ".join(f"{v:.4g}" for v in d["joints"][o])
+        lines.append(f"  {o} per joint: {per}{ref}")
+    lines.append(f"Pareto front: {len(summary['front'])} points")
+    return "\n".join(lines)
+
+
+def _page(setup: TuneSetup, summary: dict, figure: str) -> str:
+    front = sorted(summary["front"], key=lambda r: r["values"][0])
+    head = "".join(f"<th>{html.escape(g.name)}</th>" for g in setup.gains) + "".join(
+        f"<th>{html.escape(o)}</th>" for o in setup.objectives)
+    body = "".join("<tr><td>" + str(r["trial"]) + "</td>" + "".join(f"<td>{r['params'][g.name]:.4g}</td>"
+                                                                      for g in setup.gains)
+                   + "".join(f"<td>{v:.4g}</td>" for v in r["values"]) + "</tr>" for r in front)
+    name = html.escape(setup.controller)
+    return f"""<!doctype html><html><head><meta charset="utf-8"><title>dualadapt: tuning {name}</title>
+<style>body{{font-family:sans-serif;max-width:1000px;margin:2em auto;line-height:1.4}}
+table{{border-collapse:collapse;font-size:0.85em}}td,th{{border:1px solid #ccc;padding:3px 6px}}img{{max-width:100%}}
+pre{{background:#f6f6f6;padding:0.6em}}</style></head><body>
+<h1>Tuning {html.escape(setup.controller)}</h1>
+<pre>{html.escape(format_summary(summary))}</pre>
+<figure><img src="{figure}" alt="Pareto front"><figcaption>The objectives of every feasible trial, the Pareto
+front, the default gains and the chosen point (best.toml).</figcaption></figure>
+<h2>The Pareto front</h2><table><tr><th>trial</th>{head}</tr>{body}</table>
+<p>trials.csv holds every trial; study.db is the Optuna study (optuna-dashboard sqlite:///study.db).</p>
+</body></html>
+"""
