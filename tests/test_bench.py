@@ -30,10 +30,12 @@ def test_benchmark_baselines_agree_on_the_answer():
     assert data["fused_dual"]["max_abs_state_difference"] < 1e-9
     np.testing.assert_allclose(rows[("fused", "dual")]["rms_error_second_half"], compiled, rtol=1e-9)
     assert "fused dual loop" in text
-    assert "learning study" not in text  # (only with studies=True: a few minutes)
-    data["learning_study"] = {"empty_cache_s": 95.2, "warm_cache_s": 47.9}
-    assert ("learning study (dualadapt study learning: 30 runs of 20 s, a fresh process): 95 s with an empty "
-            "compilation cache, 48 s with it filled (target: 120 s)") in format_report(data)
+    assert "long commands" not in text  # (only with studies=True: a few minutes)
+    data["studies"] = {"learning_empty_cache_s": 95.2, "learning_warm_cache_s": 47.9, "tune_200_trials_s": 31.0}
+    text = format_report(data)
+    assert ("study learning (30 runs of 20 s): 95 s with an empty compilation cache, 48 s with it filled "
+            "(target: 120 s)") in text
+    assert "tune paper --controller dual --trials 200: 31 s (target: 60 s)" in text
 
 
 def test_numpy_loop_baseline_is_the_same_closed_loop():

@@ -321,16 +321,22 @@ def _montecarlo(samples: int) -> dict:
             "speedup_2_workers": out[1] / out[2]}
 
 
-def _learning_study() -> dict:
-    """``dualadapt study learning`` end to end in a fresh process: with an empty compilation
-    cache (a first run) and again with the cache that run filled."""
+def _studies() -> dict:
+    """The long commands end to end in fresh processes: ``dualadapt study learning`` with an empty
+    compilation cache (a first run) and again with the cache that run filled, and ``dualadapt
+    tune paper --controller dual --trials 200`` (with the cache filled: its loop is the paper's)."""
     out = {}
-    with tempfile.TemporaryDirectory(prefix="dualadapt-bench-learning-") as d:
+    with tempfile.TemporaryDirectory(prefix="dualadapt-bench-studies-") as d:
         env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(d) / "cache"))
-        for key in ("empty_cache_s", "warm_cache_s"):
+        commands = {
+            "learning_empty_cache_s": ["study", "learning", "--out", str(Path(d) / "learning-1")],
+            "learning_warm_cache_s": ["study", "learning", "--out", str(Path(d) / "learning-2")],
+            "tune_200_trials_s": ["tune", "paper", "--controller", "dual", "--trials", "200", "--out",
+                                  str(Path(d) / "tune")],
+        }
+        for key, args in commands.items():
             t0 = time.perf_counter()
-            subprocess.run([sys.executable, "-m", "dualadapt", "study", "learning", "--out",
-                            str(Path(d) / key)], env=env, check=True, capture_output=True)
+            subprocess.run([sys.executable, "-m", "dualadapt", *args], env=env, check=True, capture_output=True)
             out[key] = time.perf_counter() - t0
     return out
 
@@ -517,7 +523,7 @@ def run_benchmarks(*, repeat: int = 7, numpy_seconds: float = 2.0, cold: bool = 
     step_us = _step_cost(sc, c)
 
     mc_info = _montecarlo(mc_samples) if mc_samples else None
-    learning = _learning_study() if studies else None
+    studies_info = _studies() if studies else None
     rows += _panda_rows(base)
 
     cold_info = None
@@ -542,9 +548,10 @@ def run_benchmarks(*, repeat: int = 7, numpy_seconds: float = 2.0, cold: bool = 
         "cold": cold_info,
         "step_api_us": step_us,
         "montecarlo": mc_info,
-        "learning_study": learning,
+        "studies": studies_info,
         "targets": {"warm_dual_s": 0.020, "cold_first_call_s": 3.0, "step_api_us": 20.0, "panda_run_s": 3.0,
-                    "montecarlo_1000_samples_2_workers_s": 30.0, "learning_study_s": 120.0},
+                    "montecarlo_1000_samples_2_workers_s": 30.0, "learning_study_s": 120.0,
+                    "tune_200_trials_s": 60.0},
         "reference": reference,
         "fused_dual": fused,
     }
@@ -590,12 +597,14 @@ def format_report(data: dict) -> str:
                          f"(1000 samples: {m['projected_1000_samples_s'][w_key]:.0f} s)")
         lines.append(f"  speed-up with 2 workers: {m['speedup_2_workers']:.2f}x "
                      f"(target: 1000 samples in {data['targets']['montecarlo_1000_samples_2_workers_s']:.0f} s)")
-    ls = data.get("learning_study")
-    if ls:
-        target = data["targets"].get("learning_study_s", 120.0)
-        lines += ["", f"learning study (dualadapt study learning: 30 runs of 20 s, a fresh process): "
-                      f"{ls['empty_cache_s']:.0f} s with an empty compilation cache, {ls['warm_cache_s']:.0f} s "
-                      f"with it filled (target: {target:.0f} s)"]
+    st = data.get("studies")
+    if st:
+        tg = data["targets"]
+        lines += ["", "long commands (fresh processes):",
+                  f"  study learning (30 runs of 20 s): {st['learning_empty_cache_s']:.0f} s with an empty compilation "
+                  f"cache, {st['learning_warm_cache_s']:.0f} s with it filled (target: {tg['learning_study_s']:.0f} s)",
+                  f"  tune paper --controller dual --trials 200: {st['tune_200_trials_s']:.0f} s "
+                  f"(target: {tg['tune_200_trials_s']:.0f} s)"]
     t = data["targets"]
     ref = data.get("reference")
     scaled = ""
