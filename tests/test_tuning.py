@@ -142,3 +142,18 @@ def test_a_killed_study_resumes_with_every_trial_once(tmp_path):
         if len(t.params) == 3:  # (one killed before it drew all its gains never ran)
             assert params.count(tuple(sorted(t.params.items()))) == 1
     assert sum(bool(t.user_attrs.get("default")) for t in complete) == 1
+
+
+def test_trials_run_on_a_dask_cluster_by_ask_and_tell(tmp_path):
+    pytest.importorskip("distributed", reason="the dask extra is not installed")
+    out = tmp_path / "study"
+    r = invoke("tune", "paper", "--controller", "ctc", "--trials", "10", "--dask-local", "2", "--out", str(out),
+               *SHORT)
+    assert r.exit_code == 0, r.output
+    summary = json.loads((out / "tune.json").read_text())
+    assert summary["trials"] == 10 and summary["default"] is not None
+    sc, _ = load_scenario(str(out / "best.toml"))
+    from dualadapt.metrics import compute_metrics
+
+    m = compute_metrics(sc.simulate("ctc"))
+    assert [j.rms_torque for j in m.joints] == summary["chosen"]["joints"]["rms_torque"]

@@ -368,8 +368,12 @@ def learning_cmd(out, t_final, workers, overwrite):
               help="An objective (a metric name, worst joint), repeatable; default rms_error_second_half and "
                    "rms_torque.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the sampler and the perturbed arms.")
+@click.option("--scheduler", default=None, metavar="ADDRESS",
+              help="Run the trials on this Dask scheduler (tcp://host:8786), --workers at a time (default 8).")
+@click.option("--dask-local", type=click.IntRange(min=1), default=None, metavar="N",
+              help="Run the trials on a local Dask cluster of N worker processes.")
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", help=_SET_HELP)
-def tune_cmd(scenario, controller, trials, out, workers, robust, objectives, seed, sets):
+def tune_cmd(scenario, controller, trials, out, workers, robust, objectives, seed, scheduler, dask_local, sets):
     """Tune CONTROLLER's gains on SCENARIO: a multi-objective Optuna study (tracking against torque by
     default) over every gain, log-scaled from a tenth to ten times the scenario's value unless the
     scenario's [tune] table gives ranges.  Writes the study (study.db, resumable: run the same
@@ -396,11 +400,26 @@ def tune_cmd(scenario, controller, trials, out, workers, robust, objectives, see
     click.echo(f"tuning {controller} on {sc.name}: " + ", ".join(f"{g.name} in [{g.low:.3g}, {g.high:.3g}]"
                                                            + (" (x the scenario's)" if g.factor else "")
                                                            for g in setup.gains), err=True)
+    if scheduler and dask_local:
+        _bad_input("give --scheduler or --dask-local, not both")
+    pool = None
+    if scheduler or dask_local:
+        from .pools import DaskPool, PoolError
+
+        try:
+            pool = DaskPool(scheduler, dask_local)
+        except PoolError as exc:
+            _bad_input(str(exc))
+        workers = workers or (dask_local or 8)
     try:
         summary = run_tuning(out, setup, trials=trials, workers=workers or available_cpus(), seed=seed,
-                             progress=lambda line: click.echo("\r" + line, nl=False, err=True), original=doc)
+                             progress=lambda line: click.echo("\r" + line, nl=False, err=True), original=doc,
+                             pool=pool)
     except TuneError as exc:
         _bad_input(str(exc))
+    finally:
+        if pool is not None:
+            pool.close()
     click.echo("", err=True)
     click.echo(format_summary(summary))
     click.echo(f"wrote {out / 'best.toml'} and {out / 'report.html'}")

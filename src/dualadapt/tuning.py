@@ -302,11 +302,44 @@ def _open_study(out: Path, setup: TuneSetup, seed: int):
     return study
 
 
+def _evaluate(setup: TuneSetup, values: dict) -> dict:
+    """One trial's score (runs on a pool's worker)."""
+    return setup.evaluate(values)
+
+
+def _run_on_pool(study, setup: TuneSetup, trials: int, pool, width: int, seed: int, progress=None) -> None:
+    """Ask-and-tell over a pool (a Dask cluster): ``width`` trials at a time asked here, scored on
+    the pool, told back; the asked trials are the study's, so a killed run resumes like any."""
+    import optuna
+
+    done = optuna.trial.TrialState.COMPLETE
+    study.sampler = _sampler(setup, _worker_seed(seed, 0, len(study.get_trials(deepcopy=False))))
+    while True:
+        left = trials - len(study.get_trials(deepcopy=False, states=(done,)))
+        if left <= 0:
+            return
+        batch = []
+        for _ in range(min(width, left)):
+            t = study.ask()
+            values = {g.name: t.suggest_float(g.name, g.low, g.high, log=g.log) for g in setup.gains}
+            batch.append((t, pool.submit(_evaluate, setup, values)))
+        by_future = {id(f): t for t, f in batch}
+        for fut in pool.as_completed([f for _, f in batch]):
+            t, r = by_future[id(fut)], fut.result()
+            t.set_constraint("feasible", 0.0 if r["feasible"] else 1.0)
+            for k in ("feasible", "why", "joints", "nominal"):
+                t.set_user_attr(k, r[k])
+            study.tell(t, r["values"])
+            if progress:
+                progress(_progress_line(study, trials, setup))
+
+
 def run_tuning(out, setup: TuneSetup, *, trials: int, workers: int = 1, seed: int = 0, progress=None,
-               original: dict | None = None) -> dict:
+               original: dict | None = None, pool=None) -> dict:
     """Run (or resume) the study in ``out`` until ``trials`` trials have finished, then write the
     outputs (``best.toml`` from the scenario document ``original``, every controller kept; default
-    the tuned one alone); returns the summary (``tune.json``)."""
+    the tuned one alone); returns the summary (``tune.json``).  With ``pool`` (a
+    :class:`~dualadapt.pools.DaskPool`) the trials run on it, ``workers`` at a time."""
     import optuna
 
     out = Path(out)
@@ -314,7 +347,9 @@ def run_tuning(out, setup: TuneSetup, *, trials: int, workers: int = 1, seed: in
     study = _open_study(out, setup, seed)
     done = optuna.trial.TrialState.COMPLETE
     workers = max(1, min(int(workers), trials))
-    if workers == 1 or not sys.platform.startswith("linux"):
+    if pool is not None:
+        _run_on_pool(study, setup, trials, pool, workers, seed, progress)
+    elif workers == 1 or not sys.platform.startswith("linux"):
         if len(study.get_trials(deepcopy=False, states=(done,))) < trials:
             existing = len(study.get_trials(deepcopy=False))
             study.sampler = _sampler(setup, _worker_seed(seed, 0, existing))
