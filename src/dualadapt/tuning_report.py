@@ -144,19 +144,22 @@ def _page(setup: TuneSetup, summary: dict, figure: str) -> str:
     front = sorted(summary["front"], key=lambda r: r["values"][0])
     head = "".join(f"<th>{html.escape(g.name)}</th>" for g in setup.gains) + "".join(
         f"<th>{html.escape(o)}</th>" for o in setup.objectives)
-    body = "".join("<tr><td>" + str(r["trial"]) + "</td>" + "".join(f"<td>{r['params'][g.name]:.4g}</td>"
+    chosen = (summary.get("chosen") or {}).get("trial")
+    body = "".join(("<tr class=\"chosen\">" if r["trial"] == chosen else "<tr>") + "<td>" + str(r["trial"]) + "</td>"
+                   + "".join(f"<td>{r['params'][g.name]:.4g}</td>"
                                                                       for g in setup.gains)
                    + "".join(f"<td>{v:.4g}</td>" for v in r["values"]) + "</tr>" for r in front)
     name = html.escape(setup.controller)
     return f"""<!doctype html><html><head><meta charset="utf-8"><title>dualadapt: tuning {name}</title>
 <style>body{{font-family:sans-serif;max-width:1000px;margin:2em auto;line-height:1.4}}
 table{{border-collapse:collapse;font-size:0.85em}}td,th{{border:1px solid #ccc;padding:3px 6px}}img{{max-width:100%}}
-pre{{background:#f6f6f6;padding:0.6em}}</style></head><body>
+pre{{background:#f6f6f6;padding:0.6em;white-space:pre-wrap}}
+tr.chosen td{{font-weight:bold;background:#eef7ee}}</style></head><body>
 <h1>Tuning {html.escape(setup.controller)}</h1>
 <pre>{html.escape(format_summary(summary))}</pre>
 <figure><img src="{figure}" alt="Pareto front"><figcaption>The objectives of every feasible trial, the Pareto
 front, the default gains and the chosen point (best.toml).</figcaption></figure>
-<h2>The Pareto front</h2><table><tr><th>trial</th>{head}</tr>{body}</table>
+<h2>The Pareto front (the chosen point in bold)</h2><table><tr><th>trial</th>{head}</tr>{body}</table>
 <p>trials.csv holds every trial; study.db is the Optuna study (optuna-dashboard sqlite:///study.db).</p>
 </body></html>
 """
