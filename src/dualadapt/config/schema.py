@@ -19,8 +19,8 @@ allowed, no other)::
 
     [friction]                     # in the plant only; scalars apply to every joint
     model = "viscous_coulomb"      # a registered friction model: "viscous_coulomb", "stribeck",
-    viscous = 0.5                  # "none", or one a program registered; its own coefficients
-    coulomb = 0.2
+    viscous = 0.5                  # "lugre" (sigma0, sigma1, sigma2, coulomb, static,
+    coulomb = 0.2                  # stribeck_velocity), "none", or one a program registered
 
     [reference]
     kind = "sinusoid"              # amplitude, frequency, phase, offset (scalar or per joint)
@@ -48,6 +48,14 @@ allowed, no other)::
     lam = 5.0
     model_scale = 0.7
     terms = [{kind = "model_compensation", gamma = 2.0}, {kind = "sliding_feedback", kd = 50.0}]
+    # e.g. {kind = "composite_adaptation", gamma = 10.0, friction = {gamma = 2.0}}
+
+    [montecarlo]                   # the arms `dualadapt montecarlo` (and `tune --robust`) draw
+    perturb = ["robot.physical.me=normal:0.2:rel", "friction.viscous=uniform:0.3:rel"]
+
+    [tune]                         # `dualadapt tune`: ranges by gain name, objectives, quantile
+    ranges = {"gains.kd" = [10.0, 500.0]}
+    objectives = ["rms_error_second_half", "rms_torque"]
 
 Gains are a scalar (``k I``), one value per joint or a full matrix (``gamma``: per parameter).
 The terms (:func:`dualadapt.controllers.term_kinds`) and friction models
