@@ -102,7 +102,7 @@ def test_existing_folder_is_not_overwritten(tmp_path):
          "kd (feedback gain K_D) as a vector must have length 2"),
         (["run", "paper", "--set", "controllers.ctc.gains.gamma=3"], "['gamma'] not used by kind 'ctc'"),
         (["run", "paper", "--set", "robot.physical.Ie=-5"],
-         "robot.physical: TwoLinkArm.beta must be > 0 (it is D22), got -2.0"),
+         "robot.physical: TwoLinkArm.from_physical: Ie must be >= 0 (an inertia or a distance), got -5"),
         (["run", "paper", "--set", "robot.params.beta=1"], "robot.params.alpha: missing (required)"),
         (["run", "paper", "--set", "robot.mass=3"], "robot.mass: unknown key (got 3)"),
         (["run", "paper", "--set", "t_final=fast"], "t_final: Input should be a valid number (got 'fast')"),

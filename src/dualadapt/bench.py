@@ -166,10 +166,10 @@ def _step_cost(sc, c, steps: int = 20000) -> dict:
     q, dq = np.array([0.5, 0.5]), np.zeros(2)
     rt.step(0.0, q, dq, state)
     per = []
-    for _ in range(5):
+    for r in range(5):  # (time runs forward from one round to the next, as in one control loop)
         t0 = time.perf_counter()
         for k in range(steps):
-            out = rt.step(k * 1e-3, q, dq, state)
+            out = rt.step((r * steps + k) * 1e-3, q, dq, state)
         per.append((time.perf_counter() - t0) / steps * 1e6)
     assert np.all(np.isfinite(out.tau))
     result = {"two_link_dual": statistics.median(per)}
@@ -363,10 +363,10 @@ state = rt.initial_state()
 q, dq = np.array([0.5, 0.5]), np.zeros(2)
 rt.step(0.0, q, dq, state)
 per = []
-for _ in range(5):
+for r in range(5):
     t0 = time.perf_counter()
     for k in range(20000):
-        rt.step(k * 1e-3, q, dq, state)
+        rt.step((r * 20000 + k) * 1e-3, q, dq, state)
     per.append((time.perf_counter() - t0) / 20000)
 out["step_api_two_link_dual"] = statistics.median(per)
 if PANDA:

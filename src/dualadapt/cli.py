@@ -89,6 +89,9 @@ def validate_cmd(file, sets):
     click.echo(f"{file}: valid scenario {sc.name!r}: {sc.plant.n_joints} joints, "
                f"{len(sc.controllers)} controllers ({', '.join(c.name for c in sc.controllers)}), "
                f"T = {sc.t_final:g} s, dt = {sc.dt:g} s")
+    for ev in sc.plant.events:
+        if ev.t > sc.t_final:
+            click.echo(f"note: the event at t = {ev.t:g} s is after T = {sc.t_final:g} s and never happens in this run")
 
 
 @main.command("run")

@@ -199,6 +199,12 @@ class FuzzyBasis:
             raise ValueError("FuzzyBasis centres and widths must be finite")
         if np.any(w < 1e-12):
             raise ValueError(f"FuzzyBasis.widths must be >= 1e-12 rad/s, got min {w.min():.3g}")
+        for i in range(c.shape[0]):
+            same = np.unique(c[i], return_counts=True)
+            twice = same[0][same[1] > 1]
+            if twice.size:
+                raise ValueError(f"FuzzyBasis: joint {i + 1} has the centre {twice[0]:g} twice; two equal sets "
+                                 f"make the weights unidentifiable (each set needs its own centre)")
         object.__setattr__(self, "centres", np.ascontiguousarray(c))
         object.__setattr__(self, "widths", np.ascontiguousarray(w))
         grid = np.zeros((c.shape[0], 6))

@@ -79,6 +79,7 @@ class RealTimeController:
         self.torque_limit = Actuator(math.inf if torque_limit is None else torque_limit).limits(n)
         self._n, self._nz = n, nz
         self._layout = controller.state_layout
+        self._last_t = -math.inf  # the time of the last step: time runs forward in one control loop
         compiled = controller.model.compiled and jit_enabled()
         ref_kernel = _no_reference if reference is None else reference.kernel
         self._ref_data = np.zeros(1) if reference is None else reference.data
@@ -87,6 +88,10 @@ class RealTimeController:
         self._law_f, self._law_i = pack_law(controller.law)
         self._scratch = np.empty(LawWork.size(n, controller.scratch_size) + nz)
         self._refs = [np.zeros(n), np.zeros(n), np.zeros(n)]
+
+    def reset(self) -> None:
+        """Forget the last step's time (a new run of the same loop may start again at t = 0)."""
+        self._last_t = -math.inf
 
     def initial_state(self) -> ControllerState:
         return self.controller.initial_state()
@@ -112,6 +117,9 @@ class RealTimeController:
             raise MeasurementError(f"t must be a finite time, got {t!r}") from None
         if not math.isfinite(t):
             raise MeasurementError(f"t must be a finite time, got {t!r}")
+        if t < self._last_t:
+            raise MeasurementError(f"t = {t!r} s goes back in time: the previous step was at t = {self._last_t!r} s "
+                                   f"(one RealTimeController per control loop; reset() to start over)")
         if not isinstance(state, ControllerState):
             raise MeasurementError(f"state must be a ControllerState, got {type(state).__name__}")
         if state.layout is not self._layout and state.layout != self._layout:
@@ -145,6 +153,7 @@ class RealTimeController:
                 raise MeasurementError(f"state.{bad} must be finite, got {state[bad].tolist()}")
             name = _INPUTS[-code - 1]
             raise MeasurementError(f"{name} must be finite, got {args[-code - 1].tolist()}")
+        self._last_t = t
         z_next = buf[3 * n:]
         z_next.flags.writeable = False
         return StepOutput(buf[:n], ControllerState._wrap(self._layout, z_next), buf[n:2 * n], buf[2 * n:3 * n],

@@ -145,7 +145,8 @@ class Scenario:
                 what.append("params " + ", ".join(f"{k}={v:.6g}" for k, v in zip(m.param_names, ev.params)))
             if ev.friction is not None:
                 what.append(f"friction {ev.friction.describe()}")
-            lines.append(f"  event at t = {ev.t:g} s{f' ({ev.label})' if ev.label else ''}: " + "; ".join(what))
+            late = f" -- after T = {self.t_final:g} s: never reached in this run" if ev.t > self.t_final else ""
+            lines.append(f"  event at t = {ev.t:g} s{f' ({ev.label})' if ev.label else ''}: " + "; ".join(what) + late)
         lines.append(f"  T = {self.t_final:g} s, RK4, dt = {self.dt:g} s")
         if self.control_period is None:
             lines.append("  control: continuous time (the law at every RK4 stage, as in the paper)")

@@ -211,7 +211,22 @@ class TwoLinkArm(RobotModel):
             \eta = m_e l_1 l_{ce}\sin\delta_e,
 
             e_1 = m_1 l_1 l_{c1} - I_1 - m_1 l_1^2,\qquad e_2 = g.
+
+        Raises ValueError naming a value that no rigid body has: a mass or a length ``l1`` that
+        is not > 0, an inertia or a centre-of-mass distance that is negative, a non-finite value.
         """
+        vals = dict(m1=m1, l1=l1, lc1=lc1, I1=I1, me=me, lce=lce, Ie=Ie, delta_e=delta_e, g=g)
+        for k, v in vals.items():
+            if not isinstance(v, (int, float, np.floating, np.integer)) or not math.isfinite(v):
+                raise ValueError(f"TwoLinkArm.from_physical: {k} must be a finite number, got {v!r}")
+        for k in ("m1", "me", "l1"):
+            if not vals[k] > 0:
+                raise ValueError(f"TwoLinkArm.from_physical: {k} must be > 0 (a mass or a link length), "
+                                 f"got {vals[k]!r}")
+        for k in ("I1", "Ie", "lc1", "lce"):
+            if vals[k] < 0:
+                raise ValueError(f"TwoLinkArm.from_physical: {k} must be >= 0 (an inertia or a distance), "
+                                 f"got {vals[k]!r}")
         return cls(
             alpha=I1 + m1 * lc1 * lc1 + Ie + me * lce * lce + me * l1 * l1,
             beta=Ie + me * lce * lce,
