@@ -70,3 +70,34 @@ def test_a_step_api_time_that_goes_back_is_refused_and_reset_starts_over():
         rt.step(0.001, [0.5, 0.5], [0.0, 0.0], out.state)
     rt.reset()
     assert np.all(np.isfinite(rt.step(0.0, [0.5, 0.5], [0.0, 0.0], st).tau))
+
+
+# -- class 1: writing only where asked -----------------------------------------------------------
+def test_a_scenario_name_never_writes_outside_results(tmp_path, monkeypatch):
+    from dualadapt.output import default_folder, safe_folder_name
+
+    assert safe_folder_name("../../x") == "_.._x"
+    assert safe_folder_name("a/b") == "a_b"
+    assert safe_folder_name("...") == "scenario"
+    assert default_folder("tune", "../evil", "dual").parent.name == "results"
+    work = tmp_path / "work"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    invoke("show", "paper").output  # (the resolved paper scenario, renamed below)
+    text = invoke("show", "paper", "--set", "t_final=0.2").output.replace('name = "paper"', 'name = "../../x"', 1)
+    (work / "evil.toml").write_text(text)
+    r = invoke("run", "evil.toml", "--no-figures", "-q", "--controllers", "ctc")
+    assert r.exit_code == 0, r.output
+    made = [p for p in (work / "results").iterdir()]
+    assert len(made) == 1 and made[0].name.startswith("_.._x-")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["work"]  # nothing beside the work folder
+
+
+def test_a_study_does_not_write_into_a_folder_it_did_not_make(tmp_path):
+    run = tmp_path / "run"
+    r = invoke("run", "paper", "--set", "t_final=0.2", "--controllers", "ctc", "--no-figures", "-q", "--out", str(run))
+    assert r.exit_code == 0
+    before = {p.name: p.stat().st_mtime_ns for p in run.iterdir()}
+    r = invoke("montecarlo", "paper", "--n", "1", "--set", "t_final=0.2", "--controllers", "ctc", "--out", str(run))
+    assert r.exit_code == 2 and "holds no study" in r.output
+    assert {p.name: p.stat().st_mtime_ns for p in run.iterdir()} == before  # untouched

@@ -14,6 +14,7 @@ import click
 
 from . import __version__
 from ._forked import available_cpus
+from .output import default_folder
 
 EXIT_OK, EXIT_DIVERGED, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -127,7 +128,7 @@ def run_cmd(scenario, out, controllers, sets, overwrite, no_figures, quiet):
         names = chosen
         doc = dict(doc, controllers=[c for c in doc["controllers"] if c["name"] in chosen])
     if out is None:
-        out = Path("results") / f"{sc.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+        out = default_folder(sc.name, time.strftime('%Y%m%d-%H%M%S'))
     if out.exists() and not overwrite:
         _bad_input(f"--out {out} exists; choose another folder or pass --overwrite")
     if out.exists() and not out.is_dir():
@@ -204,7 +205,7 @@ def _run_study(kind, scenario, sets, controllers, out, workers, scheduler, dask_
     except (mc.StudyError, ScenarioError) as exc:
         _bad_input(str(exc))
     if out is None:
-        out = Path("results") / f"{kind}-{sc.name}-{spec.fingerprint()}"
+        out = default_folder(kind, sc.name, spec.fingerprint())
     pool = None
     try:
         if scheduler or dask_local:
@@ -397,7 +398,7 @@ def tune_cmd(scenario, controller, trials, out, workers, robust, objectives, see
     except TuneError as exc:
         _bad_input(str(exc))
     if out is None:
-        out = Path("results") / f"tune-{sc.name}-{controller}"
+        out = default_folder("tune", sc.name, controller)
     if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not (out / "study.db").exists())):
         _bad_input(f"--out {out} exists and holds no tuning study; choose another folder")
     click.echo(f"tuning {controller} on {sc.name}: " + ", ".join(f"{g.name} in [{g.low:.3g}, {g.high:.3g}]"

@@ -275,8 +275,11 @@ def run_study(spec: StudySpec, out, *, pool=None, workers: int | None = None,
     interruption); ``progress(done, total)`` is called as samples finish.
     """
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     definition = out / "study.json"
+    if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not definition.exists())):
+        raise StudyError(f"{out} exists and holds no study (a run's folder, or other files); a study writes only "
+                         f"into a folder it made: use another --out")
+    out.mkdir(parents=True, exist_ok=True)
     if definition.exists():
         old = json.loads(definition.read_text())
         if old.get("fingerprint") != spec.fingerprint():

@@ -20,6 +20,7 @@ import csv
 import glob
 import json
 import os
+import re
 import shutil
 import sys
 import uuid
@@ -32,7 +33,22 @@ from .metrics import METRIC_NAMES, Metrics, compute_metrics
 from .result import SimulationResult
 from .scenario import Scenario
 
-__all__ = ["RunSummary", "write_run", "prepare", "metrics_document", "staged_folder"]
+__all__ = ["RunSummary", "write_run", "prepare", "metrics_document", "staged_folder", "safe_folder_name",
+           "default_folder"]
+
+
+def safe_folder_name(name: str) -> str:
+    """``name`` (a scenario's or a controller's, from a file a user may not have written) as one
+    folder name: every character but letters, digits, ``.``, ``_`` and ``-`` becomes ``_``,
+    leading dots go (no ``..``, no hidden folder), at most 64 characters, never empty."""
+    safe = re.sub(r"[^A-Za-z0-9._-]", "_", str(name)).lstrip(".")[:64]
+    return safe or "scenario"
+
+
+def default_folder(*parts: str) -> Path:
+    """``results/<parts joined by '-'>``, each part made safe: where a command writes when not
+    given ``--out`` (always inside ``results/``)."""
+    return Path("results") / "-".join(safe_folder_name(p) for p in parts)
 
 
 @contextmanager
