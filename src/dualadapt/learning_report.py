@@ -26,6 +26,18 @@ _CASE_TITLES = {
 }
 
 
+def _publish(fig, legend_ax, tmp: Path, name: str, top: float) -> None:
+    """One legend above the axes (``top`` inches of room), saved as PNG and SVG, closed."""
+    import matplotlib.pyplot as plt
+
+    handles, labels = legend_ax.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="upper center", ncol=3, fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0, 1, 1 - top / fig.get_figheight()))
+    for ext in ("png", "svg"):
+        fig.savefig(tmp / f"{name}.{ext}", dpi=100)
+    plt.close(fig)
+
+
 def _figures(tmp: Path, runs: dict) -> list[tuple[str, str]]:
     import matplotlib
 
@@ -43,12 +55,7 @@ def _figures(tmp: Path, runs: dict) -> list[tuple[str, str]]:
         ax.set_ylim(1e-7, 2.0)
         ax.grid(alpha=0.3, which="both")
     axes[-1].set_xlabel("t [s]")
-    handles, labels = axes[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="upper center", ncol=3, fontsize=8, frameon=False)
-    fig.tight_layout(rect=(0, 0, 1, 1 - 0.5 / fig.get_figheight()))
-    for ext in ("png", "svg"):
-        fig.savefig(tmp / f"parameter-error.{ext}", dpi=100)
-    plt.close(fig)
+    _publish(fig, axes[0], tmp, "parameter-error", 0.5)
     made.append(("parameter-error.png", "Relative error of the inertial estimates against time, per case (log "
                                         "scale; 1e-7 is the floor drawn)."))
 
@@ -73,12 +80,7 @@ def _figures(tmp: Path, runs: dict) -> list[tuple[str, str]]:
             row[j].set_xlabel("dq [rad/s]")
             row[j].set_ylabel("friction [N m]")
             row[j].grid(alpha=0.3)
-    handles, labels = axes[0][0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="upper center", ncol=3, fontsize=8, frameon=False)
-    fig.tight_layout(rect=(0, 0, 1, 1 - 0.6 / fig.get_figheight()))
-    for ext in ("png", "svg"):
-        fig.savefig(tmp / f"friction-curves.{ext}", dpi=100)
-    plt.close(fig)
+    _publish(fig, axes[0][0], tmp, "friction-curves", 0.6)
     made.append(("friction-curves.png", "Learnt friction against the plant's steady-state curve over the velocities "
                                         "each reference visits, for every controller with a friction estimate."))
     return made

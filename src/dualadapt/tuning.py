@@ -39,7 +39,7 @@ from .config import GAINS_USED, ScenarioError, build, dumps, validate
 from .config.schema import TuneSpec
 from .controllers.term import term_class
 from .metrics import METRIC_NAMES, compute_metrics
-from .perturbations import get_key, set_key
+from .perturbations import set_key
 
 __all__ = ["Gain", "TuneError", "TuneSetup", "make_setup", "run_tuning", "pareto_front", "choose", "DEFAULT_OBJECTIVES"]
 
@@ -259,10 +259,8 @@ def _worker(out: Path, setup: TuneSetup, n_trials: int, seed: int, worker: int =
     import optuna
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    storage = _storage(out)
-    existing = len(optuna.load_study(study_name=STUDY_NAME, storage=storage).get_trials(deepcopy=False))
-    study = optuna.load_study(study_name=STUDY_NAME, storage=storage,
-                              sampler=_sampler(setup, _worker_seed(seed, worker, existing)))
+    study = optuna.load_study(study_name=STUDY_NAME, storage=_storage(out))
+    study.sampler = _sampler(setup, _worker_seed(seed, worker, len(study.get_trials(deepcopy=False))))
     if len(study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))) >= n_trials:
         return
     study.optimize(_objective(setup, n_trials), callbacks=[_stop_at(n_trials)])
@@ -445,6 +443,3 @@ def best_document(setup: TuneSetup, document: dict, params: dict) -> str:
         doc = set_key(doc, f"controllers.{setup.controller}.{g.name}", g.apply(params[g.name]))
     return dumps(doc)
 
-
-def gain_value(document: dict, controller: str, name: str):
-    return get_key(document, f"controllers.{controller}.{name}")

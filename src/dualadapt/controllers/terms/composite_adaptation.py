@@ -351,9 +351,8 @@ class CompositeAdaptation(Term):
         column = np.concatenate([[0.0, 1.0], np.ones(n)])
         if fr is not None:
             P0[p:, p:] = np.diag(fr.gains(n))
-            spec = fr.state_spec(n)
-            states.append(StateSpec(spec.name, spec.initial, spec.labels, spec.lower, spec.upper,
-                                    freeze_when_saturated=self.anti_windup))
+            spec = fr.state_spec(n, freeze=self.anti_windup)
+            states.append(spec)
             lo[p:], hi[p:] = spec.lower, spec.upper
             column = fr.column_data(n)
         least_squares = self.gain == "least_squares"

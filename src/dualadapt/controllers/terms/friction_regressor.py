@@ -163,8 +163,9 @@ class FrictionRegressor(Term):
             raise ValueError(f"friction gamma must be > 0 on every entry, got {np.asarray(g).tolist()}")
         return np.ascontiguousarray(g, dtype=np.float64).reshape(-1)
 
-    def state_spec(self, n: int) -> StateSpec:
-        """``friction_hat``: ``k`` estimates per joint, labelled ``Fv_1, Fc_1, ...``."""
+    def state_spec(self, n: int, freeze: bool | None = None) -> StateSpec:
+        """``friction_hat``: ``k`` estimates per joint, labelled ``Fv_1, Fc_1, ...``; held while the
+        actuator saturates if ``freeze`` (default: this term's ``anti_windup``)."""
         k = self.columns
         names = column_names(k)
         init = np.zeros((n, k))
@@ -179,7 +180,8 @@ class FrictionRegressor(Term):
         if self.nonnegative and np.any(init < 0):
             raise ValueError("friction initial estimates must be >= 0 with nonnegative = true")
         labels = tuple(f"{c}_{i + 1}" for i in range(n) for c in names)
-        return StateSpec("friction_hat", init, labels, lower=lower, freeze_when_saturated=self.anti_windup)
+        return StateSpec("friction_hat", init, labels, lower=lower,
+                         freeze_when_saturated=self.anti_windup if freeze is None else freeze)
 
     def lower(self, model) -> LoweredTerm:
         n = model.n_joints
