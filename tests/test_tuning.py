@@ -144,6 +144,41 @@ def test_a_killed_study_resumes_with_every_trial_once(tmp_path):
     assert sum(bool(t.user_attrs.get("default")) for t in complete) == 1
 
 
+def _claim(out, n, queue):
+    import optuna
+
+    from dualadapt.tuning import _storage
+
+    study = optuna.load_study(study_name="race", storage=_storage(out))
+    queue.put([study.ask()._trial_id for _ in range(n)])
+
+
+def test_two_workers_never_claim_one_queued_trial(tmp_path):
+    """SQLite ignores the row lock Optuna takes when a worker claims a queued trial; the study's
+    storage makes the claim atomic (plain storage gives a few shared claims in 200 here)."""
+    import multiprocessing as mp
+
+    import optuna
+
+    from dualadapt.tuning import _storage
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    study = optuna.create_study(study_name="race", storage=_storage(tmp_path))
+    for i in range(200):
+        study.enqueue_trial({"x": float(i)})
+    ctx = mp.get_context("fork")
+    queue = ctx.Queue()
+    procs = [ctx.Process(target=_claim, args=(tmp_path, 100, queue)) for _ in range(2)]
+    for p in procs:
+        p.start()
+    a, b = queue.get(timeout=120), queue.get(timeout=120)
+    for p in procs:
+        p.join()
+    assert len(a) == len(b) == 100
+    assert not set(a) & set(b)
+    assert len(study.get_trials(states=(optuna.trial.TrialState.WAITING,))) == 0
+
+
 def test_trials_run_on_a_dask_cluster_by_ask_and_tell(tmp_path):
     pytest.importorskip("distributed", reason="the dask extra is not installed")
     out = tmp_path / "study"

@@ -213,10 +213,27 @@ def make_setup(document: dict, controller: str, *, robust: int = 0, objectives=N
 
 # -- the study ----------------------------------------------------------------------------------
 def _storage(out: Path):
-    import optuna
+    """The study's SQLite storage, its transactions made ``BEGIN IMMEDIATE``.
 
-    return optuna.storages.RDBStorage(f"sqlite:///{out / 'study.db'}",
-                                      engine_kwargs={"connect_args": {"timeout": 60}})
+    Optuna claims a queued trial by reading it as waiting and then marking it running; SQLite
+    ignores the row lock Optuna asks for, so two workers could both claim one trial (and the second
+    to finish it fails).  Taking the write lock when a transaction begins makes the claim atomic."""
+    import optuna
+    from sqlalchemy import event
+
+    storage = optuna.storages.RDBStorage(f"sqlite:///{out / 'study.db'}",
+                                         engine_kwargs={"connect_args": {"timeout": 60}})
+
+    @event.listens_for(storage.engine, "connect")
+    def _no_implicit_begin(dbapi_connection, _record):
+        dbapi_connection.isolation_level = None  # (the driver's own deferred BEGIN off)
+
+    @event.listens_for(storage.engine, "begin")
+    def _begin_immediate(connection):
+        connection.exec_driver_sql("BEGIN IMMEDIATE")
+
+    storage.engine.dispose()  # (connections opened before the listeners)
+    return storage
 
 
 def _sampler(setup: TuneSetup, seed: int):
