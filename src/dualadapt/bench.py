@@ -14,6 +14,8 @@ dt = 1 ms, RK4, four closed-loop evaluations a step):
 * ``montecarlo``: ``--montecarlo N`` samples of the paper's Monte-Carlo study (dual and computed
   torque) on one and on two worker processes, and the time that projects to 1000 samples;
 * ``panda``: the built-in 7-joint Panda scenario, one 20 s run per controller (robots extra);
+* ``mujoco``: ``paper-mujoco`` and ``panda-mujoco``, one 20 s run per controller beside MuJoCo
+  stepping the same plant alone (:mod:`dualadapt.bench_mujoco`; mujoco extra);
 * ``cold``: a fresh process with an empty compilation cache (import plus compilation plus one
   run) and a second fresh process that finds the cache;
 * ``reference``: the calibration loop (computed torque on the paper's arm written out by hand
@@ -47,7 +49,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import bench_reference
+from . import bench_mujoco, bench_reference
 from .metrics import compute_metrics
 from .scenario import paper_scenario
 from .simulate import simulate
@@ -472,7 +474,7 @@ def format_comparison(ab: dict) -> str:
 
 
 def run_benchmarks(*, repeat: int = 7, numpy_seconds: float = 2.0, cold: bool = True, mc_samples: int = 0,
-                   studies: bool = False) -> dict:
+                   studies: bool = False, mujoco: bool = True) -> dict:
     """Run every benchmark; returns a JSON-ready dict (see :func:`format_report`)."""
     sc = paper_scenario()
     rows: list[Row] = []
@@ -525,6 +527,7 @@ def run_benchmarks(*, repeat: int = 7, numpy_seconds: float = 2.0, cold: bool = 
     mc_info = _montecarlo(mc_samples) if mc_samples else None
     studies_info = _studies() if studies else None
     rows += _panda_rows(base)
+    mujoco_info = bench_mujoco.mujoco_benchmarks() if mujoco else None
 
     cold_info = None
     if cold:
@@ -549,6 +552,7 @@ def run_benchmarks(*, repeat: int = 7, numpy_seconds: float = 2.0, cold: bool = 
         "step_api_us": step_us,
         "montecarlo": mc_info,
         "studies": studies_info,
+        "mujoco": mujoco_info,
         "targets": {"warm_dual_s": 0.020, "cold_first_call_s": 3.0, "step_api_us": 20.0, "panda_run_s": 3.0,
                     "montecarlo_1000_samples_2_workers_s": 30.0, "learning_study_s": 120.0,
                     "tune_200_trials_s": 60.0},
@@ -605,6 +609,8 @@ def format_report(data: dict) -> str:
                   f"cache, {st['learning_warm_cache_s']:.0f} s with it filled (target: {tg['learning_study_s']:.0f} s)",
                   f"  tune paper --controller dual --trials 200: {st['tune_200_trials_s']:.0f} s "
                   f"(target: {tg['tune_200_trials_s']:.0f} s)"]
+    if data.get("mujoco"):
+        lines += bench_mujoco.format_mujoco(data["mujoco"])
     t = data["targets"]
     ref = data.get("reference")
     scaled = ""

@@ -38,13 +38,16 @@ class Plant:
     ``friction=None`` means frictionless; ``actuator=None`` means no torque limits; ``events``
     change the parameters or the friction at given times (a payload picked up, say).  An event's
     friction must be of the plant's friction model (the same kernel and state), with other
-    coefficients.
+    coefficients.  ``engine``: ``None`` (the package's own compiled dynamics of ``model``) or a
+    :class:`~dualadapt.mujoco_model.MujocoEngine` (MuJoCo computes the arm that ``model``
+    describes; see :mod:`dualadapt.mujoco_model`).
     """
 
     model: RobotModel
     friction: FrictionModel | None = None
     actuator: Actuator | None = None
     events: tuple[PlantEvent, ...] = ()
+    engine: object = None
 
     def __post_init__(self):
         if not isinstance(self.model, RobotModel):
@@ -71,6 +74,11 @@ class Plant:
                                      f"not of the plant's friction model ({type(base).__name__}); an event changes "
                                      f"the coefficients, not the model")
         object.__setattr__(self, "events", events)
+        if self.engine is not None:
+            from .mujoco_model import MujocoEngine
+
+            if not isinstance(self.engine, MujocoEngine):
+                raise TypeError(f"Plant.engine must be None or a MujocoEngine, got {type(self.engine).__name__}")
 
     @property
     def n_joints(self) -> int:

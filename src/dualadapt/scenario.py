@@ -147,7 +147,11 @@ class Scenario:
                 what.append(f"friction {ev.friction.describe()}")
             late = f" -- after T = {self.t_final:g} s: never reached in this run" if ev.t > self.t_final else ""
             lines.append(f"  event at t = {ev.t:g} s{f' ({ev.label})' if ev.label else ''}: " + "; ".join(what) + late)
-        lines.append(f"  T = {self.t_final:g} s, RK4, dt = {self.dt:g} s")
+        if self.plant.engine is not None:
+            lines.append(f"  plant engine: {self.plant.engine.describe(self.dt)}")
+            lines.append(f"  T = {self.t_final:g} s, MuJoCo {self.plant.engine.integrator}, dt = {self.dt:g} s")
+        else:
+            lines.append(f"  T = {self.t_final:g} s, RK4, dt = {self.dt:g} s")
         if self.control_period is None:
             lines.append("  control: continuous time (the law at every RK4 stage, as in the paper)")
         else:

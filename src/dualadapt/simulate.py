@@ -161,6 +161,36 @@ def simulate_loop(x, t0, dt, nsteps, bound, PD, r, L, W, P, K, R):
     return 0, nsteps + 1
 
 
+@helper
+def measure(k, x, n, period, noise, flags, alpha, qm, dqm, qprev):
+    """The digital controller's measurement at sample ``k`` of the plant state ``x = [q, dq, ...]``:
+    ``qm = q + noise``; ``dqm = dq + noise`` (``flags[0] == 0``) or the first-order filtered
+    finite difference of ``qm`` (coefficient ``alpha[0]``; ``qprev`` the last sample's ``qm``)."""
+    for i in range(n):
+        qm[i] = x[i] + noise[k, 0, i]
+    if flags[0] == 0:
+        for i in range(n):
+            dqm[i] = x[n + i] + noise[k, 1, i]
+    else:
+        for i in range(n):
+            if k == 0:
+                dqm[i] = x[n + i]
+            else:
+                dqm[i] += alpha[0] * ((qm[i] - qprev[i]) / period - dqm[i])
+    for i in range(n):
+        qprev[i] = qm[i]
+
+
+@helper
+def hold_one_sample(k, tau, held):
+    """The one-sample delay: ``tau`` becomes the torque computed at the previous sample (zero at
+    the first); this sample's is held for the next."""
+    for i in range(tau.shape[0]):
+        v = held[i]
+        held[i] = tau[i]
+        tau[i] = v if k > 0 else 0.0
+
+
 @higher_order
 def sampled_loop(x, t0, dt, nsub, nsamples, bound, PD, r, L, W, P, K, R, S):
     """Sampled-data run: a digital controller every ``nsub * dt`` with a zero-order hold, the
@@ -181,28 +211,12 @@ def sampled_loop(x, t0, dt, nsub, nsamples, bound, PD, r, L, W, P, K, R, S):
     delayed = S.flags[1] != 0
     for k in range(nsamples + 1):
         t = t0 + k * period
-        # measure
-        for i in range(n):
-            qm[i] = x[i] + S.noise[k, 0, i]
-        if S.flags[0] == 0:
-            for i in range(n):
-                dqm[i] = x[n + i] + S.noise[k, 1, i]
-        else:
-            for i in range(n):
-                if k == 0:
-                    dqm[i] = x[n + i]
-                else:
-                    dqm[i] += S.alpha[0] * ((qm[i] - qprev[i]) / period - dqm[i])
-        for i in range(n):
-            qprev[i] = qm[i]
+        measure(k, x, n, period, S.noise, S.flags, S.alpha, qm, dqm, qprev)
         REFERENCE(t, r, P.q_d, P.dq_d, P.ddq_d)
         controller_step(qm, dqm, x[pe:], P.q_d, P.dq_d, P.ddq_d, L, W, period, PD.torque_limit,
                         P.tau, z_next, P.s, P.fhat, dz)
         if delayed:
-            for i in range(n):
-                v = held[i]
-                held[i] = P.tau[i]
-                P.tau[i] = v if k > 0 else 0.0
+            hold_one_sample(k, P.tau, held)
         plant_friction(t, x[0:n], x[n:2 * n], x[2 * n:pe], PD, P.F, P.dzp)
         _record(k, x, P, R)
         if k == nsamples:
@@ -318,6 +332,9 @@ def simulate(
     if nsteps < 1 or abs(nsteps * dt - t_final) > 1e-9 * max(1.0, t_final):
         raise ValueError(f"t_final / dt must be a whole number of steps >= 1, got t_final={t_final}, dt={dt}")
     sampled = control_period is not None
+    if plant.engine is not None and not sampled:
+        raise ValueError("the MuJoCo plant runs a digital controller: give control_period (a whole number of dt "
+                         "steps; MuJoCo steps at dt in between)")
     if not sampled and (delay or sensor is not None):
         raise ValueError("delay and sensor need a sampled-data loop: give control_period")
     if sampled:
@@ -343,6 +360,15 @@ def simulate(
     zp0 = stacked(plant.state_specs, "initial")
     x0 = np.ascontiguousarray(np.concatenate([q0, dq0, zp0, z0]))
 
+    if plant.engine is not None:
+        from .mujoco_loop import simulate_mujoco
+
+        sensor = sensor or Sensor()
+        return simulate_mujoco(plant, controller, reference, nsub=nsub, nsamples=nsamples, dt=dt,
+                               period=control_period, x0=x0, layout=layout, divergence_bound=divergence_bound,
+                               noise=sensor.noise(nsamples + 1, n),
+                               velocity_mode=int(sensor.velocity == "filtered_difference"),
+                               alpha=sensor.alpha(control_period), delay=delay)
     work = LawWork.allocate(n, controller.scratch_size)
     pwork = PlantWork.allocate(n, layout.plant.size)
     pdata = plant.data()

@@ -247,6 +247,39 @@ def _preset_controller(spec: ControllerSpec, arm, nominal, key: str, context: Bu
     return _wrap(key, CONTROLLERS[spec.kind], nominal, gains, name=spec.name, **kwargs)
 
 
+def _engine(spec: ScenarioSpec):
+    """The ``[plant]`` table's engine (None: the built-in dynamics)."""
+    ps = spec.plant
+    if ps is None or ps.engine == "builtin":
+        if ps is not None and (ps.model_fields_set - {"engine"}):
+            raise ScenarioError(f"plant: {sorted(ps.model_fields_set - {'engine'})} are MuJoCo's options; "
+                                f"set engine = \"mujoco\"")
+        return None
+    from ..mujoco_model import MujocoEngine
+
+    if spec.control is None:
+        raise ScenarioError("plant: the MuJoCo plant runs a digital controller: add [control] period (a whole "
+                            "number of dt, MuJoCo's step)")
+    if getattr(spec.robot, "coriolis_form", None) == "printed":
+        raise ScenarioError("plant: MuJoCo computes a rigid body's own Coriolis forces; the paper's printed "
+                            "Coriolis matrix is not one (use coriolis_form = \"christoffel\" or the built-in plant)")
+    return _wrap("plant", MujocoEngine, mjcf=ps.mjcf, friction=ps.friction, integrator=ps.integrator,
+                 contacts=ps.contacts, armature=ps.armature)
+
+
+def _check_engine(plant: Plant, dt: float) -> None:
+    """Build the MuJoCo model once, so that a file, joint or friction it cannot take is refused
+    before anything runs."""
+    if plant.engine is None:
+        return
+    from ..mujoco_model import build_mujoco
+
+    try:
+        build_mujoco(plant, dt)
+    except (ValueError, ImportError) as exc:
+        raise ScenarioError(f"plant: {exc}") from None
+
+
 def build(spec: ScenarioSpec) -> Scenario:
     """The :class:`Scenario` a validated document describes (raises :class:`ScenarioError`)."""
     arm = build_robot(spec.robot)
@@ -278,7 +311,7 @@ def build(spec: ScenarioSpec) -> Scenario:
             params = changed.params
         fr = None if ev.friction is None else _friction(ev.friction, n, f"{key}.friction")
         events.append(_wrap(key, PlantEvent, t=ev.t, params=params, friction=fr, label=ev.label))
-    plant = _wrap("events", Plant, arm, friction, actuator, tuple(events))
+    plant = _wrap("events", Plant, arm, friction, actuator, tuple(events), _engine(spec))
     sensor = None
     if spec.sensor is not None:
         if spec.control is None:
@@ -295,6 +328,7 @@ def build(spec: ScenarioSpec) -> Scenario:
         if abs(samples - round(samples)) > 1e-9 * samples:
             raise ScenarioError(f"control.period: t_final = {spec.t_final:g} must be a whole number of periods "
                                 f"(got {spec.control.period!r})")
+    _check_engine(plant, spec.dt)
     ref = _reference(spec.reference, n)
     if ref.n_joints != n:
         raise ScenarioError(f"reference: has {ref.n_joints} joints, the robot {n}")

@@ -1,5 +1,6 @@
 """The built-in scenarios: the paper's study, the same with a digital controller and a payload,
-and the 7-joint Panda.  Each is a scenario document, defined here once; ``dualadapt show NAME``
+the 7-joint Panda, and the paper and the Panda against MuJoCo as the plant.
+Each is a scenario document, defined here once; ``dualadapt show NAME``
 prints it resolved, :func:`dualadapt.paper_scenario` builds the first."""
 
 from __future__ import annotations
@@ -8,7 +9,8 @@ import copy
 
 from ..models.two_link import PAPER_PHYSICAL
 
-__all__ = ["PAPER_DOCUMENT", "REALISTIC_DOCUMENT", "PANDA_DOCUMENT", "SCENARIOS"]
+__all__ = ["PAPER_DOCUMENT", "REALISTIC_DOCUMENT", "PANDA_DOCUMENT", "PAPER_MUJOCO_DOCUMENT", "PANDA_MUJOCO_DOCUMENT",
+           "SCENARIOS"]
 
 
 # -- the paper, as a document ------------------------------------------------------------------
@@ -96,6 +98,19 @@ PANDA_DOCUMENT: dict = {
 }
 
 
+def _on_mujoco(doc: dict, name: str) -> dict:
+    """The same study with MuJoCo as the plant: a 1 kHz digital controller (zero-order hold), MuJoCo's
+    RK4 at the scenario's step in between, the scenario's friction law applied exactly."""
+    doc = copy.deepcopy(doc)
+    doc["name"] = name
+    doc["control"] = {"period": 1e-3, "delay": False}
+    doc["plant"] = {"engine": "mujoco", "friction": "exact", "integrator": "RK4"}
+    return doc
+
+
+PAPER_MUJOCO_DOCUMENT: dict = _on_mujoco(PAPER_DOCUMENT, "paper-mujoco")
+PANDA_MUJOCO_DOCUMENT: dict = _on_mujoco(PANDA_DOCUMENT, "panda-mujoco")
+
 #: Built-in scenarios: name -> (one-line summary, document).
 SCENARIOS: dict[str, tuple[str, dict]] = {
     "paper": ("the paper's two-link arm, sin t tracking, 20 s: dual adaptive vs Slotine-Li, "
@@ -105,6 +120,11 @@ SCENARIOS: dict[str, tuple[str, dict]] = {
                         REALISTIC_DOCUMENT),
     "panda": ("the 7-joint Franka Panda (Pinocchio; needs the robots extra): dual adaptive vs computed torque "
               "from a 20 %-wrong model, sum-of-sines tracking, 20 s", PANDA_DOCUMENT),
+    "paper-mujoco": ("the paper's study against MuJoCo as the plant (needs the mujoco extra): a 1 kHz digital "
+                     "controller, MuJoCo's RK4 at 1 ms, the paper's friction law applied exactly",
+                     PAPER_MUJOCO_DOCUMENT),
+    "panda-mujoco": ("the Panda study against MuJoCo as the plant (needs the mujoco and robots extras): the URDF "
+                     "read by MuJoCo with its collision meshes, a 1 kHz digital controller", PANDA_MUJOCO_DOCUMENT),
 }
 
 

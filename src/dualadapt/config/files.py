@@ -143,6 +143,9 @@ def load_document(source: str) -> tuple[dict, str]:
         if isinstance(robot, dict) and isinstance(robot.get("path"), str) and not Path(robot["path"]).is_absolute():
             # a URDF path is relative to the scenario file, and stored absolute when resolved
             robot["path"] = str((path.parent / robot["path"]).resolve())
+        plant = doc.get("plant")
+        if isinstance(plant, dict) and isinstance(plant.get("mjcf"), str) and not Path(plant["mjcf"]).is_absolute():
+            plant["mjcf"] = str((path.parent / plant["mjcf"]).resolve())  # (likewise an MJCF file)
         return doc, str(path)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: not valid TOML: {exc}") from None

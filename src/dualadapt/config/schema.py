@@ -232,6 +232,18 @@ class SensorSpec(_Strict):
     filter_time_constant: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.005
 
 
+class PlantSpec(_Strict):
+    """Which engine computes the plant: the package's own dynamics or MuJoCo (the ``mujoco``
+    extra; :class:`dualadapt.mujoco_model.MujocoEngine` has the meaning of each option)."""
+
+    engine: Literal["builtin", "mujoco"] = "builtin"
+    mjcf: str | None = None
+    friction: Literal["exact", "native"] = "exact"
+    integrator: Literal["RK4", "Euler", "implicit", "implicitfast"] = "RK4"
+    contacts: bool = False
+    armature: PerJoint = 0.0
+
+
 class ActuatorSpec(_Strict):
     limit: PerJoint
 
@@ -270,6 +282,7 @@ class ScenarioSpec(_Strict):
     friction: dict[str, Any] = Field(default_factory=lambda: {"model": "viscous_coulomb"})
     reference: Reference = Field(default_factory=Reference)
     initial: Initial
+    plant: PlantSpec | None = None
     control: ControlSpec | None = None
     sensor: SensorSpec | None = None
     actuator: ActuatorSpec | None = None

@@ -1,0 +1,79 @@
+"""Benchmarks of the MuJoCo plant: ``paper-mujoco`` and ``panda-mujoco``, one 20 s run per
+controller, beside MuJoCo stepping the same model alone (the same friction callback, the same
+steps, no controller) in the same run: the controller's share of the loop is the run's time less
+MuJoCo's own stepping.  Targets: ``paper-mujoco`` under 1 s, ``panda-mujoco`` under 5 s, and the
+controller's share no larger than MuJoCo's stepping cost."""
+
+from __future__ import annotations
+
+import time
+
+__all__ = ["mujoco_benchmarks", "TARGETS_S"]
+
+#: the 20 s run's target per scenario, seconds
+TARGETS_S = {"paper-mujoco": 1.0, "panda-mujoco": 5.0}
+
+
+def _stepping_alone(scenario, samples: int) -> float:
+    """MuJoCo stepping the scenario's plant for ``samples`` control periods (the friction callback
+    in place, the torque held at zero) as the closed loop steps it: seconds."""
+    from .mujoco_loop import engine_hooks
+    from .mujoco_model import _mujoco, build_mujoco
+
+    mj = _mujoco()
+    system = build_mujoco(scenario.plant, scenario.dt)
+    nsub = round(scenario.control_period / scenario.dt)
+    d = system.new_data()
+    d.qpos[:], d.qvel[:] = scenario.q0, scenario.dq0
+    with engine_hooks(scenario.plant, d):
+        t0 = time.perf_counter()
+        for _k in range(samples):
+            mj.mj_step(system.model, d, nstep=nsub)
+        return time.perf_counter() - t0
+
+
+def mujoco_benchmarks(repeat: int = 5) -> dict | None:
+    """``{scenario: {"stepping_s", "runs": {controller: {"seconds", "status"}}, "target_s"}}``: the
+    best of ``repeat`` rounds, each round timing MuJoCo alone and then every controller (so that a
+    slow moment of the machine falls on both); None where the mujoco extra is not installed.  A
+    scenario that needs another extra (the Panda: robots) is left out."""
+    try:
+        import mujoco  # noqa: F401
+    except ImportError:
+        return None
+    from .config import ScenarioError, load_scenario
+
+    out = {}
+    for name in TARGETS_S:
+        try:
+            sc, _ = load_scenario(name)
+        except ScenarioError:  # (the Panda without the robots extra)
+            continue
+        samples = round(sc.t_final / sc.control_period)
+        _stepping_alone(sc, 10)  # (the callback's kernel loaded, outside the timing)
+        for c in sc.controllers:
+            sc.simulate(c.name, t_final=sc.control_period)  # compile or load from the cache, likewise
+        alone, runs = float("inf"), {c.name: {"seconds": float("inf")} for c in sc.controllers}
+        for _ in range(repeat):
+            alone = min(alone, _stepping_alone(sc, samples))
+            for c in sc.controllers:
+                t0 = time.perf_counter()
+                res = sc.simulate(c.name)
+                runs[c.name] = {"seconds": min(runs[c.name]["seconds"], time.perf_counter() - t0),
+                                "status": res.status.name}
+        out[name] = {"stepping_s": alone, "runs": runs, "target_s": TARGETS_S[name]}
+    return out
+
+
+def format_mujoco(info: dict) -> list[str]:
+    """The report's lines for :func:`mujoco_benchmarks`."""
+    lines = ["", "MuJoCo as the plant (20 s, 1 kHz control, RK4 at 1 ms, friction by callback; best of runs):"]
+    for name, v in info.items():
+        step = v["stepping_s"]
+        lines.append(f"  {name}: MuJoCo stepping alone {step:.3f} s; target per run < {v['target_s']:.0f} s")
+        for c, r in v["runs"].items():
+            share = r["seconds"] - step
+            met = r["seconds"] < v["target_s"] and share <= step
+            lines.append(f"    {c:<12} {r['seconds']:.3f} s  controller's share {share:.3f} s = "
+                         f"x{share / step:.2f} MuJoCo's stepping  [{'met' if met else 'NOT met'}]")
+    return lines

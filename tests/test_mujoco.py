@@ -1,0 +1,254 @@
+"""MuJoCo as the plant: its model of the paper's arm and of the Panda against the package's own
+dynamics, the closed loop against the built-in plant's sampled-data loop, MuJoCo's native friction,
+the step API around MuJoCo, and bad input refused before anything runs."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+import dualadapt as da
+from dualadapt.cli import main
+from dualadapt.config import ScenarioError, load_scenario
+from dualadapt.metrics import compute_metrics
+
+mujoco = pytest.importorskip("mujoco", reason="the mujoco extra is not installed: pip install -e '.[mujoco]'")
+
+from dualadapt.mujoco_model import MujocoEngine, build_mujoco, two_link_mjcf  # noqa: E402
+from dualadapt.plant import Plant  # noqa: E402
+
+PAPER_CONTROLLERS = ("dual", "slotine_li", "fuzzy", "ctc")
+
+
+def _builtin(scenario):
+    """The same scenario on the package's own plant."""
+    return dataclasses.replace(scenario, plant=dataclasses.replace(scenario.plant, engine=None))
+
+
+@pytest.mark.parametrize("arm", [
+    da.TwoLinkArm.paper(),
+    da.TwoLinkArm.from_physical(m1=1.0, l1=1.0, lc1=0.5, I1=1 / 12, me=4.5, lce=1.0, Ie=0.6, delta_e=0.0),
+    da.TwoLinkArm.from_physical(m1=1.2, l1=1.0, lc1=0.4, I1=0.1, me=2.0, lce=0.8, Ie=0.3, delta_e=0.4, g=9.0),
+], ids=["paper", "payload", "offset-end-body"])
+def test_the_generated_mjcf_has_the_arms_inertia_and_bias(arm):
+    system = build_mujoco(Plant(arm, engine=MujocoEngine()), 1e-3)
+    rng = np.random.default_rng(0)
+    for _ in range(100):
+        q, dq = rng.uniform(-4, 4, 2), rng.uniform(-3, 3, 2)
+        np.testing.assert_allclose(system.mass_matrix(q), arm.mass_matrix(q), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(system.bias(q, dq), arm.coriolis(q, dq) @ dq + arm.gravity(q), rtol=1e-12,
+                                   atol=1e-12)
+
+
+def test_every_valid_two_link_arm_has_a_realisation():
+    """Random arms (positive definite D, e1 of either sign): MuJoCo's model is each one's."""
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        beta = rng.uniform(0.2, 4.0)
+        alpha = beta + rng.uniform(0.2, 5.0)
+        r = rng.uniform(0.0, 0.99) * np.sqrt(beta * (alpha - beta))
+        phase = rng.uniform(-np.pi, np.pi)
+        arm = da.TwoLinkArm(alpha=alpha, beta=beta, eps=r * np.cos(phase), eta=r * np.sin(phase),
+                            e1=rng.uniform(-3.0, 3.0), e2=rng.uniform(0.0, 12.0))
+        system = build_mujoco(Plant(arm, engine=MujocoEngine()), 1e-3)
+        q, dq = rng.uniform(-4, 4, 2), rng.uniform(-3, 3, 2)
+        np.testing.assert_allclose(system.mass_matrix(q), arm.mass_matrix(q), rtol=1e-11, atol=1e-11)
+        np.testing.assert_allclose(system.bias(q, dq), arm.coriolis(q, dq) @ dq + arm.gravity(q), rtol=1e-11,
+                                   atol=1e-11)
+
+
+@pytest.fixture(scope="module")
+def panda():
+    pytest.importorskip("pinocchio", reason="the robots extra is not installed")
+    from dualadapt.models.pinocchio_model import PinocchioModel
+
+    return PinocchioModel.from_example_robot("panda", locked_joints=("panda_finger_joint1", "panda_finger_joint2"))
+
+
+@pytest.mark.parametrize("armature", [0.0, 0.1])
+def test_the_panda_in_mujoco_has_pinocchios_inertia_and_bias(panda, armature):
+    import pinocchio as pin
+
+    system = build_mujoco(Plant(panda, engine=MujocoEngine(armature=armature)), 1e-3)
+    assert system.model.nq == 7 and system.model.nmesh > 0  # the collision meshes, the fingers removed
+    model = panda.pinocchio_model.copy()
+    model.armature = np.full(7, armature)
+    data = model.createData()
+    rng = np.random.default_rng(1)
+    for _ in range(30):
+        q, dq = rng.uniform(-2, 2, 7), rng.uniform(-2, 2, 7)
+        M = pin.crba(model, data, q)
+        M = np.triu(M) + np.triu(M, 1).T
+        np.testing.assert_allclose(system.mass_matrix(q), M, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(system.bias(q, dq), pin.rnea(model, data, q, dq, np.zeros(7)), rtol=0, atol=1e-9)
+
+
+@pytest.fixture(scope="module")
+def paper_mujoco():
+    return load_scenario("paper-mujoco", sets=["t_final=4"])[0]
+
+
+@pytest.mark.parametrize("name", PAPER_CONTROLLERS)
+def test_paper_mujoco_is_the_builtin_sampled_loop(paper_mujoco, name):
+    """MuJoCo's RK4 with the friction law by callback integrates the same ODE as the built-in plant."""
+    got = paper_mujoco.simulate(name)
+    want = _builtin(paper_mujoco).simulate(name)
+    assert got.status is want.status is da.Status.OK
+    assert got.q.shape == want.q.shape == (4001, 2)
+    np.testing.assert_allclose(got.q, want.q, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(got.tau, want.tau, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(got.friction, want.friction, rtol=0, atol=1e-9)
+    for k in got.states:
+        np.testing.assert_allclose(got.states[k], want.states[k], rtol=0, atol=1e-8)
+    a, b = compute_metrics(got), compute_metrics(want)
+    for ja, jb in zip(a.joints, b.joints):
+        for f in ("rms_error", "rms_error_second_half", "rms_torque", "peak_torque"):
+            assert getattr(ja, f) == pytest.approx(getattr(jb, f), rel=1e-6)
+
+
+def test_payload_noise_limits_and_substeps_on_mujoco_match_the_builtin_plant():
+    """paper-realistic on MuJoCo: dt = 0.5 ms under a 1 ms controller (two MuJoCo steps a sample),
+    sensor noise, torque limits, anti-windup, and the payload event at t = 10 s."""
+    sc = load_scenario("paper-realistic", sets=["t_final=11", 'plant.engine="mujoco"'])[0]
+    assert sc.plant.engine is not None and sc.plant.events[0].t == 10.0
+    got, want = sc.simulate("dual"), _builtin(sc).simulate("dual")
+    assert got.status is want.status is da.Status.OK
+    before_event = got.t <= 10.0 - 1e-3
+    np.testing.assert_allclose(got.q[before_event], want.q[before_event], rtol=0, atol=1e-9)
+    # the built-in plant's RK4 stage at t = 10 s (the last of the step that ends there) already has
+    # the payload; MuJoCo changes its model between steps: a small, bounded gap from then on
+    gap = np.abs(got.q - want.q).max()
+    assert 1e-9 < gap < 1e-4
+    assert got.a_true_history[1][0] == 10.0
+    # the payload changes the dynamics: the error grows right after it, in both
+    after = (got.t > 10.0) & (got.t < 10.5)
+    before = (got.t > 9.0) & (got.t < 9.5)
+    assert np.abs(got.e[after]).max() > 2 * np.abs(got.e[before]).max()
+
+
+def test_mujocos_native_friction_gives_the_metrics_within_a_few_per_cent(paper_mujoco):
+    """Joint damping and frictionloss in place of the exact law: the same tracking to within a
+    few per cent; the friction torques differ where the velocity crosses zero (a soft constraint)."""
+    native = load_scenario("paper-mujoco", sets=["t_final=4", 'plant.friction="native"'])[0]
+    for name in ("dual", "ctc"):
+        exact_r, native_r = paper_mujoco.simulate(name), native.simulate(name)
+        assert native_r.status is da.Status.OK
+        for ja, jb in zip(compute_metrics(exact_r).joints, compute_metrics(native_r).joints):
+            assert jb.rms_error == pytest.approx(ja.rms_error, rel=0.03)
+            assert jb.rms_torque == pytest.approx(ja.rms_torque, rel=0.03)
+        gap = np.abs(native_r.friction - exact_r.friction)
+        moving = np.abs(exact_r.dq) > 0.2
+        assert gap[moving].max() < 0.005  # the same law while the joint moves
+        assert gap.max() > 0.1  # and not near zero velocity: dry friction as a soft constraint
+
+
+def test_the_step_api_around_mujoco_is_the_simulated_loop(paper_mujoco):
+    """A user's own loop: RealTimeController.step every 1 ms, MuJoCo stepped in between."""
+    from dualadapt.mujoco_loop import simulate_mujoco  # noqa: F401  (the module the scenario runs)
+
+    sc = paper_mujoco
+    ctrl = sc.controller("slotine_li")
+    want = sc.simulate(ctrl, t_final=1.0)
+    system = build_mujoco(sc.plant, sc.dt)
+    m, d = system.model, system.new_data()
+    d.qpos[:], d.qvel[:] = sc.q0, sc.dq0
+    rt = da.RealTimeController(ctrl, control_period=1e-3, reference=sc.reference)
+    state = rt.initial_state()
+    visc, coul = 0.5, 0.2
+    mujoco.set_mjcb_passive(lambda _m, dd: dd.qfrc_passive.__isub__(visc * dd.qvel + coul * np.sign(dd.qvel)))
+    try:
+        q = [d.qpos.copy()]
+        for k in range(1000):
+            out = rt.step(k * 1e-3, d.qpos.copy(), d.qvel.copy(), state)
+            d.ctrl[:] = out.tau
+            state = out.state
+            mujoco.mj_step(m, d)
+            q.append(d.qpos.copy())
+    finally:
+        mujoco.set_mjcb_passive(None)
+    np.testing.assert_allclose(np.array(q), want.q, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("kp, status, says", [
+    ("1e9", da.Status.BOUND, "exceeded the divergence bound"),
+    # a torque MuJoCo itself refuses: its warning ends the run (MuJoCo would reset its data)
+    ("1e15", da.Status.NONFINITE, "MuJoCo: Nan, Inf or huge value in CTRL"),
+])
+def test_a_diverging_run_on_mujoco_says_so_and_keeps_finite_data(tmp_path, monkeypatch, kp, status, says):
+    monkeypatch.chdir(tmp_path)
+    wild = load_scenario("paper-mujoco", sets=["t_final=2", f"controllers.ctc.gains.kp={kp}"])[0]
+    r = wild.simulate("ctc")
+    assert r.status is status and r.diverged_at is not None and r.diverged_at < 2.0
+    assert says in r.message
+    assert np.all(np.isfinite(r.q)) and np.all(np.isfinite(r.tau))
+    assert list(tmp_path.iterdir()) == []  # MuJoCo's warning went to the result, not to MUJOCO_LOG.TXT
+
+
+def test_the_callback_is_removed_after_a_run(paper_mujoco):
+    paper_mujoco.simulate("ctc", t_final=0.1)
+    m = mujoco.MjModel.from_xml_string(two_link_mjcf(da.TwoLinkArm.paper()))
+    d = mujoco.MjData(m)
+    d.qvel[:] = [1.0, -1.0]
+    mujoco.mj_forward(m, d)
+    np.testing.assert_array_equal(d.qfrc_passive, 0.0)  # no friction left behind by the run
+
+
+SWAPPED = """<mujoco><worldbody><body name="a"><joint name="joint2" axis="0 0 1"/>
+<inertial pos="0 0 0" mass="1" diaginertia="1 1 1"/><body name="b" pos="1 0 0"><joint name="joint1" axis="0 0 1"/>
+<inertial pos="0 0 0" mass="1" diaginertia="1 1 1"/></body></body></worldbody></mujoco>"""
+ONE_JOINT = """<mujoco><worldbody><body name="a"><joint name="joint1" axis="0 0 1"/>
+<inertial pos="0 0 0" mass="1" diaginertia="1 1 1"/></body></worldbody></mujoco>"""
+
+
+@pytest.mark.parametrize("sets, files, match", [
+    (['plant.mjcf="nowhere.xml"'], {}, "MuJoCo mjcf 'nowhere.xml': no such file"),
+    (['plant.mjcf="@bad"'], {"bad": "<mujoco><worldbody><body></mujoco>"}, "MuJoCo cannot read"),
+    (['plant.mjcf="@swapped"'], {"swapped": SWAPPED},
+     r"joints \['joint2', 'joint1'\] are not the robot's \['joint1', 'joint2'\]"),
+    (['plant.mjcf="@one"'], {"one": ONE_JOINT}, r"joints \['joint1'\] are not the robot's"),
+    (['plant.friction="native"', 'friction={model="stribeck", coulomb=0.2, static=0.3, stribeck_velocity=0.1, '
+      'viscous=0.5}'], {}, "native friction is joint damping .* cannot express"),
+    (['friction={model="lugre", coulomb=0.2, static=0.3, stribeck_velocity=0.1, sigma0=1e3}', "dt=1e-4"], {},
+     "cannot run LuGre friction"),
+    (["control.period=0.0"], {}, "control.period"),
+    (['plant.integrator="Verlet"'], {}, "plant.integrator"),
+    (['robot.coriolis_form="printed"'], {}, "printed Coriolis matrix is not one"),
+    (['plant.engine="builtin"'], {}, r"\['friction', 'integrator'\] are MuJoCo's options"),
+], ids=["missing", "invalid", "joint-order", "joint-count", "stribeck-native", "lugre", "bad-period", "integrator",
+        "printed", "options-without-engine"])
+def test_bad_input_is_refused_before_anything_runs(tmp_path, sets, files, match):
+    paths = {}
+    for key, text in files.items():
+        p = tmp_path / f"{key}.xml"
+        p.write_text(text)
+        paths[key] = str(p)
+    for key, path in paths.items():
+        sets = [s.replace(f"@{key}", path) for s in sets]
+    with pytest.raises(ScenarioError, match=match):
+        load_scenario("paper-mujoco", sets=sets)
+
+
+def test_no_control_period_is_refused():
+    with pytest.raises(ScenarioError, match=r"MuJoCo plant runs a digital controller: add \[control\] period"):
+        load_scenario("paper", sets=['plant.engine="mujoco"'])
+
+
+def test_the_cli_exits_2_naming_the_file(tmp_path):
+    r = CliRunner().invoke(main, ["run", "paper-mujoco", "--set", 'plant.mjcf="nowhere.xml"', "--out",
+                                  str(tmp_path / "out")])
+    assert r.exit_code == 2
+    assert "nowhere.xml" in r.output and "Traceback" not in r.output
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_users_mjcf_file_is_the_plant(tmp_path):
+    """The generated MJCF written out and given back as a file: the same run."""
+    path = tmp_path / "arm.xml"
+    path.write_text(two_link_mjcf(da.TwoLinkArm.paper()))
+    sc = load_scenario("paper-mujoco", sets=["t_final=0.5", f'plant.mjcf="{path}"'])[0]
+    ref = load_scenario("paper-mujoco", sets=["t_final=0.5"])[0]
+    np.testing.assert_allclose(sc.simulate("ctc").q, ref.simulate("ctc").q, rtol=0, atol=1e-13)
+    assert "MJCF" in sc.describe() and str(path) in sc.describe()
