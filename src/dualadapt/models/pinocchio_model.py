@@ -7,19 +7,18 @@ r"""Any robot described by a URDF, through Pinocchio (``pip install 'dualadapt[r
   :math:`\dot D - 2C` skew-symmetric (it need not be the Christoffel matrix when applied to another
   vector, which is why the regressor below does not use it);
 * ``G(q)``: ``pinocchio.computeGeneralizedGravity``;
-* the two-velocity regressor from three calls of Pinocchio's joint torque regressor
+* the two-velocity regressor from two calls of Pinocchio's joint torque regressor
   ``R(q, v, a)`` (``R pi = rnea(q, v, a)``), using the symmetry of the Christoffel form
   :math:`C(q, v) w = C(q, w) v` (NOTES.md):
 
   .. math::
 
-      D\ddot q_r + C(q,\dot q)\dot q_r + G = \Bigl[R(q, 0, \ddot q_r)
-      + \tfrac14\bigl(R(q, \dot q + \dot q_r, 0) - R(q, \dot q - \dot q_r, 0)\bigr)\Bigr]\pi,
-      \qquad y_0 = 0,
+      D\ddot q_r + C(q,\dot q)\dot q_r + G = \Bigl[R(q, v_+, \ddot q_r) - R_0(q, v_-, 0)\Bigr]\pi,
+      \qquad v_\pm = (\dot q \pm \dot q_r)/2,\qquad y_0 = 0,
 
-  computed as :math:`R(q, 0, \ddot q_r) + R(q, v_+, 0) - R(q, v_-, 0)` with
-  :math:`v_\pm = (\dot q \pm \dot q_r)/2` (``R(q, v, 0) pi = C(q, v) v + G`` is quadratic in
-  ``v`` but for ``G``, which cancels in the difference), two array operations on the result;
+  with :math:`R_0` the regressor of the same robot without gravity: ``R(q, v, a) pi = D a +
+  C(q, v) v + G`` and ``R_0(q, v, 0) pi = C(q, v) v``, which is quadratic in ``v``, so
+  :math:`C(v_+) v_+ - C(v_-) v_- = C(q, \dot q) \dot q_r`; one array operation on the result;
 
 The parameters ``pi`` are the ten inertial parameters of every moving body in Pinocchio's
 ``toDynamicParameters`` order ``[m, m c_x, m c_y, m c_z, I_xx, I_xy, I_yy, I_xz, I_yz, I_zz]``
@@ -115,6 +114,10 @@ class _Kernels:
         self.n = model.nv
         self.p = 10 * (model.njoints - 1)  # ten inertial parameters per moving body
         self._zero = np.zeros(self.n)
+        # the same robot without gravity: its regressor's velocity part alone (regressor_halves)
+        self.model0 = model.copy()
+        self.model0.gravity.linear = np.zeros(3)
+        self.data0 = self.model0.createData()
         # the exception a callback met, raised again by the caller (take_error): one per thread,
         # as the compiled code that met it runs in the caller's thread
         self._errors = threading.local()
@@ -146,17 +149,16 @@ class _Kernels:
         y0[:] = 0.0
 
     def regressor_halves(self, q, up, um, ddq_r, Y):
-        """``Y = R(q, 0, ddq_r) + R(q, up, 0) - R(q, um, 0)`` with ``up, um = (dq +- dq_r)/2``.
+        """``Y = R(q, up, ddq_r) - R_0(q, um, 0)`` with ``up, um = (dq +- dq_r)/2``, ``R_0`` the
+        regressor of the same robot without gravity: two Pinocchio calls.
 
-        ``R(q, v, 0) pi = C(q, v) v + g`` is quadratic in ``v``, so the difference is
-        ``C(q, dq) dq_r`` (the module's formula, its 1/4 taken into the halves) and ``g`` cancels;
-        ``R(q, 0, ddq_r) pi = D ddq_r + g``.  ``up`` and ``um`` may live in ``Y``'s memory: both
-        are read (Pinocchio copies its arguments, and returns copies) before ``Y`` is written."""
-        pin, m, d, zero = self.pin, self.model, self.data, self._zero
-        plus = pin.computeJointTorqueRegressor(m, d, q, up, zero)
-        minus = pin.computeJointTorqueRegressor(m, d, q, um, zero)
-        np.add(pin.computeJointTorqueRegressor(m, d, q, zero, ddq_r), plus, out=Y)
-        Y -= minus
+        ``R(q, v, a) pi = D a + C(q, v) v + g`` and ``R_0(q, v, 0) pi = C(q, v) v``; ``C(q, v) v``
+        is quadratic in ``v``, so the difference is ``D ddq_r + C(q, dq) dq_r + g`` (the module's
+        formula, its 1/4 taken into the halves).  ``up`` and ``um`` may live in ``Y``'s memory:
+        both are read (Pinocchio copies its arguments, and returns copies) before ``Y`` is written."""
+        pin = self.pin
+        minus = pin.computeJointTorqueRegressor(self.model0, self.data0, q, um, self._zero)
+        np.subtract(pin.computeJointTorqueRegressor(self.model, self.data, q, up, ddq_r), minus, out=Y)
 
     def forward(self, q, dq, f, a, c, ddq):
         m, d = self._md(a)
