@@ -5,6 +5,7 @@ the step API around MuJoCo, and bad input refused before anything runs."""
 from __future__ import annotations
 
 import dataclasses
+import os
 
 import numpy as np
 import pytest
@@ -15,6 +16,7 @@ from dualadapt.cli import main
 from dualadapt.config import ScenarioError, load_scenario
 from dualadapt.metrics import compute_metrics
 
+os.environ.setdefault("MUJOCO_GL", "egl")  # (offscreen; MuJoCo reads it when first imported)
 mujoco = pytest.importorskip("mujoco", reason="the mujoco extra is not installed: pip install -e '.[mujoco]'")
 
 from dualadapt.mujoco_model import MujocoEngine, build_mujoco, two_link_mjcf  # noqa: E402
@@ -252,3 +254,48 @@ def test_a_users_mjcf_file_is_the_plant(tmp_path):
     ref = load_scenario("paper-mujoco", sets=["t_final=0.5"])[0]
     np.testing.assert_allclose(sc.simulate("ctc").q, ref.simulate("ctc").q, rtol=0, atol=1e-13)
     assert "MJCF" in sc.describe() and str(path) in sc.describe()
+
+
+def _can_render() -> str:
+    """'' where MuJoCo renders offscreen here, else why not."""
+    from dualadapt.filmstrip import RenderingUnavailable, render_frames
+
+    sc = load_scenario("paper-mujoco", sets=["t_final=0.01"])[0]
+    try:
+        render_frames(sc, sc.simulate("ctc"), [0.0], size=(16, 16))
+    except RenderingUnavailable as exc:
+        return str(exc)
+    return ""
+
+
+def test_the_report_of_a_mujoco_run_shows_the_arm_or_says_why_not(tmp_path, monkeypatch):
+    pytest.importorskip("matplotlib", reason="the plot extra is not installed")
+    from dualadapt import filmstrip
+
+    why = _can_render()
+    out = tmp_path / "run"
+    r = CliRunner().invoke(main, ["run", "paper-mujoco", "--controllers", "ctc", "--set", "t_final=2", "--out",
+                                  str(out), "-q"])
+    assert r.exit_code == 0, r.output
+    page = (out / "report.html").read_text()
+    if why:
+        assert "No filmstrip of the arm: MuJoCo cannot render offscreen here" in page
+    else:
+        assert (out / "figures" / "filmstrip.png").stat().st_size > 10_000
+        assert "filmstrip: the arm under ctc from t = 0 to 2 s" in page
+        frames = filmstrip.render_frames(load_scenario("paper-mujoco")[0], load_scenario("paper-mujoco")[0]
+                                         .simulate("ctc", t_final=2), [0.0, 2.0], size=(64, 64))
+        assert frames[0].shape == (64, 64, 3) and frames[0].std() > 5  # an arm on the background
+        assert np.abs(frames[0].astype(int) - frames[1]).sum() > 0  # and it moved
+
+    def broken(*a, **k):
+        raise filmstrip.RenderingUnavailable("MuJoCo cannot render offscreen here (no GL in this test)")
+
+    monkeypatch.setattr(filmstrip, "render_frames", broken)
+    out2 = tmp_path / "run2"
+    r = CliRunner().invoke(main, ["run", "paper-mujoco", "--controllers", "ctc", "--set", "t_final=2", "--out",
+                                  str(out2), "-q"])
+    assert r.exit_code == 0, r.output
+    assert "No filmstrip of the arm: MuJoCo cannot render offscreen here (no GL in this test)." in \
+        (out2 / "report.html").read_text()
+    assert not (out2 / "figures" / "filmstrip.png").exists()

@@ -62,6 +62,28 @@ def mujoco_benchmarks(repeat: int = 5) -> dict | None:
                 runs[c.name] = {"seconds": min(runs[c.name]["seconds"], time.perf_counter() - t0),
                                 "status": res.status.name}
         out[name] = {"stepping_s": alone, "runs": runs, "target_s": TARGETS_S[name]}
+    if "paper-mujoco" in out:
+        out["paper-mujoco"]["native_friction"] = _native_against_exact()
+    return out
+
+
+def _native_against_exact() -> dict:
+    """``paper-mujoco`` with MuJoCo's own damping and frictionloss against the exact law: per
+    controller and joint, the relative change of the RMS error and of the RMS torque, and the
+    largest friction-torque gap where the joint moves faster than 0.2 rad/s and anywhere."""
+    from .config import load_scenario
+    from .metrics import compute_metrics
+
+    exact, _ = load_scenario("paper-mujoco")
+    native, _ = load_scenario("paper-mujoco", sets=['plant.friction="native"'])
+    out = {}
+    for c in exact.controllers:
+        a, b = exact.simulate(c.name), native.simulate(c.name)
+        ma, mb = compute_metrics(a).joints, compute_metrics(b).joints
+        gap = abs(a.friction - b.friction)
+        out[c.name] = {"rms_error_change": [jb.rms_error / ja.rms_error - 1 for ja, jb in zip(ma, mb)],
+                       "rms_torque_change": [jb.rms_torque / ja.rms_torque - 1 for ja, jb in zip(ma, mb)],
+                       "friction_gap_moving": float(gap[abs(a.dq) > 0.2].max()), "friction_gap": float(gap.max())}
     return out
 
 
@@ -76,4 +98,12 @@ def format_mujoco(info: dict) -> list[str]:
             met = r["seconds"] < v["target_s"] and share <= step
             lines.append(f"    {c:<12} {r['seconds']:.3f} s  controller's share {share:.3f} s = "
                          f"x{share / step:.2f} MuJoCo's stepping  [{'met' if met else 'NOT met'}]")
+        nat = v.get("native_friction")
+        if nat:
+            lines.append("    native friction (damping + frictionloss) against the exact law, change of RMS error / "
+                         "RMS torque per joint; largest friction gap at |dq| > 0.2 rad/s and anywhere:")
+            for c, r in nat.items():
+                lines.append(f"      {c:<12} " + ", ".join(f"{e:+.3%} / {t:+.3%}" for e, t in
+                                                        zip(r["rms_error_change"], r["rms_torque_change"]))
+                             + f"; {r['friction_gap_moving']:.2g} N m, {r['friction_gap']:.2g} N m")
     return lines

@@ -66,8 +66,9 @@ def scenarios_cmd():
     """List the built-in scenarios."""
     from .config import SCENARIOS
 
+    width = max(map(len, SCENARIOS))
     for name, (summary, _) in SCENARIOS.items():
-        click.echo(f"{name:<10} {summary}")
+        click.echo(f"{name:<{width}}  {summary}")
 
 
 @main.command("show")

@@ -29,6 +29,8 @@ diagonal of ``M``; contacts are off unless asked for.  The loop itself is
 from __future__ import annotations
 
 import math
+import os
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -45,6 +47,9 @@ INERTIAL_FIELDS = ("body_mass", "body_ipos", "body_iquat", "body_inertia")
 
 
 def _mujoco():
+    if "mujoco" not in sys.modules and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
+        # offscreen rendering without a screen: EGL, unless the user chose (read when MuJoCo loads)
+        os.environ.setdefault("MUJOCO_GL", "egl")
     try:
         import mujoco
     except ImportError:
@@ -304,6 +309,8 @@ def _urdf_spec(robot, a):
         if j is None:
             raise ValueError(f"{urdf}: no joint {name!r} to lock")
         spec.delete(j)
+    for geom in spec.geoms:  # (pictures: a light grey, whatever the URDF's materials)
+        geom.rgba = [0.78, 0.8, 0.84, 1.0]
     for eq in list(spec.equalities):  # (a mimic joint's coupling to a removed joint)
         if eq.name1 in locked or eq.name2 in locked:
             spec.delete(eq)

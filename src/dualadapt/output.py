@@ -274,6 +274,17 @@ def _figure_writer(wanted: bool):
 
     def draw(tmp, scenario, results, metrics, elapsed, workers):
         figs = write_figures(tmp / "figures", scenario, results, workers=workers)
-        write_report(tmp / "report.html", scenario, metrics, figs, elapsed=elapsed)
+        notes, captions = [], {}
+        if scenario.plant.engine is not None:  # MuJoCo's picture of the arm, where it can render
+            from .filmstrip import RenderingUnavailable, write_filmstrip
+
+            first = next(iter(results.values()))
+            try:
+                figs = {"filmstrip": write_filmstrip(tmp / "figures" / "filmstrip.png", scenario, first), **figs}
+                captions["filmstrip"] = (f"filmstrip: the arm under {first.controller_name} from t = 0 to "
+                                         f"{first.t[-1]:g} s, as MuJoCo renders its plant")
+            except RenderingUnavailable as exc:
+                notes.append(f"No filmstrip of the arm: {exc}.")
+        write_report(tmp / "report.html", scenario, metrics, figs, elapsed=elapsed, notes=notes, captions=captions)
 
     return draw, ""

@@ -25,6 +25,7 @@ th, td { border: 1px solid #ccc; padding: 0.25em 0.6em; text-align: right; }
 th { background: #eee; } td.name { text-align: left; }
 tr.diverged td { background: #fde2e2; }
 .warn { background: #fde2e2; padding: 0.6em; border: 1px solid #e99; }
+.note { background: #eef3fb; padding: 0.6em; border: 1px solid #9bd; }
 figure { margin: 1em 0; } figure img { max-width: 100%; border: 1px solid #ddd; }
 figcaption { font-size: 0.85em; color: #555; }
 """
@@ -77,15 +78,17 @@ def figure_html(name: str, path, caption: str | None = None) -> str:
 
 
 def render_report(scenario: Scenario, metrics: dict[str, Metrics], figures: dict[str, Path], *,
-                  elapsed: float | None = None) -> str:
-    """The report page as a string; ``figures`` maps a name to a PNG file to embed."""
+                  elapsed: float | None = None, notes=(), captions: dict[str, str] | None = None) -> str:
+    """The report page as a string; ``figures`` maps a name to a PNG file to embed (``captions``
+    a name to its caption, default the name); ``notes`` are paragraphs shown above the figures."""
     diverged = [m for m in metrics.values() if m.status != "ok"]
     warn = "".join(
         f"<p class='warn'>{html.escape(m.controller)}: {html.escape(m.status)}"
         f"{'' if m.diverged_at is None else f' at t = {m.diverged_at:.4g} s'}; its metrics are not shown.</p>"
         for m in diverged
     )
-    figs = [figure_html(name, path) for name, path in figures.items()]
+    figs = [figure_html(name, path, (captions or {}).get(name)) for name, path in figures.items()]
+    noted = "".join(f"<p class='note'>{html.escape(n)}</p>" for n in notes)
     took = "" if elapsed is None else f", simulation took {elapsed:.2f} s"
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>dualadapt: {html.escape(scenario.name)}</title>
@@ -99,13 +102,15 @@ def render_report(scenario: Scenario, metrics: dict[str, Metrics], figures: dict
 {_metrics_table(metrics)}
 {_params_table(metrics)}
 <h2>Figures</h2>
+{noted}
 {''.join(figs)}
 </body></html>
 """
 
 
 def write_report(path, scenario: Scenario, metrics: dict[str, Metrics], figures: dict[str, Path], *,
-                 elapsed: float | None = None) -> Path:
+                 elapsed: float | None = None, notes=(), captions: dict[str, str] | None = None) -> Path:
     path = Path(path)
-    path.write_text(render_report(scenario, metrics, figures, elapsed=elapsed), encoding="utf-8")
+    path.write_text(render_report(scenario, metrics, figures, elapsed=elapsed, notes=notes, captions=captions),
+                    encoding="utf-8")
     return path
