@@ -2,9 +2,10 @@
 
 The files hold, for each controller of the scenario: its status, every metric of every joint,
 the final parameter estimates (or the fixed model) and the final fuzzy weights, at full
-precision.  They were written by the commit named in each file, before the control law was
-opened up into terms that own their kernels; ``tests/test_golden.py`` checks that every later
-version reproduces them to 1e-12 relative.  Run from the repository root::
+precision.  They were written by the commit named in each file: the first three before the
+control law was opened up into terms that own their kernels, the MuJoCo scenarios' by the commit
+that added them; ``tests/test_golden.py`` checks that every later version reproduces them to
+1e-12 relative.  Run from the repository root::
 
     python tests/golden/make_golden.py            # all built-in scenarios
 """
@@ -32,7 +33,7 @@ def golden(name: str) -> dict:
             "status": m.status,
             "joints": [j.__dict__ for j in m.joints],
             "final_params": m.final_params,
-            "theta_final": r.theta[-1].tolist(),
+            "theta_final": r.states["theta"][-1].tolist() if "theta" in r.states else [],
         }
     return out
 
