@@ -299,3 +299,44 @@ def test_the_report_of_a_mujoco_run_shows_the_arm_or_says_why_not(tmp_path, monk
     assert "No filmstrip of the arm: MuJoCo cannot render offscreen here (no GL in this test)." in \
         (out2 / "report.html").read_text()
     assert not (out2 / "figures" / "filmstrip.png").exists()
+
+
+def _metrics_json(out):
+    import json
+
+    return json.loads((out / "metrics.json").read_text())
+
+
+def test_run_paper_mujoco_prints_the_metrics_of_the_builtin_plant_at_1_khz(tmp_path):
+    """`dualadapt run paper-mujoco` against `dualadapt run paper --set control.period=0.001`."""
+    a, b = tmp_path / "mujoco", tmp_path / "builtin"
+    for args in (["run", "paper-mujoco", "--out", str(a)],
+                 ["run", "paper", "--set", "control.period=0.001", "--out", str(b)]):
+        r = CliRunner().invoke(main, [*args, "--no-figures", "-q"])
+        assert r.exit_code == 0, r.output
+    ma, mb = _metrics_json(a), _metrics_json(b)
+    assert list(ma["controllers"]) == list(mb["controllers"]) == list(PAPER_CONTROLLERS)
+    compared = 0
+    for name in PAPER_CONTROLLERS:
+        for ja, jb in zip(ma["controllers"][name]["joints"], mb["controllers"][name]["joints"]):
+            for key, va in ja.items():
+                vb = jb[key]
+                if isinstance(va, float) and isinstance(vb, float):
+                    assert va == pytest.approx(vb, rel=1e-6, abs=1e-12), (name, key)
+                    compared += 1
+    assert compared >= 4 * 2 * 7  # (a settling time that never came is None in both)
+
+
+def test_montecarlo_and_sweep_run_on_mujoco(tmp_path):
+    """Each sample's (or grid point's) arm is the one MuJoCo simulates: the rows differ."""
+    import csv
+
+    for args in (["montecarlo", "paper-mujoco", "--n", "2", "--workers", "1"],
+                 ["sweep", "paper-mujoco", "--vary", "controllers.ctc.gains.kp=25,100"]):
+        out = tmp_path / args[0]
+        r = CliRunner().invoke(main, [*args, "--controllers", "ctc", "--set", "t_final=1", "--out", str(out),
+                                      "--no-figures"])
+        assert r.exit_code == 0, r.output
+        rows = list(csv.DictReader((out / "table.csv").open()))
+        assert [row["controller"] for row in rows] == ["ctc", "ctc"] and all(row["status"] == "ok" for row in rows)
+        assert rows[0]["rms_error_1"] != rows[1]["rms_error_1"]
