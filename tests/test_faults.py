@@ -1,5 +1,7 @@
-"""Fault injection: what a user can get wrong is refused with a message that names it (class 7 of
-docs/reliability.md: physics validation), never run as if it were right."""
+"""Fault injection (docs/reliability.md): what a user can get wrong is refused with a message that
+names it, never run as if it were right (class 7, physics validation; class 1, writing only where
+asked); a destination is checked before the work, and a write that fails keeps the numbers
+(class 2); every ending has its own exit status and one line, never a traceback (class 5)."""
 
 from __future__ import annotations
 
@@ -101,3 +103,89 @@ def test_a_study_does_not_write_into_a_folder_it_did_not_make(tmp_path):
     r = invoke("montecarlo", "paper", "--n", "1", "--set", "t_final=0.2", "--controllers", "ctc", "--out", str(run))
     assert r.exit_code == 2 and "holds no study" in r.output
     assert {p.name: p.stat().st_mtime_ns for p in run.iterdir()} == before  # untouched
+
+
+# -- class 2: the destination checked before the work; a write that fails keeps the numbers --------
+def _unwritable(tmp_path):
+    """A folder no process can create files in, not even root's (its permissions do not stop root)."""
+    proc = __import__("pathlib").Path("/proc")
+    if not proc.is_dir():
+        pytest.skip("needs /proc")
+    return proc / "dualadapt-out"
+
+
+@pytest.mark.parametrize("command", [
+    ["run", "paper", "--controllers", "ctc"],
+    ["montecarlo", "paper", "--n", "2", "--controllers", "ctc"],
+    ["sweep", "paper", "--vary", "controllers.ctc.gains.kp=25,50", "--controllers", "ctc"],
+])
+def test_an_unwritable_destination_is_refused_before_anything_runs(tmp_path, command):
+    bad = _unwritable(tmp_path)
+    r = CliRunner().invoke(main, [*command, "--out", str(bad), "--set", "t_final=0.5"])
+    assert r.exit_code == 2, r.output
+    assert f"--out {bad}: cannot write in /proc" in r.output
+    assert "simulating" not in r.output and "Traceback" not in r.output
+
+
+def test_a_file_in_the_way_of_the_destination_is_refused(tmp_path):
+    (tmp_path / "afile").write_text("x")
+    r = CliRunner().invoke(main, ["run", "paper", "--out", str(tmp_path / "afile" / "run")])
+    assert r.exit_code == 2 and "is a file, not a folder" in r.output
+
+
+def test_a_disk_too_full_for_the_run_is_refused_with_both_sizes(tmp_path, monkeypatch):
+    import shutil
+
+    from dualadapt import output
+
+    usage = shutil.disk_usage(tmp_path)
+    monkeypatch.setattr(output.shutil, "disk_usage", lambda p: usage._replace(free=1_000_000))
+    r = CliRunner().invoke(main, ["run", "paper", "--out", str(tmp_path / "run")])
+    assert r.exit_code == 2, r.output
+    assert re.search(r"1\.0 MB free on its disk, and this needs about \d+\.\d MB", r.output)
+    assert not (tmp_path / "run").exists()
+
+
+def test_a_write_that_fails_after_the_runs_prints_the_metrics_and_leaves_nothing(tmp_path, monkeypatch):
+    import errno
+
+    from dualadapt.result import SimulationResult
+
+    def full(self, path):
+        raise OSError(errno.ENOSPC, "No space left on device", str(path))
+
+    monkeypatch.setattr(SimulationResult, "to_csv", full)
+    out = tmp_path / "run"
+    r = CliRunner().invoke(main, ["run", "paper", "--controllers", "ctc", "--set", "t_final=1", "--out", str(out),
+                                  "--no-figures"])
+    assert r.exit_code == 3, r.output
+    text = r.output  # (stdout and stderr)
+    assert "ctc" in text and "RMS e 2nd half" in text  # the metrics, printed
+    assert "the results could not be written to" in text and "No space left on device" in text
+    assert "Traceback" not in text
+    assert list(tmp_path.iterdir()) == []  # no folder, no partial folder
+
+
+# -- class 5: exit codes that mean one thing --------------------------------------------------------
+@pytest.mark.parametrize("error, code, says", [
+    (KeyboardInterrupt, 130, "interrupted"),
+    (MemoryError, 3, "error: out of memory"),
+    (OSError(5, "Input/output error"), 3, "error: Input/output error"),
+])
+def test_an_interrupt_or_an_environment_failure_has_its_own_exit_status(tmp_path, monkeypatch, error, code, says):
+    from dualadapt.scenario import Scenario
+
+    def fail(*a, **k):
+        raise error
+
+    monkeypatch.setattr(Scenario, "run", fail)
+    r = CliRunner().invoke(main, ["run", "paper", "--out", str(tmp_path / "run")])
+    assert r.exit_code == code, r.output
+    assert says in r.output and "Traceback" not in r.output
+    assert not (tmp_path / "run").exists()
+
+
+def test_the_exit_statuses_are_in_the_help():
+    r = CliRunner().invoke(main, ["--help"])
+    assert "0 done, 1 a simulation diverged, 2 bad input (nothing run), 3 an environment or I/O failure" in \
+        r.output.replace("\n  ", " ").replace("\n", " ")

@@ -1,7 +1,9 @@
 """The ``dualadapt`` command line (also ``python -m dualadapt``).
 
-Exit status: 0 done, 2 bad input (nothing run), 1 a simulation diverged (the results written say
-which and when).
+Exit status: 0 done; 1 a simulation diverged (the results written say which and when); 2 bad
+input, nothing run (a destination that cannot be written included); 3 an environment or I/O
+failure during the work (a disk that filled, memory that ran out: the message says which, and a
+``run`` prints its metrics first); 130 interrupted (Ctrl-C); 143 terminated (``kill``).
 """
 
 from __future__ import annotations
@@ -16,20 +18,58 @@ from . import __version__
 from ._forked import available_cpus
 from .output import default_folder
 
-EXIT_OK, EXIT_DIVERGED, EXIT_BAD_INPUT = 0, 1, 2
+EXIT_OK, EXIT_DIVERGED, EXIT_BAD_INPUT, EXIT_ENVIRONMENT, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+
+_EXIT_HELP = ("Exit status: 0 done, 1 a simulation diverged, 2 bad input (nothing run), 3 an environment or I/O "
+              "failure during the work, 130 interrupted, 143 terminated.")
 
 
 def _bad_input(message: str):
     raise click.UsageError(message)
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+class _Commands(click.Group):
+    """The command group: an interrupt, a failing disk or exhausted memory end a command with
+    one line and their own exit status, never a traceback (what was finished is kept, as each
+    command says)."""
+
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except KeyboardInterrupt:
+            click.echo("interrupted", err=True)
+            sys.exit(EXIT_INTERRUPTED)
+        except MemoryError:
+            click.echo("error: out of memory (a shorter t_final, a longer control period or fewer controllers "
+                       "need less)", err=True)
+            sys.exit(EXIT_ENVIRONMENT)
+        except OSError as exc:
+            click.echo(f"error: {_os_error(exc)}", err=True)
+            sys.exit(EXIT_ENVIRONMENT)
+
+
+def _os_error(exc: OSError) -> str:
+    where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+    return f"{where}{exc.strerror or exc}"
+
+
+@click.group(cls=_Commands, context_settings={"help_option_names": ["-h", "--help"]}, epilog=_EXIT_HELP)
 @click.version_option(__version__, prog_name="dualadapt")
 @click.pass_context
 def main(ctx):
     """Dual adaptive control of robot manipulators: run the paper's study, compare controllers,
     benchmark the simulator."""
     _exit_cleanly_on_sigterm(ctx)
+
+
+def _check_out(out, *, need_bytes: int = 0) -> None:
+    """A destination that cannot be written: exit 2 before any work."""
+    from .output import DestinationError, check_destination
+
+    try:
+        check_destination(out, need_bytes=need_bytes)
+    except DestinationError as exc:
+        _bad_input(str(exc))
 
 
 def _terminated(signum, frame):
@@ -114,7 +154,8 @@ def run_cmd(scenario, out, controllers, sets, overwrite, no_figures, quiet):
     scenario.toml` re-runs it to the same numbers) into the output folder, which appears only
     once complete.  Prints the metrics table and the report's path.
 
-    Exit status: 0 done, 2 bad input (nothing run), 1 a simulation diverged.
+    Exit status: 0 done, 1 a simulation diverged, 2 bad input (nothing run), 3 the results could
+    not be written (the metrics are printed), 130 interrupted.
     """
     from .output import prepare as prepare_output
     from .output import write_run
@@ -134,6 +175,9 @@ def run_cmd(scenario, out, controllers, sets, overwrite, no_figures, quiet):
         _bad_input(f"--out {out} exists; choose another folder or pass --overwrite")
     if out.exists() and not out.is_dir():
         _bad_input(f"--out {out} is a file, not a folder; it is not replaced")
+    from .output import run_size_estimate
+
+    _check_out(out, need_bytes=run_size_estimate(sc, names, figures=not no_figures))
 
     echo = (lambda *a, **k: None) if quiet else click.echo
     echo(sc.describe())
@@ -144,8 +188,20 @@ def run_cmd(scenario, out, controllers, sets, overwrite, no_figures, quiet):
     elapsed = time.perf_counter() - t0
     if not no_figures and not quiet:
         click.echo("drawing figures and the report ...", err=True)
-    summary = write_run(out, sc, results, document=doc, figures=not no_figures, elapsed=elapsed,
-                        overwrite=overwrite, workers=_WORKERS)
+    try:
+        summary = write_run(out, sc, results, document=doc, figures=not no_figures, elapsed=elapsed,
+                            overwrite=overwrite, workers=_WORKERS)
+    except OSError as exc:  # (the partial folder is gone, or kept beside a racing run's; the numbers are not lost)
+        from .metrics import compute_metrics
+        from .output import _table
+
+        click.echo(_table({name: compute_metrics(r) for name, r in results.items()}))
+        if isinstance(exc, FileExistsError) and "meanwhile" in str(exc):
+            click.echo(f"error: {exc}", err=True)
+        else:
+            click.echo(f"error: the results could not be written to {out}: {_os_error(exc)}; the metrics are "
+                       f"above, and nothing was left half-written", err=True)
+        sys.exit(EXIT_ENVIRONMENT)
     echo("")
     echo(summary.table)
     echo(f"\nwrote {out}  ({elapsed:.2f} s of simulation)")
@@ -207,6 +263,7 @@ def _run_study(kind, scenario, sets, controllers, out, workers, scheduler, dask_
         _bad_input(str(exc))
     if out is None:
         out = default_folder(kind, sc.name, spec.fingerprint())
+    _check_out(out)
     pool = None
     try:
         if scheduler or dask_local:
@@ -319,6 +376,7 @@ def drift_cmd(out, t_final, seed, overwrite):
         out = Path("results") / f"drift-{time.strftime('%Y%m%d-%H%M%S')}"
     if out.exists() and not overwrite:
         _bad_input(f"--out {out} exists; choose another folder or pass --overwrite")
+    _check_out(out)
     rows = run_drift_study(out, t_final=t_final, seed=seed, overwrite=overwrite,
                            progress=lambda msg: click.echo(msg, err=True))
     from .studies import format_table
@@ -350,6 +408,7 @@ def learning_cmd(out, t_final, workers, overwrite):
         out = Path("results") / f"learning-{time.strftime('%Y%m%d-%H%M%S')}"
     if out.exists() and not overwrite:
         _bad_input(f"--out {out} exists; choose another folder or pass --overwrite")
+    _check_out(out)
     t0 = time.perf_counter()
     doc = run_learning_study(out, t_final=t_final, workers=workers or available_cpus(), overwrite=overwrite,
                              progress=lambda msg: click.echo(msg, err=True))
@@ -402,6 +461,7 @@ def tune_cmd(scenario, controller, trials, out, workers, robust, objectives, see
         out = default_folder("tune", sc.name, controller)
     if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not (out / "study.db").exists())):
         _bad_input(f"--out {out} exists and holds no tuning study; choose another folder")
+    _check_out(out)
     click.echo(f"tuning {controller} on {sc.name}: " + ", ".join(f"{g.name} in [{g.low:.3g}, {g.high:.3g}]"
                                                            + (" (x the scenario's)" if g.factor else "")
                                                            for g in setup.gains), err=True)
@@ -455,7 +515,7 @@ def excite_cmd(scenario, out, harmonics, period, q_range, dq_max, ddq_max, frict
     set on the new reference.  Prints the condition number of SCENARIO's reference and of the
     new one over the horizon.
 
-    Exit status: 0 done, 2 bad input (nothing written)."""
+    Exit status: 0 done, 2 bad input (nothing written), 3 the file could not be written."""
     import numpy as np
 
     from .config import dumps
@@ -467,6 +527,7 @@ def excite_cmd(scenario, out, harmonics, period, q_range, dq_max, ddq_max, frict
         _bad_input(f"--out {out} is a folder; give a file name such as {out / 'exciting.toml'}")
     if not out.parent.is_dir():
         _bad_input(f"--out {out}: the folder {out.parent} does not exist")
+    _check_out(out.parent)
     sc, doc = _load(scenario, sets)
     model, horizon = sc.plant.model, sc.t_final
     samples = max(200, int(20 * horizon))
@@ -492,7 +553,7 @@ def excite_cmd(scenario, out, harmonics, period, q_range, dq_max, ddq_max, frict
     except OSError as exc:
         tmp.unlink(missing_ok=True)
         click.echo(f"error: cannot write {out}: {exc.strerror or exc}", err=True)
-        sys.exit(EXIT_BAD_INPUT)
+        sys.exit(EXIT_ENVIRONMENT)
     what = "stacked regressor" + (" with friction columns" if friction else "")
     click.echo(f"condition number of the {what} over {horizon:g} s: {sc.reference.describe()}: {before:.4g}; "
                f"exciting reference: {after:.4g}")

@@ -23,6 +23,7 @@ import os
 import re
 import shutil
 import sys
+import tempfile
 import uuid
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -49,6 +50,54 @@ def default_folder(*parts: str) -> Path:
     """``results/<parts joined by '-'>``, each part made safe: where a command writes when not
     given ``--out`` (always inside ``results/``)."""
     return Path("results") / "-".join(safe_folder_name(p) for p in parts)
+
+
+class DestinationError(ValueError):
+    """A destination that cannot take what a command will write (checked before the work)."""
+
+
+def check_destination(path, *, what: str = "--out", need_bytes: int = 0) -> None:
+    """Refuse, before any work, a destination this process cannot write: the nearest folder of
+    ``path`` that exists must be a folder in which a file can be created, with at least
+    ``need_bytes`` free (an estimate of what the command writes).  Raises
+    :class:`DestinationError` naming the path, the reason and, for space, both sizes."""
+    path = Path(path)
+    anc = path
+    while not anc.exists() and anc != anc.parent:
+        anc = anc.parent
+    if not anc.is_dir():
+        raise DestinationError(f"{what} {path}: {anc} is a file, not a folder")
+    try:
+        fd, name = tempfile.mkstemp(dir=anc, prefix=".dualadapt-write-check-")
+        os.close(fd)
+        os.unlink(name)
+    except OSError as exc:
+        raise DestinationError(f"{what} {path}: cannot write in {anc} ({exc.strerror or exc})") from None
+    free = shutil.disk_usage(anc).free
+    if need_bytes and free < need_bytes:
+        raise DestinationError(f"{what} {path}: {_size(free)} free on its disk, and this needs about "
+                               f"{_size(need_bytes)}; free some space or choose another folder")
+
+
+def _size(nbytes: float) -> str:
+    for unit in ("B", "kB", "MB", "GB"):
+        if nbytes < 1000 or unit == "GB":
+            return f"{nbytes:.0f} {unit}" if unit == "B" else f"{nbytes:.1f} {unit}"
+        nbytes /= 1000.0
+    return f"{nbytes:.1f} TB"  # pragma: no cover
+
+
+def run_size_estimate(scenario: Scenario, names, *, figures: bool = True) -> int:
+    """Bytes a ``run`` of the controllers ``names`` writes, about: the time series (a row a step
+    or control sample, ~22 bytes a value at full precision) and, with figures, ~0.3 MB a figure."""
+    step = scenario.dt if scenario.control_period is None else scenario.control_period
+    rows = int(round(scenario.t_final / step)) + 1
+    n = scenario.plant.n_joints
+    total = 0
+    for name in names:
+        c = scenario.controller(name)
+        total += rows * (1 + 9 * n + c.n_states + len(scenario.plant.state_specs)) * 22
+    return total + (len(names) * 7 + 3) * 300_000 * bool(figures)
 
 
 @contextmanager
