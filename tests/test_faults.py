@@ -189,3 +189,33 @@ def test_the_exit_statuses_are_in_the_help():
     r = CliRunner().invoke(main, ["--help"])
     assert "0 done, 1 a simulation diverged, 2 bad input (nothing run), 3 an environment or I/O failure" in \
         r.output.replace("\n  ", " ").replace("\n", " ")
+
+
+# -- class 6: nothing outlives its parent -----------------------------------------------------------
+@pytest.mark.parametrize("pool", [["--workers", "2"], ["--dask-local", "2"]], ids=["local", "dask-local"])
+def test_a_killed_studys_workers_end_with_it(tmp_path, pool):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    psutil = pytest.importorskip("psutil")
+    if pool[0] == "--dask-local":
+        pytest.importorskip("distributed", reason="the dask extra is not installed")
+    out = tmp_path / "study"
+    proc = subprocess.Popen([sys.executable, "-m", "dualadapt", "montecarlo", "paper", "--n", "400", "--controllers",
+                             "ctc", "--set", "t_final=2", "--out", str(out), "--no-figures", *pool],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 180
+    while time.time() < deadline and proc.poll() is None:
+        time.sleep(0.3)
+        runs = out / "runs.csv"
+        if runs.exists() and runs.read_text().count("\n") > 3:
+            break
+    workers = psutil.Process(proc.pid).children(recursive=True)
+    assert len(workers) >= 2 and proc.poll() is None  # (the study is running on its workers)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    gone, alive = psutil.wait_procs(workers, timeout=15)
+    assert not alive, [p.pid for p in alive]

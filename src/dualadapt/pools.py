@@ -4,6 +4,7 @@ inherited) or a Dask cluster, behind one small interface (``submit``, ``as_compl
 
 from __future__ import annotations
 
+import os
 import sys
 
 __all__ = ["LocalPool", "DaskPool", "PoolError", "keep_freed_memory"]
@@ -41,6 +42,23 @@ def keep_freed_memory() -> bool:
         return False
 
 
+def _local_worker(parent: int) -> None:
+    """A local pool's worker: ends with the study's process (``kill -9`` of it leaves no orphan),
+    and keeps freed memory for reuse."""
+    from ._forked import _die_with_parent
+
+    _die_with_parent(parent)
+    keep_freed_memory()
+
+
+def _cluster_process() -> None:
+    """A local Dask cluster's worker process: ends with the process that started it (the study's,
+    where the cluster's scheduler and nannies run)."""
+    from ._forked import _die_with_parent
+
+    _die_with_parent(os.getppid())
+
+
 class LocalPool:
     """The default executor: a process pool of ``workers`` (compiled code inherited by fork)."""
 
@@ -50,8 +68,8 @@ class LocalPool:
 
         self._cf = cf
         ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
-        self._ex = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
-                                          initializer=keep_freed_memory) if workers > 1 else None
+        self._ex = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_local_worker,
+                                          initargs=(os.getpid(),)) if workers > 1 else None
 
     def submit(self, fn, *args):
         if self._ex is None:  # one worker: run here, when as_completed asks for it
@@ -97,7 +115,10 @@ class DaskPool:
                 self._cluster = LocalCluster(n_workers=local_workers or 2, threads_per_worker=1, processes=True,
                                              dashboard_address=None)
                 self._client = Client(self._cluster)
-                self._client.run(keep_freed_memory)  # our own workers (not those of a shared scheduler)
+                # our own workers (not those of a shared scheduler): they keep freed memory and do
+                # not outlive this process (their nannies live in it)
+                self._client.run(_cluster_process)
+                self._client.run(keep_freed_memory)
         except (OSError, TimeoutError) as exc:
             raise PoolError(f"cannot reach the Dask scheduler {address or '(local cluster)'}: {exc}") from None
 
