@@ -219,3 +219,67 @@ def test_a_killed_studys_workers_end_with_it(tmp_path, pool):
     proc.wait()
     gone, alive = psutil.wait_procs(workers, timeout=15)
     assert not alive, [p.pid for p in alive]
+
+
+# -- class 4: a message, never a traceback ------------------------------------------------------------
+def test_a_urdf_path_that_is_a_symlink_loop_is_refused(tmp_path):
+    (tmp_path / "a.urdf").symlink_to(tmp_path / "b.urdf")
+    (tmp_path / "b.urdf").symlink_to(tmp_path / "a.urdf")
+    doc = tmp_path / "loop.toml"
+    doc.write_text('[robot]\nmodel = "urdf"\npath = "a.urdf"\n[initial]\nq = [0.0]\n[[controllers]]\nname = "c"\n'
+                   'kind = "ctc"\n')
+    r = CliRunner().invoke(main, ["validate", str(doc)])
+    assert r.exit_code == 2 and "robot.path = " in r.output and "cannot be resolved (Symlink loop" in r.output
+    assert "Traceback" not in r.output
+
+
+def test_overwrite_never_replaces_the_folder_you_are_in(tmp_path, monkeypatch):
+    (tmp_path / "keep.txt").write_text("mine")
+    monkeypatch.chdir(tmp_path)
+    for out in (".", str(tmp_path.parent)):
+        r = CliRunner().invoke(main, ["run", "paper", "--out", out, "--overwrite", "--set", "t_final=0.1"])
+        assert r.exit_code == 2 and "is the folder you are in, or holds it" in r.output
+    assert (tmp_path / "keep.txt").read_text() == "mine"
+
+
+@pytest.mark.parametrize("args, says", [
+    (["--scheduler", "notaurl"], "--scheduler 'notaurl' is not a scheduler's address (such as tcp://host:8786)"),
+    (["--n", "1000000000"], "--n 1000000000: a study keeps each sample's rows in memory and in its table; at most "
+                            "1,000,000 samples"),
+])
+def test_a_study_that_cannot_be_had_says_so(tmp_path, args, says):
+    if args[0] == "--scheduler":
+        pytest.importorskip("distributed", reason="the dask extra is not installed")
+        args = ["--n", "2", *args]
+    r = CliRunner().invoke(main, ["montecarlo", "paper", *args, "--set", "t_final=0.1", "--out",
+                                  str(tmp_path / "study")])
+    assert r.exit_code == 2 and says in r.output and "Traceback" not in r.output
+    assert not (tmp_path / "study").exists()
+
+
+@pytest.mark.parametrize("pool", [["--workers", "2"], ["--dask-local", "2"]], ids=["local", "dask-local"])
+def test_ctrl_c_of_a_study_is_one_line(tmp_path, pool):
+    """Ctrl-C reaches the whole process group (the study and its workers): one line, exit 130."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    if pool[0] == "--dask-local":
+        pytest.importorskip("distributed", reason="the dask extra is not installed")
+    out = tmp_path / "study"
+    proc = subprocess.Popen([sys.executable, "-m", "dualadapt", "montecarlo", "paper", "--n", "400", "--controllers",
+                             "ctc", "--set", "t_final=2", "--out", str(out), "--no-figures", "-q", *pool],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.time() + 180
+    while time.time() < deadline and proc.poll() is None:
+        time.sleep(0.3)
+        runs = out / "runs.csv"
+        if runs.exists() and runs.read_text().count("\n") > 3:
+            break
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130
+    assert err.strip().splitlines() == ["interrupted"], err
+    assert (out / "runs.csv").read_text().count("\n") > 3  # the finished rows are kept

@@ -175,6 +175,11 @@ def run_cmd(scenario, out, controllers, sets, overwrite, no_figures, quiet):
         _bad_input(f"--out {out} exists; choose another folder or pass --overwrite")
     if out.exists() and not out.is_dir():
         _bad_input(f"--out {out} is a file, not a folder; it is not replaced")
+    if out.exists() and overwrite:
+        here, target = Path.cwd().resolve(), out.resolve()
+        if here == target or target in here.parents:
+            _bad_input(f"--out {out} is the folder you are in, or holds it: --overwrite would replace it; choose a "
+                       f"folder of its own")
     from .output import run_size_estimate
 
     _check_out(out, need_bytes=run_size_estimate(sc, names, figures=not no_figures))

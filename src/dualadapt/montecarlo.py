@@ -133,6 +133,10 @@ class StudySpec:
         return doc, values
 
 
+#: the most samples (or grid points) a study takes
+MAX_SAMPLES = 1_000_000
+
+
 def make_spec(document: dict, *, seed: int = 0, n: int = 0, perturb: Iterable[str] = (),
               vary: Iterable[str] = ()) -> StudySpec:
     """Check the perturbations / sweep against the document; raises :class:`StudyError`."""
@@ -172,6 +176,10 @@ def make_spec(document: dict, *, seed: int = 0, n: int = 0, perturb: Iterable[st
     spec = StudySpec(doc, seed=int(seed), n=int(n), perturbations=perts, grid=grid)
     if not grid and n < 1:
         raise StudyError(f"--n must be >= 1, got {n}")
+    if spec.n_samples > MAX_SAMPLES:
+        what = f"--n {n}" if not grid else f"the grid's {spec.n_samples} points"
+        raise StudyError(f"{what}: a study keeps each sample's rows in memory and in its table; at most "
+                         f"{MAX_SAMPLES:,} samples (split a larger one into studies with other seeds)")
     # every sample must be a valid scenario: check the first (and, for a grid, every point)
     for i in range(spec.n_samples if grid else 1):
         try:
@@ -316,10 +324,9 @@ def run_study(spec: StudySpec, out, *, pool=None, workers: int | None = None,
                 if new_file:
                     w.writeheader()
                     fh.flush()
-                futures = [pool.submit(run_sample, sj, i) for i in todo]
                 synced = time.monotonic()
                 try:
-                    for fut in pool.as_completed(futures):
+                    for fut in _in_batches(pool, sj, todo, max(256, 16 * (workers or os.cpu_count() or 1))):
                         rows = fut.result()
                         # one write per sample, handed to the OS at once: a killed study leaves at
                         # most a torn last line.  To the disk when a second has passed since the
@@ -347,6 +354,13 @@ def run_study(spec: StudySpec, out, *, pool=None, workers: int | None = None,
         summary = summarize(table, n_joints)
         _write_csv(out / "summary.csv", list(summary[0]) if summary else ["controller"], summary)
     return table
+
+
+def _in_batches(pool, sj: str, todo: list, batch: int):
+    """The samples' futures as they finish, ``batch`` submitted at a time: a long study never holds
+    more than that many queued samples (each carries the study's definition)."""
+    for start in range(0, len(todo), batch):
+        yield from pool.as_completed([pool.submit(run_sample, sj, i) for i in todo[start:start + batch]])
 
 
 def _warm_up(spec: StudySpec) -> None:

@@ -44,19 +44,34 @@ def keep_freed_memory() -> bool:
 
 def _local_worker(parent: int) -> None:
     """A local pool's worker: ends with the study's process (``kill -9`` of it leaves no orphan),
-    and keeps freed memory for reuse."""
+    leaves Ctrl-C to it (the study stops its pool), and keeps freed memory for reuse."""
     from ._forked import _die_with_parent
 
     _die_with_parent(parent)
+    _leave_interrupts_to_the_study()
     keep_freed_memory()
 
 
 def _cluster_process() -> None:
     """A local Dask cluster's worker process: ends with the process that started it (the study's,
-    where the cluster's scheduler and nannies run)."""
+    where the cluster's scheduler and nannies run), and leaves Ctrl-C to it (one line, not a
+    traceback from every worker)."""
+    import logging
+
     from ._forked import _die_with_parent
 
     _die_with_parent(os.getppid())
+    _leave_interrupts_to_the_study()
+    logging.getLogger("distributed").setLevel(logging.ERROR)  # (a cancelled sample's warning, on Ctrl-C)
+
+
+def _leave_interrupts_to_the_study() -> None:
+    import signal
+
+    try:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except ValueError:  # pragma: no cover - not this process's main thread
+        pass
 
 
 class LocalPool:
@@ -119,6 +134,9 @@ class DaskPool:
                 # not outlive this process (their nannies live in it)
                 self._client.run(_cluster_process)
                 self._client.run(keep_freed_memory)
+        except ValueError as exc:  # (an address Dask cannot parse)
+            raise PoolError(f"--scheduler {address!r} is not a scheduler's address (such as tcp://host:8786): "
+                            f"{exc}") from None
         except (OSError, TimeoutError) as exc:
             raise PoolError(f"cannot reach the Dask scheduler {address or '(local cluster)'}: {exc}") from None
 

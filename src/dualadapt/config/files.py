@@ -130,6 +130,13 @@ def _switch_model(doc: dict, controller: dict, chosen: str, key: str) -> None:
         controller.pop(k)
 
 
+def _resolved(path: Path, key: str) -> str:
+    try:
+        return str(path.resolve())
+    except (RuntimeError, OSError) as exc:  # (a symlink loop: RuntimeError before Python 3.13)
+        raise ScenarioError(f"{key} = {str(path)!r}: cannot be resolved ({exc})") from None
+
+
 def load_document(source: str) -> tuple[dict, str]:
     """A built-in scenario's document by name, or a TOML file's; returns (document, label)."""
     if source in SCENARIOS:
@@ -139,13 +146,11 @@ def load_document(source: str) -> tuple[dict, str]:
         raise ScenarioError(f"{source}: neither a built-in scenario ({', '.join(SCENARIOS)}) nor a file")
     try:
         doc = tomllib.loads(path.read_text(encoding="utf-8"))
-        robot = doc.get("robot") if isinstance(doc, dict) else None
-        if isinstance(robot, dict) and isinstance(robot.get("path"), str) and not Path(robot["path"]).is_absolute():
-            # a URDF path is relative to the scenario file, and stored absolute when resolved
-            robot["path"] = str((path.parent / robot["path"]).resolve())
-        plant = doc.get("plant")
-        if isinstance(plant, dict) and isinstance(plant.get("mjcf"), str) and not Path(plant["mjcf"]).is_absolute():
-            plant["mjcf"] = str((path.parent / plant["mjcf"]).resolve())  # (likewise an MJCF file)
+        # a URDF or MJCF path is relative to the scenario file, and stored absolute when resolved
+        for table, key in (("robot", "path"), ("plant", "mjcf")):
+            part = doc.get(table) if isinstance(doc, dict) else None
+            if isinstance(part, dict) and isinstance(part.get(key), str) and not Path(part[key]).is_absolute():
+                part[key] = _resolved(path.parent / part[key], f"{table}.{key}")
         return doc, str(path)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
