@@ -283,3 +283,26 @@ def test_ctrl_c_of_a_study_is_one_line(tmp_path, pool):
     assert proc.returncode == 130
     assert err.strip().splitlines() == ["interrupted"], err
     assert (out / "runs.csv").read_text().count("\n") > 3  # the finished rows are kept
+
+
+# -- class 3: a size guard --------------------------------------------------------------------------
+def test_validate_says_what_a_run_holds_and_writes():
+    r = invoke("validate", "paper")
+    m = re.search(r"a run of every controller: about ([\d.]+) MB in memory, ([\d.]+) MB written", r.output)
+    assert m, r.output
+    assert 100 < float(m.group(1)) < 400 and 30 < float(m.group(2)) < 90  # (measured: ~250 MB, 51 MB)
+    r = invoke("validate", "paper", "--set", "t_final=2000")
+    assert re.search(r"about [\d.]+ GB in memory, [\d.]+ GB written", r.output)
+
+
+def test_a_run_too_large_for_memory_is_refused_before_it_starts(tmp_path):
+    r = CliRunner().invoke(main, ["run", "paper", "--set", "t_final=1e9", "--out", str(tmp_path / "run")])
+    assert r.exit_code == 2 and "this run would hold about" in r.output and "TB in memory" in r.output
+    assert "raise --max-memory" in r.output and not (tmp_path / "run").exists()
+    # the limit is the user's to move: a small one refuses the paper's study, a larger one runs it
+    r = CliRunner().invoke(main, ["run", "paper", "--controllers", "ctc", "--max-memory", "0.1", "--set",
+                                  "t_final=200", "--out", str(tmp_path / "run")])
+    assert r.exit_code == 2 and "the limit is 100.0 MB" in r.output
+    r = CliRunner().invoke(main, ["run", "paper", "--controllers", "ctc", "--max-memory", "2", "--set", "t_final=1",
+                                  "--out", str(tmp_path / "run"), "--no-figures", "-q"])
+    assert r.exit_code == 0, r.output

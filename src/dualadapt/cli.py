@@ -126,11 +126,17 @@ def show_cmd(scenario, sets):
 @click.argument("file")
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", help=_SET_HELP)
 def validate_cmd(file, sets):
-    """Check a scenario FILE (or built-in name) without running it."""
+    """Check a scenario FILE (or built-in name) without running it; print what a run of it would
+    hold in memory and write."""
+    from .output import run_memory_estimate, run_size_estimate, size_text
+
     sc, _ = _load(file, sets)
     click.echo(f"{file}: valid scenario {sc.name!r}: {sc.plant.n_joints} joints, "
                f"{len(sc.controllers)} controllers ({', '.join(c.name for c in sc.controllers)}), "
                f"T = {sc.t_final:g} s, dt = {sc.dt:g} s")
+    names = [c.name for c in sc.controllers]
+    click.echo(f"a run of every controller: about {size_text(run_memory_estimate(sc, names))} in memory, "
+               f"{size_text(run_size_estimate(sc, names))} written (with the figures)")
     for ev in sc.plant.events:
         if ev.t > sc.t_final:
             click.echo(f"note: the event at t = {ev.t:g} s is after T = {sc.t_final:g} s and never happens in this run")
@@ -145,8 +151,11 @@ def validate_cmd(file, sets):
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", help=_SET_HELP)
 @click.option("--overwrite", is_flag=True, help="Replace an existing output folder (once the new one is complete).")
 @click.option("--no-figures", is_flag=True, help="Skip figures and report.html (faster).")
+@click.option("--max-memory", type=click.FloatRange(min=0, min_open=True), default=None, metavar="GB",
+              help="Refuse a run estimated to need more memory than this (default: half this machine's, "
+                   "at most 8 GB; `dualadapt validate` prints the estimate).")
 @click.option("--quiet", "-q", is_flag=True, help="Print nothing but errors.")
-def run_cmd(scenario, out, controllers, sets, overwrite, no_figures, quiet):
+def run_cmd(scenario, out, controllers, sets, overwrite, no_figures, max_memory, quiet):
     """Run SCENARIO (a built-in name, see `dualadapt scenarios`, or a TOML scenario file).
 
     Writes report.html, the figures (PNG and SVG, in figures/), metrics.json, metrics.csv, one
@@ -180,8 +189,15 @@ def run_cmd(scenario, out, controllers, sets, overwrite, no_figures, quiet):
         if here == target or target in here.parents:
             _bad_input(f"--out {out} is the folder you are in, or holds it: --overwrite would replace it; choose a "
                        f"folder of its own")
-    from .output import run_size_estimate
+    from .output import physical_memory, run_memory_estimate, run_size_estimate, size_text
 
+    need = run_memory_estimate(sc, names)
+    limit = max_memory * 1e9 if max_memory is not None else min(8e9, 0.5 * (physical_memory() or 8e9))
+    if need > limit:
+        _bad_input(f"this run would hold about {size_text(need)} in memory (T = {sc.t_final:g} s, "
+                   f"{len(names)} controllers, a row every "
+                   f"{sc.dt if sc.control_period is None else sc.control_period:g} s); the limit is "
+                   f"{size_text(limit)}: shorten t_final, run fewer --controllers, or raise --max-memory")
     _check_out(out, need_bytes=run_size_estimate(sc, names, figures=not no_figures))
 
     echo = (lambda *a, **k: None) if quiet else click.echo

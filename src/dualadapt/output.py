@@ -75,29 +75,49 @@ def check_destination(path, *, what: str = "--out", need_bytes: int = 0) -> None
         raise DestinationError(f"{what} {path}: cannot write in {anc} ({exc.strerror or exc})") from None
     free = shutil.disk_usage(anc).free
     if need_bytes and free < need_bytes:
-        raise DestinationError(f"{what} {path}: {_size(free)} free on its disk, and this needs about "
-                               f"{_size(need_bytes)}; free some space or choose another folder")
+        raise DestinationError(f"{what} {path}: {size_text(free)} free on its disk, and this needs about "
+                               f"{size_text(need_bytes)}; free some space or choose another folder")
 
 
-def _size(nbytes: float) -> str:
-    for unit in ("B", "kB", "MB", "GB"):
-        if nbytes < 1000 or unit == "GB":
+def size_text(nbytes: float) -> str:
+    """``1.2 MB``: a size for a message."""
+    for unit in ("B", "kB", "MB", "GB", "TB"):
+        if nbytes < 1000 or unit == "TB":
             return f"{nbytes:.0f} {unit}" if unit == "B" else f"{nbytes:.1f} {unit}"
         nbytes /= 1000.0
-    return f"{nbytes:.1f} TB"  # pragma: no cover
+    raise AssertionError("unreachable")  # pragma: no cover
 
 
 def run_size_estimate(scenario: Scenario, names, *, figures: bool = True) -> int:
     """Bytes a ``run`` of the controllers ``names`` writes, about: the time series (a row a step
     or control sample, ~22 bytes a value at full precision) and, with figures, ~0.3 MB a figure."""
+    rows, cols = _rows_and_columns(scenario, names)
+    return rows * sum(cols) * 22 + (len(names) * 7 + 3) * 300_000 * bool(figures)
+
+
+def _rows_and_columns(scenario: Scenario, names):
     step = scenario.dt if scenario.control_period is None else scenario.control_period
     rows = int(round(scenario.t_final / step)) + 1
     n = scenario.plant.n_joints
-    total = 0
-    for name in names:
-        c = scenario.controller(name)
-        total += rows * (1 + 9 * n + c.n_states + len(scenario.plant.state_specs)) * 22
-    return total + (len(names) * 7 + 3) * 300_000 * bool(figures)
+    plant_states = sum(spec.size for spec in scenario.plant.state_specs)
+    return rows, [1 + 9 * n + scenario.controller(name).n_states + plant_states for name in names]
+
+
+def run_memory_estimate(scenario: Scenario, names) -> int:
+    """Bytes a ``run`` of the controllers ``names`` holds in memory at its peak, about: each
+    result's record (8 bytes a value, a row a step or control sample) about three times over (the
+    worker's, the copy it sends back, the files' buffers), and ~150 MB for the process itself
+    (measured on the paper's study: 370 MB at T = 100 s, 616 MB at 200 s)."""
+    rows, cols = _rows_and_columns(scenario, names)
+    return int(3.2 * 8 * rows * sum(cols)) + 150_000_000
+
+
+def physical_memory() -> int | None:
+    """This machine's memory in bytes (None where it cannot be read)."""
+    try:
+        return int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - not POSIX
+        return None
 
 
 @contextmanager

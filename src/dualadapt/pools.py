@@ -119,14 +119,21 @@ class DaskPool:
             from distributed import Client, LocalCluster
         except ImportError:
             raise PoolError("Dask is not installed: pip install 'dualadapt[dask]'") from None
+        import logging
+
         from distributed import as_completed
 
         self._as_completed = as_completed
         self._cluster = None
+        # (Ctrl-C while the client waits makes distributed's own cancel callback fail, logged by
+        # tornado as a traceback: the interrupt is reported in one line by the command instead)
+        logging.getLogger("tornado.application").setLevel(logging.CRITICAL)
         try:
             if address:
                 self._client = Client(address, timeout="20s")
             else:
+                # (our own cluster: its shutdown on Ctrl-C or at the end is not news to the user)
+                logging.getLogger("distributed").setLevel(logging.ERROR)
                 self._cluster = LocalCluster(n_workers=local_workers or 2, threads_per_worker=1, processes=True,
                                              dashboard_address=None)
                 self._client = Client(self._cluster)
