@@ -30,6 +30,15 @@ def test_benchmark_baselines_agree_on_the_answer():
     assert data["fused_dual"]["max_abs_state_difference"] < 1e-9
     np.testing.assert_allclose(rows[("fused", "dual")]["rms_error_second_half"], compiled, rtol=1e-9)
     assert "fused dual loop" in text
+    mj = data["mujoco"]
+    if mj is not None:  # (the mujoco extra): both scenarios beside MuJoCo stepping alone, every run ok
+        assert set(mj) == {"paper-mujoco", "panda-mujoco"} or set(mj) == {"paper-mujoco"}
+        for v in mj.values():
+            assert v["stepping_s"] > 0 and all(r["status"] == "OK" and r["seconds"] > 0 for r in v["runs"].values())
+        native = mj["paper-mujoco"]["native_friction"]
+        assert set(native) == {"dual", "slotine_li", "fuzzy", "ctc"}
+        assert all(abs(c) < 0.03 for r in native.values() for c in r["rms_error_change"] + r["rms_torque_change"])
+        assert "MuJoCo as the plant" in text and "controller's share" in text
     assert "long commands" not in text  # (only with studies=True: a few minutes)
     data["studies"] = {"learning_empty_cache_s": 95.2, "learning_warm_cache_s": 47.9, "tune_200_trials_s": 31.0}
     text = format_report(data)

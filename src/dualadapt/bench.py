@@ -527,7 +527,7 @@ def run_benchmarks(*, repeat: int = 7, numpy_seconds: float = 2.0, cold: bool = 
     mc_info = _montecarlo(mc_samples) if mc_samples else None
     studies_info = _studies() if studies else None
     rows += _panda_rows(base)
-    mujoco_info = bench_mujoco.mujoco_benchmarks() if mujoco else None
+    mujoco_info = bench_mujoco.mujoco_benchmarks(repeat=max(1, min(5, repeat))) if mujoco else None
 
     cold_info = None
     if cold:
