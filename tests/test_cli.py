@@ -239,3 +239,14 @@ def test_excite_writes_a_scenario_whose_reference_is_better_conditioned(tmp_path
     # it does not replace a file it did not write
     again = invoke("excite", "paper", "--out", str(out))
     assert again.exit_code == 2 and "exists" in again.output
+
+
+def test_a_run_reports_compiling_apart_from_simulating(tmp_path):
+    out = tmp_path / "run"
+    r = invoke("run", "paper", "--controllers", "dual,ctc", "--set", "t_final=1", "--out", str(out), "--no-figures")
+    assert r.exit_code == 0, r.output
+    assert re.search(r"simulating [\d.]+ s, after [\d.]+ s compiling or loading the closed loops; summed over the "
+                     r"controllers, [\d.]+ s on the clock", r.output)
+    timings = json.loads((out / "metrics.json").read_text())["timings_s"]
+    assert set(timings) == {"dual", "ctc"}
+    assert all(t["prepare_s"] > 0 and t["simulate_s"] > 0 for t in timings.values())

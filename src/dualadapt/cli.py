@@ -205,13 +205,16 @@ def run_cmd(scenario, out, controllers, sets, overwrite, no_figures, max_memory,
     t0 = time.perf_counter()
     if not quiet:
         click.echo(f"simulating {', '.join(names)} ...", err=True)
-    results = sc.run(names, workers=_WORKERS, meanwhile=lambda: prepare_output(not no_figures))
+    timings: dict = {}
+    results = sc.run(names, workers=_WORKERS, meanwhile=lambda: prepare_output(not no_figures), timings=timings)
     elapsed = time.perf_counter() - t0
+    prepare_s = sum(t["prepare_s"] for t in timings.values())
+    simulate_s = sum(t["simulate_s"] for t in timings.values())
     if not no_figures and not quiet:
         click.echo("drawing figures and the report ...", err=True)
     try:
         summary = write_run(out, sc, results, document=doc, figures=not no_figures, elapsed=elapsed,
-                            overwrite=overwrite, workers=_WORKERS)
+                            overwrite=overwrite, workers=_WORKERS, timings=timings)
     except OSError as exc:  # (the partial folder is gone, or kept beside a racing run's; the numbers are not lost)
         from .metrics import compute_metrics
         from .output import _table
@@ -225,7 +228,8 @@ def run_cmd(scenario, out, controllers, sets, overwrite, no_figures, max_memory,
         sys.exit(EXIT_ENVIRONMENT)
     echo("")
     echo(summary.table)
-    echo(f"\nwrote {out}  ({elapsed:.2f} s of simulation)")
+    echo(f"\nwrote {out}  (simulating {simulate_s:.2f} s, after {prepare_s:.2f} s compiling or loading the closed "
+         f"loops; summed over the controllers, {elapsed:.2f} s on the clock)")
     if summary.skipped:
         echo(summary.skipped)
     elif summary.report is not None:

@@ -3,9 +3,11 @@
 Layout of the folder::
 
     scenario.txt          the scenario as run (plant, reference, gains, every default)
-    metrics.json          {"scenario", "version", "elapsed_s", "controllers": {name: {"joints":
-                          [{metric: value, ...}, ...], "status", "diverged_at", "final_params",
-                          "true_params"}}}
+    metrics.json          {"scenario", "version", "elapsed_s", "timings_s": {name: {"prepare_s",
+                          "simulate_s"}}, "controllers": {name: {"joints": [{metric: value, ...},
+                          ...], "status", "diverged_at", "final_params", "true_params"}}}
+                          (elapsed_s: the simulations on the clock; prepare_s: compiling or
+                          loading a controller's closed loop; simulate_s: its run)
     metrics.csv           one row per controller and joint
     timeseries/<name>.csv every recorded signal of each controller, columns named
 
@@ -244,12 +246,14 @@ class RunSummary:
     report: Path | None = None
 
 
-def metrics_document(scenario: Scenario, metrics: dict[str, Metrics], elapsed: float | None = None) -> dict:
+def metrics_document(scenario: Scenario, metrics: dict[str, Metrics], elapsed: float | None = None,
+                     timings: dict | None = None) -> dict:
     """The ``metrics.json`` document (layout in the module docstring)."""
     return {
         "scenario": scenario.name,
         "version": __version__,
         "elapsed_s": elapsed,
+        "timings_s": timings or {},
         "controllers": {
             name: {
                 "joints": m.to_dict()["joints"],
@@ -282,7 +286,7 @@ def _table(metrics: dict[str, Metrics]) -> str:
 
 def write_run(out, scenario: Scenario, results: dict[str, SimulationResult], *, document: dict | None = None,
               figures: bool = True, elapsed: float | None = None, overwrite: bool = False,
-              workers: int = 1) -> RunSummary:
+              workers: int = 1, timings: dict | None = None) -> RunSummary:
     """Write ``results`` of ``scenario`` into the folder ``out`` (layout in the module docstring).
 
     ``document``: the resolved scenario document, written as ``scenario.toml`` (re-runs to the
@@ -303,7 +307,7 @@ def write_run(out, scenario: Scenario, results: dict[str, SimulationResult], *, 
             from .config import dumps
 
             (tmp / "scenario.toml").write_text(dumps(document))
-        doc = metrics_document(scenario, metrics, elapsed)
+        doc = metrics_document(scenario, metrics, elapsed, timings)
         (tmp / "metrics.json").write_text(json.dumps(doc, indent=2) + "\n")
         with open(tmp / "metrics.csv", "w", newline="") as fh:
             w = csv.writer(fh)
@@ -317,7 +321,7 @@ def write_run(out, scenario: Scenario, results: dict[str, SimulationResult], *, 
         run_jobs([(f"time series {name}", r.to_csv, (tmp / "timeseries" / f"{name}.csv",))
                   for name, r in results.items()], workers)
         if draw is not None:
-            draw(tmp, scenario, results, metrics, elapsed, workers)
+            draw(tmp, scenario, results, metrics, elapsed, workers, timings)
     return RunSummary(out, metrics, _table(metrics), skipped, out / "report.html" if draw is not None else None)
 
 
@@ -341,7 +345,7 @@ def _figure_writer(wanted: bool):
         return None, "figures and report.html skipped: they need matplotlib (pip install 'dualadapt[plot]')"
     from .report import write_report
 
-    def draw(tmp, scenario, results, metrics, elapsed, workers):
+    def draw(tmp, scenario, results, metrics, elapsed, workers, timings=None):
         figs = write_figures(tmp / "figures", scenario, results, workers=workers)
         notes, captions = [], {}
         if scenario.plant.engine is not None:  # MuJoCo's picture of the arm, where it can render
@@ -354,6 +358,7 @@ def _figure_writer(wanted: bool):
                                          f"{first.t[-1]:g} s, as MuJoCo renders its plant")
             except RenderingUnavailable as exc:
                 notes.append(f"No filmstrip of the arm: {exc}.")
-        write_report(tmp / "report.html", scenario, metrics, figs, elapsed=elapsed, notes=notes, captions=captions)
+        write_report(tmp / "report.html", scenario, metrics, figs, elapsed=elapsed, notes=notes, captions=captions,
+                     timings=timings)
 
     return draw, ""

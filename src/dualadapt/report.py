@@ -78,7 +78,8 @@ def figure_html(name: str, path, caption: str | None = None) -> str:
 
 
 def render_report(scenario: Scenario, metrics: dict[str, Metrics], figures: dict[str, Path], *,
-                  elapsed: float | None = None, notes=(), captions: dict[str, str] | None = None) -> str:
+                  elapsed: float | None = None, notes=(), captions: dict[str, str] | None = None,
+                  timings: dict | None = None) -> str:
     """The report page as a string; ``figures`` maps a name to a PNG file to embed (``captions``
     a name to its caption, default the name); ``notes`` are paragraphs shown above the figures."""
     diverged = [m for m in metrics.values() if m.status != "ok"]
@@ -89,7 +90,11 @@ def render_report(scenario: Scenario, metrics: dict[str, Metrics], figures: dict
     )
     figs = [figure_html(name, path, (captions or {}).get(name)) for name, path in figures.items()]
     noted = "".join(f"<p class='note'>{html.escape(n)}</p>" for n in notes)
-    took = "" if elapsed is None else f", simulation took {elapsed:.2f} s"
+    took = "" if elapsed is None else f", the simulations took {elapsed:.2f} s"
+    if elapsed is not None and timings:
+        took = (f", simulating took {sum(t['simulate_s'] for t in timings.values()):.2f} s after "
+                f"{sum(t['prepare_s'] for t in timings.values()):.2f} s compiling or loading the closed loops (summed "
+                f"over the controllers; {elapsed:.2f} s on the clock)")
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>dualadapt: {html.escape(scenario.name)}</title>
 <style>{CSS}</style></head><body>
@@ -109,8 +114,9 @@ def render_report(scenario: Scenario, metrics: dict[str, Metrics], figures: dict
 
 
 def write_report(path, scenario: Scenario, metrics: dict[str, Metrics], figures: dict[str, Path], *,
-                 elapsed: float | None = None, notes=(), captions: dict[str, str] | None = None) -> Path:
+                 elapsed: float | None = None, notes=(), captions: dict[str, str] | None = None,
+                 timings: dict | None = None) -> Path:
     path = Path(path)
-    path.write_text(render_report(scenario, metrics, figures, elapsed=elapsed, notes=notes, captions=captions),
-                    encoding="utf-8")
+    path.write_text(render_report(scenario, metrics, figures, elapsed=elapsed, notes=notes, captions=captions,
+                                  timings=timings), encoding="utf-8")
     return path

@@ -104,10 +104,13 @@ class Scenario:
         kw.update(overrides)
         return simulate(self.plant, controller, self.reference, **kw)
 
-    def run(self, names=None, *, workers: int = 1, meanwhile=None, **overrides) -> dict[str, SimulationResult]:
+    def run(self, names=None, *, workers: int = 1, meanwhile=None, timings: dict | None = None,
+            **overrides) -> dict[str, SimulationResult]:
         """Simulate the named controllers (all by default); the results in that order.
         ``overrides`` as in :meth:`simulate` (``t_final=...``); ``meanwhile()``, if given, runs in
-        this process while the workers simulate.
+        this process while the workers simulate.  ``timings``, if given, receives for each
+        controller ``{"prepare_s", "simulate_s"}``: the seconds spent compiling (or loading from
+        the cache) its closed loop, measured by a one-step run first, and those of the run itself.
 
         With ``workers > 1`` (on Linux) the controllers run at once in forked processes
         (:func:`dualadapt._forked.run_jobs`), the largest law first.  Each controller has its
@@ -120,8 +123,14 @@ class Scenario:
             self.controller(name)  # (an unknown name: KeyError here, not in a worker)
         # the longest compilation first: the law with the most terms and states
         order = sorted(chosen, key=lambda n: -(len(self.controller(n).terms) + self.controller(n).n_states))
-        simulate = functools.partial(self.simulate, **overrides) if overrides else self.simulate
-        done = run_jobs([(f"controller {n}", simulate, (n,)) for n in order], workers, meanwhile)
+        if timings is None:
+            simulate = functools.partial(self.simulate, **overrides) if overrides else self.simulate
+            done = run_jobs([(f"controller {n}", simulate, (n,)) for n in order], workers, meanwhile)
+        else:
+            timed = run_jobs([(f"controller {n}", _simulate_timed, (self, n, overrides)) for n in order], workers,
+                             meanwhile)
+            done = [r for r, _, _ in timed]
+            timings.update({n: {"prepare_s": a, "simulate_s": b} for n, (_, a, b) in zip(order, timed)})
         results = dict(zip(order, done))
         return {name: results[name] for name in chosen}
 
@@ -169,6 +178,20 @@ class Scenario:
                          + ", ".join(f"{k}={v:.6g}" for k, v in zip(c.model.param_names, c.model.params)))
         lines += [f"  note: {n}" for n in self.notes]
         return "\n".join(lines)
+
+
+def _simulate_timed(scenario: Scenario, name: str, overrides: dict):
+    """``(result, prepare_s, simulate_s)``: one step first (compiles or loads the closed loop),
+    then the run."""
+    import time
+
+    t0 = time.perf_counter()
+    step = scenario.dt if overrides.get("control_period", scenario.control_period) is None else \
+        overrides.get("control_period", scenario.control_period)
+    scenario.simulate(name, **{**overrides, "t_final": step})
+    t1 = time.perf_counter()
+    result = scenario.simulate(name, **overrides)
+    return result, t1 - t0, time.perf_counter() - t1
 
 
 def paper_scenario(
