@@ -192,27 +192,38 @@ def test_the_exit_statuses_are_in_the_help():
 
 
 # -- class 6: nothing outlives its parent -----------------------------------------------------------
-@pytest.mark.parametrize("pool", [["--workers", "2"], ["--dask-local", "2"]], ids=["local", "dask-local"])
-def test_a_killed_studys_workers_end_with_it(tmp_path, pool):
-    import os
-    import signal
+def _study_under_way(out, pool, **popen):
+    """A 400-sample study started in a process of its own on ``pool``, returned once it has
+    written a few rows (its workers are running)."""
     import subprocess
     import sys
     import time
 
-    psutil = pytest.importorskip("psutil")
     if pool[0] == "--dask-local":
         pytest.importorskip("distributed", reason="the dask extra is not installed")
-    out = tmp_path / "study"
     proc = subprocess.Popen([sys.executable, "-m", "dualadapt", "montecarlo", "paper", "--n", "400", "--controllers",
-                             "ctc", "--set", "t_final=2", "--out", str(out), "--no-figures", *pool],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                             "ctc", "--set", "t_final=2", "--out", str(out), "--no-figures", "-q", *pool], **popen)
     deadline = time.time() + 180
     while time.time() < deadline and proc.poll() is None:
         time.sleep(0.3)
         runs = out / "runs.csv"
         if runs.exists() and runs.read_text().count("\n") > 3:
             break
+    return proc
+
+
+POOLS = pytest.mark.parametrize("pool", [["--workers", "2"], ["--dask-local", "2"]],
+                                ids=["local", "dask-local"])
+
+
+@POOLS
+def test_a_killed_studys_workers_end_with_it(tmp_path, pool):
+    import os
+    import signal
+    import subprocess
+
+    psutil = pytest.importorskip("psutil")
+    proc = _study_under_way(tmp_path / "study", pool, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     workers = psutil.Process(proc.pid).children(recursive=True)
     assert len(workers) >= 2 and proc.poll() is None  # (the study is running on its workers)
     os.kill(proc.pid, signal.SIGKILL)
@@ -257,27 +268,16 @@ def test_a_study_that_cannot_be_had_says_so(tmp_path, args, says):
     assert not (tmp_path / "study").exists()
 
 
-@pytest.mark.parametrize("pool", [["--workers", "2"], ["--dask-local", "2"]], ids=["local", "dask-local"])
+@POOLS
 def test_ctrl_c_of_a_study_is_one_line(tmp_path, pool):
     """Ctrl-C reaches the whole process group (the study and its workers): one line, exit 130."""
     import os
     import signal
     import subprocess
-    import sys
-    import time
 
-    if pool[0] == "--dask-local":
-        pytest.importorskip("distributed", reason="the dask extra is not installed")
     out = tmp_path / "study"
-    proc = subprocess.Popen([sys.executable, "-m", "dualadapt", "montecarlo", "paper", "--n", "400", "--controllers",
-                             "ctc", "--set", "t_final=2", "--out", str(out), "--no-figures", "-q", *pool],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
-    deadline = time.time() + 180
-    while time.time() < deadline and proc.poll() is None:
-        time.sleep(0.3)
-        runs = out / "runs.csv"
-        if runs.exists() and runs.read_text().count("\n") > 3:
-            break
+    proc = _study_under_way(out, pool, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
     os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130

@@ -39,11 +39,20 @@ def _die_with_parent(parent: int) -> None:
         os._exit(1)
 
 
+def worker_of(parent: int) -> None:
+    """Make this process a worker of ``parent``: Ctrl-C is the parent's to handle (it stops its
+    workers, and says so in one line), and a killed parent leaves no orphan."""
+    try:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except ValueError:  # pragma: no cover - not this process's main thread
+        pass
+    _die_with_parent(parent)
+
+
 def _init(jobs: list, parent: int) -> None:
     global _JOBS
     _JOBS = jobs
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C: the parent stops the pool
-    _die_with_parent(parent)  # a killed parent leaves no orphan
+    worker_of(parent)
 
 
 def _run(index: int):

@@ -196,7 +196,7 @@ def run_cmd(scenario, out, controllers, sets, overwrite, no_figures, max_memory,
     if need > limit:
         _bad_input(f"this run would hold about {size_text(need)} in memory (T = {sc.t_final:g} s, "
                    f"{len(names)} controllers, a row every "
-                   f"{sc.dt if sc.control_period is None else sc.control_period:g} s); the limit is "
+                   f"{sc.record_step:g} s); the limit is "
                    f"{size_text(limit)}: shorten t_final, run fewer --controllers, or raise --max-memory")
     _check_out(out, need_bytes=run_size_estimate(sc, names, figures=not no_figures))
 
@@ -217,10 +217,10 @@ def run_cmd(scenario, out, controllers, sets, overwrite, no_figures, max_memory,
                             overwrite=overwrite, workers=_WORKERS, timings=timings)
     except OSError as exc:  # (the partial folder is gone, or kept beside a racing run's; the numbers are not lost)
         from .metrics import compute_metrics
-        from .output import _table
+        from .output import RunConflict, _table
 
         click.echo(_table({name: compute_metrics(r) for name, r in results.items()}))
-        if isinstance(exc, FileExistsError) and "meanwhile" in str(exc):
+        if isinstance(exc, RunConflict):
             click.echo(f"error: {exc}", err=True)
         else:
             click.echo(f"error: the results could not be written to {out}: {_os_error(exc)}; the metrics are "

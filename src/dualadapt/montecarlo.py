@@ -370,7 +370,7 @@ def _warm_up(spec: StudySpec) -> None:
     from ._forked import available_cpus
 
     sc = build(validate(spec.document))
-    step = sc.dt if sc.control_period is None else sc.control_period
+    step = sc.record_step
     names = [c.name for c in sc.controllers]
     if len(names) > 1:
         sc.run(names, workers=available_cpus(), t_final=step)

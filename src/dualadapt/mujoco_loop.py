@@ -165,7 +165,7 @@ def simulate_mujoco(plant, controller, reference, *, nsub: int, nsamples: int, d
     B = np.zeros(LawWork.size(n, nw) + 11 * n + 2 * nz)
     F_slot = B[LawWork.size(n, nw) + 6 * n:LawWork.size(n, nw) + 7 * n]
     nx = x0.shape[0]
-    x = np.ascontiguousarray(np.concatenate([x0[:2 * n], x0[2 * n:]]))
+    x = x0.copy()  # [q, dq, z]: a stateless plant friction has no state of its own
     REC = np.empty((nsamples + 1, nx + 7 * n))
     cols = [slice(0, nx)] + [slice(nx + i * n, nx + (i + 1) * n) for i in range(7)]
     rec = Record(*(REC[:, c] for c in cols))

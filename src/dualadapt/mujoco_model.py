@@ -39,7 +39,7 @@ import numpy as np
 
 from .friction import Friction
 
-__all__ = ["MujocoEngine", "MujocoSystem", "build_mujoco", "two_link_mjcf", "mujoco_version"]
+__all__ = ["MujocoEngine", "MujocoSystem", "build_mujoco", "two_link_mjcf"]
 
 INTEGRATORS = ("RK4", "Euler", "implicit", "implicitfast")
 #: the MjModel arrays that hold the bodies' inertials (what a parameter event changes)
@@ -55,10 +55,6 @@ def _mujoco():
     except ImportError:
         raise ImportError("the MuJoCo plant needs the mujoco package: pip install 'dualadapt[mujoco]'") from None
     return mujoco
-
-
-def mujoco_version() -> str:
-    return _mujoco().__version__
 
 
 @dataclass(frozen=True)
@@ -117,7 +113,7 @@ class MujocoEngine:
 
 def mujoco_version_or_none() -> str:
     try:
-        return mujoco_version()
+        return _mujoco().__version__
     except ImportError:
         return "(not installed)"
 
@@ -240,7 +236,7 @@ def _check_friction(plant, engine: MujocoEngine) -> None:
                 raise ValueError(f"MuJoCo's native friction is joint damping (viscous) and frictionloss (Coulomb): "
                                  f"it cannot express {f.describe()}; use friction = \"exact\" or viscous_coulomb "
                                  f"friction")
-    if engine.friction == "native" and plant.events and any(ev.friction is not None for ev in plant.events):
+    if engine.friction == "native" and any(ev.friction is not None for ev in plant.events):
         raise ValueError("MuJoCo's native friction is fixed in the model: a friction event needs friction = \"exact\"")
 
 
@@ -344,29 +340,19 @@ def _urdf_spec(robot, a):
 def _urdf_source(robot):
     """(URDF path, collision-mesh folder or None, locked joint names) of a PinocchioModel."""
     src = robot._source
-    locked = tuple(src[-2]) if src is not None else ()
     if src is None:
         raise ValueError(f"{robot!r} was not built from a URDF file: the MuJoCo plant needs one, or give [plant] mjcf")
+    locked = tuple(src[-2])
     if src[0] == "example_robot":
         import example_robot_data.robots_loader as rl
 
-        loader = next((c for c in vars(rl).values() if isinstance(c, type) and issubclass(c, rl.RobotLoader)
-                       and getattr(c, "path", None) and _loader_name(c) == src[1]), None)
+        loader = getattr(rl, "ROBOTS", {}).get(src[1])
         if loader is None:
             raise ValueError(f"example robot {src[1]!r}: its URDF was not found for MuJoCo")
         base = Path(rl.getModelPath(loader.path)) / loader.path
         urdf = base / loader.urdf_subpath / loader.urdf_filename
         return urdf, base / "meshes" / "collision", locked
     return Path(src[1]), None, locked
-
-
-def _loader_name(cls) -> str:
-    import example_robot_data.robots_loader as rl
-
-    for name, c in getattr(rl, "ROBOTS", {}).items():
-        if c is cls:
-            return name
-    return ""
 
 
 def _urdf_with_meshes(mj, urdf: Path, meshdir: Path):
@@ -383,14 +369,12 @@ def _urdf_with_meshes(mj, urdf: Path, meshdir: Path):
 def _finish(mj, spec, plant, engine: MujocoEngine, dt: float, names, gravity):
     n = plant.n_joints
     spec.option.timestep = float(dt)
-    spec.option.integrator = getattr(mj.mjtIntegrator, {"RK4": "mjINT_RK4", "Euler": "mjINT_EULER",
-                                                        "implicit": "mjINT_IMPLICIT",
-                                                        "implicitfast": "mjINT_IMPLICITFAST"}[engine.integrator])
+    spec.option.integrator = getattr(mj.mjtIntegrator, f"mjINT_{engine.integrator.upper()}")
     if gravity is not None:
         spec.option.gravity = gravity
     if not engine.contacts:
         spec.option.disableflags |= int(mj.mjtDisableBit.mjDSBL_CONTACT)
-    joints = [j for j in spec.joints]
+    joints = list(spec.joints)
     got = [j.name for j in joints]
     if got != list(names):
         raise ValueError(f"the MuJoCo model's joints {got} are not the robot's {list(names)} (same names, same order)")
@@ -399,10 +383,10 @@ def _finish(mj, spec, plant, engine: MujocoEngine, dt: float, names, gravity):
     fc = friction.coulomb if isinstance(friction, Friction) else np.zeros(n)
     arm = engine.armatures(n)
     limits = (plant.actuator.limits(n) if plant.actuator is not None else np.full(n, math.inf))
+    native = engine.friction == "native"
     for i, j in enumerate(joints):
         if j.type not in (mj.mjtJoint.mjJNT_HINGE, mj.mjtJoint.mjJNT_SLIDE):
             raise ValueError(f"MuJoCo joint {j.name!r} is not a hinge or slide joint")
-        native = engine.friction == "native"
         # (since MuJoCo 3.7 damping is a polynomial in the velocity: the linear term alone)
         damping = np.zeros_like(np.atleast_1d(np.asarray(j.damping, dtype=float)))
         damping[0] = fv[i] if native else 0.0

@@ -54,11 +54,15 @@ def default_folder(*parts: str) -> Path:
     return Path("results") / "-".join(safe_folder_name(p) for p in parts)
 
 
+class RunConflict(FileExistsError):
+    """Another run published the same folder meanwhile; this run's results were kept beside it."""
+
+
 class DestinationError(ValueError):
     """A destination that cannot take what a command will write (checked before the work)."""
 
 
-def check_destination(path, *, what: str = "--out", need_bytes: int = 0) -> None:
+def check_destination(path, *, need_bytes: int = 0) -> None:
     """Refuse, before any work, a destination this process cannot write: the nearest folder of
     ``path`` that exists must be a folder in which a file can be created, with at least
     ``need_bytes`` free (an estimate of what the command writes).  Raises
@@ -68,16 +72,16 @@ def check_destination(path, *, what: str = "--out", need_bytes: int = 0) -> None
     while not anc.exists() and anc != anc.parent:
         anc = anc.parent
     if not anc.is_dir():
-        raise DestinationError(f"{what} {path}: {anc} is a file, not a folder")
+        raise DestinationError(f"--out {path}: {anc} is a file, not a folder")
     try:
         fd, name = tempfile.mkstemp(dir=anc, prefix=".dualadapt-write-check-")
         os.close(fd)
         os.unlink(name)
     except OSError as exc:
-        raise DestinationError(f"{what} {path}: cannot write in {anc} ({exc.strerror or exc})") from None
+        raise DestinationError(f"--out {path}: cannot write in {anc} ({exc.strerror or exc})") from None
     free = shutil.disk_usage(anc).free
     if need_bytes and free < need_bytes:
-        raise DestinationError(f"{what} {path}: {size_text(free)} free on its disk, and this needs about "
+        raise DestinationError(f"--out {path}: {size_text(free)} free on its disk, and this needs about "
                                f"{size_text(need_bytes)}; free some space or choose another folder")
 
 
@@ -98,8 +102,7 @@ def run_size_estimate(scenario: Scenario, names, *, figures: bool = True) -> int
 
 
 def _rows_and_columns(scenario: Scenario, names):
-    step = scenario.dt if scenario.control_period is None else scenario.control_period
-    rows = int(round(scenario.t_final / step)) + 1
+    rows = int(round(scenario.t_final / scenario.record_step)) + 1
     n = scenario.plant.n_joints
     plant_states = sum(spec.size for spec in scenario.plant.state_specs)
     return rows, [1 + 9 * n + scenario.controller(name).n_states + plant_states for name in names]
@@ -220,7 +223,7 @@ def staged_folder(out: Path, *, overwrite: bool = False):
             if out.exists() and not overwrite:
                 kept = out.parent / f"{out.name}.conflict-{tag}"
                 os.replace(tmp, kept)
-                raise FileExistsError(f"{out} was written by another run meanwhile; this run's results are in {kept}")
+                raise RunConflict(f"{out} was written by another run meanwhile; this run's results are in {kept}")
             if out.exists():
                 old = out.parent / f".{out.name}.old-{tag}"
                 os.replace(out, old)

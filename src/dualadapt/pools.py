@@ -45,10 +45,9 @@ def keep_freed_memory() -> bool:
 def _local_worker(parent: int) -> None:
     """A local pool's worker: ends with the study's process (``kill -9`` of it leaves no orphan),
     leaves Ctrl-C to it (the study stops its pool), and keeps freed memory for reuse."""
-    from ._forked import _die_with_parent
+    from ._forked import worker_of
 
-    _die_with_parent(parent)
-    _leave_interrupts_to_the_study()
+    worker_of(parent)
     keep_freed_memory()
 
 
@@ -58,20 +57,10 @@ def _cluster_process() -> None:
     traceback from every worker)."""
     import logging
 
-    from ._forked import _die_with_parent
+    from ._forked import worker_of
 
-    _die_with_parent(os.getppid())
-    _leave_interrupts_to_the_study()
+    worker_of(os.getppid())
     logging.getLogger("distributed").setLevel(logging.ERROR)  # (a cancelled sample's warning, on Ctrl-C)
-
-
-def _leave_interrupts_to_the_study() -> None:
-    import signal
-
-    try:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-    except ValueError:  # pragma: no cover - not this process's main thread
-        pass
 
 
 class LocalPool:

@@ -87,6 +87,12 @@ class Scenario:
                              f"dt <= {need:.3g} s to resolve its bristle dynamics (smallest inertia {inertia:.3g} "
                              f"kg m^2, speeds up to {speed:.3g} rad/s); the scenario has dt = {dt:g} s")
 
+    @property
+    def record_step(self) -> float:
+        """The time between a run's recorded rows: the control period of a digital controller,
+        else the step ``dt``."""
+        return self.dt if self.control_period is None else self.control_period
+
     def controller(self, name: str) -> Controller:
         for c in self.controllers:
             if c.name == name:
@@ -186,8 +192,8 @@ def _simulate_timed(scenario: Scenario, name: str, overrides: dict):
     import time
 
     t0 = time.perf_counter()
-    step = scenario.dt if overrides.get("control_period", scenario.control_period) is None else \
-        overrides.get("control_period", scenario.control_period)
+    period = overrides.get("control_period", scenario.control_period)
+    step = overrides.get("dt", scenario.dt) if period is None else period
     scenario.simulate(name, **{**overrides, "t_final": step})
     t1 = time.perf_counter()
     result = scenario.simulate(name, **overrides)

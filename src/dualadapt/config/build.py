@@ -263,8 +263,7 @@ def _engine(spec: ScenarioSpec):
     if getattr(spec.robot, "coriolis_form", None) == "printed":
         raise ScenarioError("plant: MuJoCo computes a rigid body's own Coriolis forces; the paper's printed "
                             "Coriolis matrix is not one (use coriolis_form = \"christoffel\" or the built-in plant)")
-    return _wrap("plant", MujocoEngine, mjcf=ps.mjcf, friction=ps.friction, integrator=ps.integrator,
-                 contacts=ps.contacts, armature=ps.armature)
+    return _wrap("plant", MujocoEngine, **ps.model_dump(exclude={"engine"}))
 
 
 def _check_engine(plant: Plant, dt: float) -> None:
