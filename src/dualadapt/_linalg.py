@@ -16,7 +16,7 @@ from numba.np.arrayobj import make_array, populate_array
 
 from ._jit import helper
 
-__all__ = ["cholesky_solve", "matvec_add", "all_finite", "tanh", "as_matrix"]
+__all__ = ["cholesky_solve", "matvec_add", "all_finite", "all_finite_rows", "tanh", "as_matrix"]
 
 
 def as_matrix(a, rows, cols):
@@ -114,6 +114,17 @@ def all_finite(a):
     for i in range(a.shape[0]):
         if not math.isfinite(a[i]):
             return False
+    return True
+
+
+@helper
+def all_finite_rows(a):
+    """True if every entry of the 2-D array ``a`` (any strides: a block of a record's columns)
+    is finite; no temporary."""
+    for i in range(a.shape[0]):
+        for j in range(a.shape[1]):
+            if not math.isfinite(a[i, j]):
+                return False
     return True
 
 

@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._linalg import all_finite
+from ._linalg import all_finite_rows
 
 __all__ = ["Status", "SimulationResult", "DivergedError"]
 
@@ -129,7 +129,7 @@ class SimulationResult:
         keep = rows
         for arr in rec.series():
             block = arr[:keep].reshape(keep, -1)
-            if not all_finite(block.reshape(-1)):  # compiled scan, no temporary; rarely false
+            if not all_finite_rows(block):  # compiled scan of the strided block, no copy; rarely false
                 keep = int(np.argmin(np.isfinite(block).all(axis=1)))
         if keep < rows and not status.diverged:
             status = Status.NONFINITE
