@@ -370,3 +370,134 @@ def test_lugre_as_mujocos_own_actuator_model_is_the_built_in_plants_lugre():
         # the recorded friction is MuJoCo's LuGre torque, which resists the motion as the law's does
         assert np.abs(a.friction - b.friction).max() < 0.05 * np.abs(b.friction).max()
 
+
+
+# -- MuJoCo stepped from compiled code ----------------------------------------------------------------
+def _events_document() -> dict:
+    """paper-realistic on MuJoCo (two MuJoCo steps a sample, noise, limits) with a payload off the
+    sample grid and a friction change."""
+    import copy
+
+    from dualadapt.config.builtin import REALISTIC_DOCUMENT
+
+    doc = copy.deepcopy(REALISTIC_DOCUMENT)
+    doc["t_final"] = 2.0
+    doc["plant"] = {"engine": "mujoco", "friction": "exact", "integrator": "RK4"}
+    doc["events"][0]["t"] = 1.00025
+    doc["events"].append({"t": 1.5, "label": "wear", "friction": {"model": "viscous_coulomb", "viscous": 0.8,
+                                                                 "coulomb": 0.3}})
+    return doc
+
+
+def test_the_compiled_loop_is_mujoco_stepped_from_python_to_the_bit(tmp_path, monkeypatch):
+    """The samples between events run in one compiled call that calls mj_step itself; where
+    mj_step cannot be reached from compiled code, Python steps MuJoCo: the same numbers, a payload
+    off the sample grid and a friction change included."""
+    from dualadapt.config.files import dumps
+
+    path = tmp_path / "events.toml"
+    path.write_text(dumps(_events_document()))
+    sc = load_scenario(str(path))[0]
+    assert [ev.t for ev in sc.plant.events] == [1.00025, 1.5]
+    compiled = sc.simulate("dual")
+    monkeypatch.setattr("dualadapt.mujoco_loop.step_address", lambda: None)
+    stepped = sc.simulate("dual")
+    assert compiled.status is stepped.status is da.Status.OK
+    for field in ("q", "dq", "tau", "friction", "s"):
+        np.testing.assert_array_equal(getattr(compiled, field), getattr(stepped, field), err_msg=field)
+    for k in compiled.states:
+        np.testing.assert_array_equal(compiled.states[k], stepped.states[k], err_msg=k)
+    # the friction change takes effect at t = 1.5 s: without it, the same run up to there only
+    doc = _events_document()
+    del doc["events"][1]
+    path.write_text(dumps(doc))
+    unchanged = load_scenario(str(path))[0].simulate("dual")
+    before = compiled.t < 1.5
+    np.testing.assert_array_equal(compiled.q[before], unchanged.q[before])
+    assert np.abs(compiled.friction[~before] - unchanged.friction[~before]).max() > 0.05
+
+
+def test_mj_step_is_called_in_the_bindings_own_library():
+    """The address is used only when the library found holds the callbacks the bindings set."""
+    from dualadapt.mujoco_engine import step_address
+
+    assert step_address() is not None  # (this machine's wheel: libmujoco beside the bindings)
+
+
+def test_an_interrupt_in_mujocos_callback_is_raised_and_nothing_left_behind(paper_mujoco, monkeypatch):
+    """Ctrl-C arriving while the friction callback runs: raised once the loop stops (MuJoCo would
+    end the process if it crossed its C frames), with every hook removed."""
+    import gc
+    import sys
+
+    import dualadapt.mujoco_engine as engine
+
+    real = engine.instantiate
+    calls = []
+
+    def counting(template, bindings, compiled):
+        adder = real(template, bindings, compiled)
+
+        def add(*args):
+            calls.append(1)
+            if len(calls) == 400:
+                raise KeyboardInterrupt
+            adder(*args)
+        return add
+
+    monkeypatch.setattr(engine, "instantiate", counting)
+    hook = sys.unraisablehook
+    with pytest.raises(KeyboardInterrupt):
+        paper_mujoco.simulate("ctc")
+    assert 400 <= len(calls) <= 404  # (stopped at the step it arrived in: four RK4 stages)
+    assert mujoco.get_mjcb_passive() is None and mujoco.get_mju_user_warning() is None
+    assert sys.unraisablehook is hook and gc.isenabled()
+    monkeypatch.undo()
+    assert paper_mujoco.simulate("ctc", t_final=0.1).status is da.Status.OK
+
+
+def test_an_exception_that_escapes_a_callback_is_kept_for_the_caller(paper_mujoco, monkeypatch):
+    """An exception on a callback's first line (before its own try) reaches sys.unraisablehook:
+    a run keeps it for the caller and stops; anything else goes to the hook there was."""
+    import ctypes
+
+    from dualadapt.mujoco_engine import RAISED, engine_hooks
+
+    seen = []
+    monkeypatch.setattr("sys.unraisablehook", lambda u: seen.append(u.exc_type))
+
+    def ours():
+        raise KeyboardInterrupt
+
+    def theirs():
+        raise ValueError("not ours")
+
+    ours._dualadapt_callback = True
+    system = build_mujoco(paper_mujoco.plant, paper_mujoco.dt)
+    with engine_hooks(paper_mujoco.plant, system.new_data()) as hooks:
+        ctypes.CFUNCTYPE(None)(ours)()
+        ctypes.CFUNCTYPE(None)(theirs)()
+        assert isinstance(hooks.error, KeyboardInterrupt) and hooks.stop[0] == RAISED
+        with pytest.raises(KeyboardInterrupt):
+            hooks.raise_error()
+    assert seen == [ValueError]
+
+
+def test_ctrl_c_of_a_run_on_mujoco_is_one_line(tmp_path):
+    """The MuJoCo loops of `dualadapt run` (one per controller, side by side) interrupted: exit 130
+    and one line; MuJoCo's "ERROR: Python exception raised" would end the workers instead."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-m", "dualadapt", "run", "paper-mujoco", "--set", "t_final=400",
+                             "--out", str(tmp_path / "out"), "-q"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+    time.sleep(8.0)  # (started, and the loops under way: 400 s take ~5 s each)
+    assert proc.poll() is None
+    os.killpg(proc.pid, signal.SIGINT)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert err.strip().splitlines()[-1] == "interrupted" and "ERROR" not in err and "Traceback" not in err, err
+    assert not (tmp_path / "out").exists()

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import time
 
+import numpy as np
+
 __all__ = ["mujoco_benchmarks", "TARGETS_S"]
 
 #: the 20 s run's target per scenario, seconds
@@ -16,8 +18,9 @@ TARGETS_S = {"paper-mujoco": 1.0, "panda-mujoco": 5.0}
 
 def _stepping_alone(scenario, samples: int) -> float:
     """MuJoCo stepping the scenario's plant for ``samples`` control periods (the friction callback
-    in place, the torque held at zero) as the closed loop steps it: seconds."""
-    from .mujoco_loop import engine_hooks
+    in place, the torque held at zero) as the closed loop steps it, from compiled code (or from
+    Python where the closed loop does so too): seconds."""
+    from .mujoco_engine import engine_hooks, engine_steps, step_address
     from .mujoco_model import _mujoco, build_mujoco
 
     mj = _mujoco()
@@ -26,11 +29,17 @@ def _stepping_alone(scenario, samples: int) -> float:
     d = system.new_data()
     d.qpos[:], d.qvel[:] = scenario.q0, scenario.dq0
     step, model = mj.mj_step, system.model
-    with engine_hooks(scenario.plant, d):
+    address = step_address() if scenario.plant.engine.friction == "exact" else None
+    engine = np.array([address or 0, model._address, d._address], dtype=np.int64)
+    with engine_hooks(scenario.plant, d) as hooks:
+        engine_steps(engine, 0, hooks.stop)  # (compiled or loaded from the cache, outside the timing)
         t0 = time.perf_counter()
-        for k in range(samples):
-            d.time = k * scenario.control_period  # (as the closed loop sets it: the friction law's time)
-            step(model, d, nsub)
+        if address is not None:
+            engine_steps(engine, samples * nsub, hooks.stop)
+        else:
+            for k in range(samples):
+                d.time = k * scenario.control_period  # (as the closed loop sets it: the friction law's time)
+                step(model, d, nsub)
         return time.perf_counter() - t0
 
 

@@ -4,10 +4,11 @@ hold), MuJoCo sub-stepping in between (:func:`simulate_mujoco`).
 Each sample reads ``q, dq`` from MuJoCo's ``qpos, qvel``, measures them (noise, velocity
 estimate, delay: as :func:`dualadapt.simulate.sampled_loop`), evaluates the reference and one
 :func:`~dualadapt.controllers.law.controller_step`, records the row and writes the torque to the
-motors' ``ctrl``; then ``mujoco.mj_step(model, data, nstep=period / dt)`` integrates the arm with the
-torque held.  With the scenario's friction law applied exactly (``friction = "exact"``) and
-MuJoCo's RK4, the result equals the built-in plant's sampled-data run to rounding: the same ODE,
-integrated by the same method at the same step.
+motors' ``ctrl``; then ``mj_step`` runs ``period / dt`` times and integrates the arm with the
+torque held.  The samples and the steps between them run in one compiled function that calls
+``mj_step`` itself (:mod:`dualadapt.mujoco_engine`).  With the scenario's friction law applied
+exactly (``friction = "exact"``) and MuJoCo's RK4, the result equals the built-in plant's
+sampled-data run to rounding: the same ODE, integrated by the same method at the same step.
 
 A parameter event (a payload) changes the MuJoCo model's inertials at the first control sample at
 or after its time; a friction event changes the law the passive callback applies from its time
@@ -20,14 +21,13 @@ runs one per worker).
 from __future__ import annotations
 
 import dataclasses
-import threading
-from contextlib import contextmanager
 
 import numpy as np
 
 from ._jit import higher_order, instantiate, jit_enabled, unbound
 from .controllers.law import LawWork, controller_step, law_views, pack_law, work_views
 from .metrics import accumulate_step, step_accumulators
+from .mujoco_engine import call_engine, engine_hooks, step_address
 from .mujoco_model import INERTIAL_FIELDS, _mujoco, build_mujoco
 from .plant import event_row
 from .result import SimulationResult, Status
@@ -38,9 +38,6 @@ __all__ = ["simulate_mujoco"]
 #: bound by instantiate(): the reference's kernel and the plant's friction kernel
 REFERENCE = unbound("REFERENCE")
 PLANT_FRICTION = unbound("PLANT_FRICTION")
-
-_ONE_RUN = threading.Lock()
-
 
 @higher_order
 def mujoco_sample(k, t, period, qpos, qvel, act, x, pe, LF, LI, B, nw, r, friction, event_times, limit, noise,
@@ -97,15 +94,6 @@ def mujoco_sample(k, t, period, qpos, qvel, act, x, pe, LF, LI, B, nw, r, fricti
     return 0
 
 
-@higher_order
-def add_friction(t, q, dq, friction, event_times, F, out):
-    """``out -= F(q, dq)``: the plant's friction law in force at ``t``, a torque that resists the
-    motion, added to MuJoCo's passive forces ``out`` (``qfrc_passive``, the passive-force callback)."""
-    PLANT_FRICTION(q, dq, friction[event_row(t, event_times)], F[0:0], F[0:0], F)
-    for i in range(F.shape[0]):
-        out[i] -= F[i]
-
-
 def _native_friction(mj, d, F):
     """MuJoCo's own friction torque at the state of the last ``mj_forward``: joint damping, the
     dry-friction constraint rows and the LuGre actuators' force (after the ``n`` motors), as the
@@ -120,33 +108,49 @@ def _native_friction(mj, d, F):
         F -= d.actuator_force[n:2 * n]
 
 
-@contextmanager
-def engine_hooks(plant, d):
-    """While in the block: MuJoCo's passive-force callback applies the plant's friction law to
-    ``d`` at every evaluation of the dynamics (``friction = "exact"``; nothing for native
-    friction), and MuJoCo's warnings (an unstable state, which MuJoCo answers by resetting its
-    data) are collected in the list the block receives instead of printed and written to
-    ``MUJOCO_LOG.TXT``.  One block at a time in a process (both hooks are MuJoCo's globals)."""
-    mj = _mujoco()
-    warnings: list[str] = []
-    with _ONE_RUN:
-        mj.set_mju_user_warning(warnings.append)
-        try:
-            if plant.engine.friction == "exact":
-                kernel = type(plant.friction_model).kernel
-                adder = instantiate(add_friction, (("PLANT_FRICTION", kernel),), jit_enabled())
-                pdata = plant.data()
-                qpos, qvel, qfrc = d.qpos, d.qvel, d.qfrc_passive
-                rows, times, F = pdata.friction, pdata.event_times, np.zeros(plant.n_joints)
+@higher_order
+def mujoco_samples(k0, k1, first, nsub, engine, stop, period, qpos, qvel, act, x, pe, LF, LI, B, nw, r, friction,
+                   event_times, limit, noise, flags, alpha, bound, every, REC, SCRATCH, ctrl, acc, clock):
+    """Samples ``k0 .. k1 - 1`` of the loop (:func:`mujoco_sample`), MuJoCo stepped ``nsub`` times
+    before each, from the sample before it, with the torque held (``engine = [mj_step, model,
+    data]`` addresses), except before ``k0`` unless ``first``.  Row ``k // every`` of ``REC`` is
+    recorded at each ``k`` that ``every`` divides, the metrics accumulated at every ``k`` when
+    ``every > 1``.
 
-                def passive(_m, dd):
-                    adder(dd.time, qpos, qvel, rows, times, F, qfrc)
+    Returns ``(rows, code)``: ``rows`` the samples done (all of them, ``k1``, with ``code`` 0);
+    otherwise the sample at which the state was not finite (``code`` 1) or beyond ``bound`` (2), or
+    at which MuJoCo had set ``stop[0]`` during the steps before it (a warning, or an exception in a
+    callback; ``code`` 1)."""
+    n = qpos.shape[0]
+    o = 4 * n + nw  # (LawWork.size: then q_d, dq_d, ddq_d, tau in B, as mujoco_sample lays them out)
+    q_d, dq_d, tau = B[o:o + n], B[o + n:o + 2 * n], B[o + 3 * n:o + 4 * n]
+    for k in range(k0, k1):
+        if k > k0 or first:
+            for j in range(nsub):
+                call_engine(engine[0], engine[1], engine[2])
+                if stop[0] != 0:
+                    return k, 1
+        kept = k % every == 0
+        c = mujoco_sample(k, k * period, period, qpos, qvel, act, x, pe, LF, LI, B, nw, r, friction, event_times,
+                          limit, noise, flags, alpha, bound, k // every if kept else 0, REC if kept else SCRATCH, ctrl)
+        if c != 0:
+            return k, c
+        if every > 1:
+            accumulate_step(k, x, q_d, dq_d, tau, acc, clock)
+    return k1, 0
 
-                mj.set_mjcb_passive(passive)
-            yield warnings
-        finally:
-            mj.set_mjcb_passive(None)
-            mj.set_mju_user_warning(None)
+
+def _ends(events, nsamples: int, period: float, pace: bool) -> list[int]:
+    """The samples after which the loop comes back to Python: before the step from each
+    (``MjData.time`` set to the sample's time, the inertials of the events due changed); every
+    sample when MuJoCo is stepped from Python (``pace``), otherwise the samples within two
+    periods of an event's time (so that the friction law's time at every RK4 stage near an event
+    is the sample's time plus MuJoCo's stage offset, as when MuJoCo is stepped from Python) and
+    the last."""
+    if pace:
+        return list(range(nsamples + 1))
+    near = {k for t in events for k in range(int(t / period) - 2, int(t / period) + 3) if 0 <= k < nsamples}
+    return sorted(near | {nsamples})
 
 
 def simulate_mujoco(plant, controller, reference, *, nsub: int, nsamples: int, dt: float, period: float,
@@ -154,7 +158,13 @@ def simulate_mujoco(plant, controller, reference, *, nsub: int, nsamples: int, d
                     delay: bool, record_every: int = 1) -> SimulationResult:
     """Run the sampled-data loop of :func:`dualadapt.simulate.simulate` on MuJoCo (its arguments
     already checked there).  With ``record_every > 1`` one sample in that many is recorded and the
-    metrics of every sample are accumulated (:func:`dualadapt.metrics.accumulate_step`)."""
+    metrics of every sample are accumulated (:func:`dualadapt.metrics.accumulate_step`).
+
+    With the friction law applied exactly and the compiled law, the samples between two events
+    run in one compiled call that steps MuJoCo itself (:mod:`dualadapt.mujoco_engine`); with
+    MuJoCo's native friction (read from its constraint forces after an ``mj_forward``), or where
+    ``mj_step`` cannot be called from compiled code, each sample is one call and Python steps
+    MuJoCo: the same numbers."""
     mj = _mujoco()
     system = build_mujoco(plant, dt)
     m = system.model
@@ -167,7 +177,7 @@ def simulate_mujoco(plant, controller, reference, *, nsub: int, nsamples: int, d
     compiled = controller.model.compiled and jit_enabled()
     friction_kernel = type(plant.friction_model).kernel
     bindings = controller.bindings() + (("REFERENCE", reference.kernel), ("PLANT_FRICTION", friction_kernel))
-    sample = instantiate(mujoco_sample, bindings, compiled)
+    samples = instantiate(mujoco_samples, bindings, compiled)
     LF, LI = pack_law(controller.law)
     nw = controller.scratch_size
     nz = controller.n_states
@@ -186,48 +196,45 @@ def simulate_mujoco(plant, controller, reference, *, nsub: int, nsamples: int, d
     cols = [slice(0, nx)] + [slice(nx + i * n, nx + (i + 1) * n) for i in range(7)]
     acc, clock = step_accumulators(n, period, nsamples * period)
     rec = Record(*(REC[:, c] for c in cols), np.array([every], dtype=np.int64), acc, clock)
-    o = LawWork.size(n, nw)  # then q_d, dq_d, ddq_d, tau, ... in B (see mujoco_sample)
-    signals = B[o:o + n], B[o + n:o + 2 * n], B[o + 3 * n:o + 4 * n]  # q_d, dq_d, tau
     flags = np.array([velocity_mode, int(bool(delay)), int(exact)], dtype=np.int64)
     alpha_arr = np.array([alpha])
-    qpos, qvel, ctrl = d.qpos, d.qvel, d.ctrl
+    address = step_address() if exact and compiled else None
+    engine = np.array([address or 0, m._address, d._address], dtype=np.int64)
     events = [(ev.t, k) for k, ev in enumerate(plant.events, start=1) if ev.params is not None]
-    code, rows = 0, nsamples + 1
+    ends = _ends([ev.t for ev in plant.events], nsamples, period, pace=address is None)
     ref_data, friction, event_times, limit = reference.data, pdata.friction, pdata.event_times, pdata.torque_limit
     step, forward = mj.mj_step, mj.mj_forward
-    # (the loop runs once a control sample: what it looks up is looked up before it)
-    with engine_hooks(plant, d) as warnings:
-        for k in range(nsamples + 1):
-            t = k * period
+    code, rows, k0 = 0, nsamples + 1, 0
+    with engine_hooks(plant, d) as hooks:
+        stop = hooks.stop
+        for end in ends:
+            if k0 > 0 and address is None:  # (MuJoCo stepped from Python, from the sample before)
+                step(m, d, nsub)
+                if stop[0] != 0:
+                    code, rows = 1, k0
+                    break
             if not exact:
                 forward(m, d)
                 _native_friction(mj, d, F_slot)
-            kept = k % every == 0
-            c = sample(k, t, period, qpos, qvel, act, x, pe, LF, LI, B, nw, ref_data, friction, event_times, limit,
-                       noise, flags, alpha_arr, divergence_bound, k // every if kept else 0,
-                       REC if kept else SCRATCH, ctrl)
+            done, c = samples(k0, end + 1, k0 > 0 and address is not None, nsub, engine, stop, period, d.qpos,
+                              d.qvel, act, x, pe, LF, LI, B, nw, ref_data, friction, event_times, limit, noise, flags,
+                              alpha_arr, divergence_bound, every, REC, SCRATCH, d.ctrl, acc, clock)
             if c != 0:
-                code, rows = int(c), k
+                code, rows = int(c), int(done)
                 break
-            if every > 1:
-                accumulate_step(k, x, *signals, acc, clock)
-            if k == nsamples:
-                break
+            t = end * period
             while events and t >= events[0][0] - 1e-12 * max(1.0, t):
                 for f, arr in zip(INERTIAL_FIELDS, system.inertials[events[0][1]]):
                     getattr(m, f)[:] = arr
                 events.pop(0)
             d.time = t
-            step(m, d, nsub)
-            if warnings:
-                code, rows = 1, k + 1  # MuJoCo met an unstable state (and reset its data)
-                break
+            k0 = end + 1
     controller.model.raise_kernel_error()
+    hooks.raise_error()
     rows = max(rows, 1)
     result = SimulationResult.from_record(rec, rows, Status.from_code(code), dt=period, layout=layout,
                                           plant=plant, controller=controller, divergence_bound=divergence_bound,
                                           every=every)
-    if warnings:
-        result = dataclasses.replace(result, message=f"{result.message}; MuJoCo: {warnings[0]}")
+    if hooks.warnings:
+        result = dataclasses.replace(result, message=f"{result.message}; MuJoCo: {hooks.warnings[0]}")
     return result
-

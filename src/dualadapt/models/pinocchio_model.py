@@ -206,6 +206,7 @@ class _Kernels:
                         if self.error is None:  # keep the first
                             self.error = exc
                         return 0
+                call._dualadapt_callback = True  # (an exception on its first line: a MuJoCo run keeps it)
                 return call
 
             bodies = dict(
