@@ -194,15 +194,13 @@ def _step_cost(sc, c, steps: int = 20000) -> dict:
     for k in range(2000):
         rt.step(k * 1e-3, q0, np.zeros(7), state)
     result["panda_dual"] = (time.perf_counter() - t0) / 2000 * 1e6
-    # what the Panda target allows on top of: Pinocchio's three joint-torque-regressor calls themselves
-    pin, pm = panda._py.pin, panda.pinocchio_model
-    pd, zero, v = pm.createData(), np.zeros(7), np.full(7, 0.1)
+    # what the Panda target allows on top of: the regressor's own Pinocchio calls, as the law makes
+    # them (two joint-torque-regressor calls and their difference, regressor_halves)
+    Y, v = np.empty((7, panda._py.p)), np.full(7, 0.1)
     t0 = time.perf_counter()
     for _ in range(2000):
-        pin.computeJointTorqueRegressor(pm, pd, q0, zero, v)
-        pin.computeJointTorqueRegressor(pm, pd, q0, v, zero)
-        pin.computeJointTorqueRegressor(pm, pd, q0, v, zero)
-    result["panda_three_regressor_calls"] = (time.perf_counter() - t0) / 2000 * 1e6
+        panda._py.regressor_halves(q0, v, v, v, Y)
+    result["panda_regressor_calls"] = (time.perf_counter() - t0) / 2000 * 1e6
     result["panda_law"] = _compiled_law_cost(rt.controller, q0)
     return result
 
@@ -583,13 +581,13 @@ def format_report(data: dict) -> str:
                   f"(target {data['targets']['step_api_us']:.0f} us)"]
         if "panda_dual" in data["step_api_us"]:
             su = data["step_api_us"]
-            three = su.get("panda_three_regressor_calls", float("nan"))
+            calls = su.get("panda_regressor_calls", float("nan"))
             lines.append(f"  Panda (7 joints, 70 parameters, Pinocchio through C callbacks): "
-                         f"{su['panda_dual']:.0f} us per step = Pinocchio's three regressor calls {three:.0f} us "
-                         f"+ {su['panda_dual'] - three:.0f} us")
+                         f"{su['panda_dual']:.0f} us per step = the regressor's two Pinocchio calls {calls:.0f} us "
+                         f"+ {su['panda_dual'] - calls:.0f} us")
             if "panda_law" in su:
                 lines.append(f"  Panda law in compiled code (as the closed loop calls it): {su['panda_law']:.1f} us "
-                             f"per evaluation = the three regressor calls + {su['panda_law'] - three:.1f} us "
+                             f"per evaluation = the regressor's calls + {su['panda_law'] - calls:.1f} us "
                              f"(target: + 15 us)")
     m = data.get("montecarlo")
     if m:

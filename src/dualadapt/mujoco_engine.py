@@ -159,7 +159,8 @@ def engine_hooks(plant, d):
     friction), and MuJoCo's warnings are collected instead of printed and written to
     ``MUJOCO_LOG.TXT``; the block receives the :class:`EngineHooks`.  An exception raised in a
     callback, ours or one of the compiled code's Python callbacks (a Pinocchio model's), is kept
-    there rather than printed.  One block at a time in a process (the hooks are MuJoCo's globals)."""
+    there rather than printed.  The garbage collector is paused in the block (the callbacks make
+    short-lived objects only).  One block at a time in a process (the hooks are MuJoCo's globals)."""
     mj = _mujoco()
     hooks = EngineHooks()
 
@@ -197,7 +198,7 @@ def engine_hooks(plant, d):
     with _ONE_RUN:
         mj.set_mju_user_warning(warning)
         sys.unraisablehook = unraisable
-        gc.disable()  # (the callbacks make short-lived objects only: no collection mid-run)
+        gc.disable()
         try:
             if passive is not None:
                 mj.set_mjcb_passive(passive)
