@@ -30,7 +30,7 @@ def _stepping_alone(scenario, samples: int) -> float:
     d.qpos[:], d.qvel[:] = scenario.q0, scenario.dq0
     step, model = mj.mj_step, system.model
     address = step_address() if scenario.plant.engine.friction == "exact" else None
-    engine = np.array([address or 0, model._address, d._address], dtype=np.int64)
+    engine = np.array([address, model._address, d._address] if address else [0, 0, 0], dtype=np.int64)
     with engine_hooks(scenario.plant, d) as hooks:
         engine_steps(engine, 0, hooks.stop)  # (compiled or loaded from the cache, outside the timing)
         t0 = time.perf_counter()

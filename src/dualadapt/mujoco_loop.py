@@ -199,7 +199,7 @@ def simulate_mujoco(plant, controller, reference, *, nsub: int, nsamples: int, d
     flags = np.array([velocity_mode, int(bool(delay)), int(exact)], dtype=np.int64)
     alpha_arr = np.array([alpha])
     address = step_address() if exact and compiled else None
-    engine = np.array([address or 0, m._address, d._address], dtype=np.int64)
+    engine = np.array([address, m._address, d._address] if address else [0, 0, 0], dtype=np.int64)
     events = [(ev.t, k) for k, ev in enumerate(plant.events, start=1) if ev.params is not None]
     ends = _ends([ev.t for ev in plant.events], nsamples, period, pace=address is None)
     ref_data, friction, event_times, limit = reference.data, pdata.friction, pdata.event_times, pdata.torque_limit

@@ -29,25 +29,26 @@ def _sum_of_sines(t, r, q_d, dq_d, ddq_d):
     n = q_d.shape[0]
     K = int(r[0])
     base = 1 + n
-    last, sa, ca = math.nan, 0.0, 0.0
     for i in range(n):
-        q = r[1 + i]
-        v = 0.0
-        acc = 0.0
-        for k in range(K):
+        q_d[i] = r[1 + i]
+        dq_d[i] = 0.0
+        ddq_d[i] = 0.0
+    # term by term, every joint's k-th term after the other (each joint's sum in the order k = 0,
+    # 1, ...): joints with the same term (the paper's sin t on both, the Panda's two sines on all
+    # seven) share its sine and cosine
+    last, sa, ca = math.nan, 0.0, 0.0
+    for k in range(K):
+        for i in range(n):
             j = i * K + k
             A = r[base + j]
             w = r[base + n * K + j]
             ph = r[base + 2 * n * K + j]
             arg = w * t + ph
-            if arg != last:  # joints with the same term (the paper's sin t on both) share it
+            if arg != last:
                 sa, ca, last = math.sin(arg), math.cos(arg), arg
-            q += A * sa
-            v += A * w * ca
-            acc -= A * w * w * sa
-        q_d[i] = q
-        dq_d[i] = v
-        ddq_d[i] = acc
+            q_d[i] += A * sa
+            dq_d[i] += A * w * ca
+            ddq_d[i] -= A * w * w * sa
 
 
 @kernel
