@@ -41,6 +41,25 @@ def _quote(name: str) -> str:
     return '"' + name.replace('"', '""') + '"'
 
 
+#: how long a command waits for another's transaction on the table, seconds
+_TIMEOUT_S = 60.0
+
+
+def _write_ahead_log(db) -> None:
+    """Switch ``db`` to its write-ahead log.  Two commands opening one new table at once: SQLite
+    answers the second's switch "database is locked" at once, without its busy timeout (measured:
+    68 of 300 simultaneous opens), so the switch is retried until the first's is done."""
+    deadline = time.monotonic() + _TIMEOUT_S
+    while True:
+        try:
+            db.execute("PRAGMA journal_mode=WAL")
+            return
+        except sqlite3.OperationalError as exc:
+            if "locked" not in str(exc) or time.monotonic() > deadline:
+                raise
+            time.sleep(0.01)
+
+
 class StudyTable:
     """The rows of one study in ``folder/study.sqlite``.
 
@@ -55,8 +74,8 @@ class StudyTable:
         self.fields = list(fields)
         self.numeric = set(numeric)
         self.owner = uuid.uuid4().hex
-        self._db = sqlite3.connect(self.path, timeout=60.0, isolation_level=None)
-        self._db.execute("PRAGMA journal_mode=WAL")
+        self._db = sqlite3.connect(self.path, timeout=_TIMEOUT_S, isolation_level=None)
+        _write_ahead_log(self._db)
         self._db.execute("PRAGMA synchronous=NORMAL")
         with self._transaction():
             cols = ", ".join(f"{_quote(f)} {'REAL' if f in self.numeric else 'TEXT'}"
@@ -202,7 +221,7 @@ def count_rows(folder) -> int:
     path = Path(folder) / FILE_NAME
     if not path.exists():
         return 0
-    db = sqlite3.connect(f"file:{path}?mode=ro", uri=True, timeout=60.0)
+    db = sqlite3.connect(f"file:{path}?mode=ro", uri=True, timeout=_TIMEOUT_S)
     try:
         return db.execute("SELECT count(*) FROM runs").fetchone()[0]
     except sqlite3.OperationalError:  # created, its tables not yet
