@@ -397,16 +397,26 @@ def test_the_compiled_loop_is_mujoco_stepped_from_python_to_the_bit(tmp_path, mo
 
     path = tmp_path / "events.toml"
     path.write_text(dumps(_events_document()))
+    import dualadapt.mujoco_loop as loop
+
     sc = load_scenario(str(path))[0]
     assert [ev.t for ev in sc.plant.events] == [1.00025, 1.5]
-    compiled = sc.simulate("dual")
-    monkeypatch.setattr("dualadapt.mujoco_loop.step_address", lambda: None)
-    stepped = sc.simulate("dual")
+    paced = []
+    real_ends = loop._ends
+    monkeypatch.setattr(loop, "_ends", lambda *a, pace: paced.append(pace) or real_ends(*a, pace=pace))
+    compiled, compiled_sparse = sc.simulate("dual"), sc.simulate("dual", record_every=5)
+    monkeypatch.setattr(loop, "step_address", lambda: None)
+    stepped, stepped_sparse = sc.simulate("dual"), sc.simulate("dual", record_every=5)
+    assert paced == [False, False, True, True]  # (the first two in one compiled call between events)
     assert compiled.status is stepped.status is da.Status.OK
     for field in ("q", "dq", "tau", "friction", "s"):
         np.testing.assert_array_equal(getattr(compiled, field), getattr(stepped, field), err_msg=field)
     for k in compiled.states:
         np.testing.assert_array_equal(compiled.states[k], stepped.states[k], err_msg=k)
+    np.testing.assert_array_equal(compiled_sparse.q, stepped_sparse.q)
+    np.testing.assert_array_equal(compiled_sparse.q, compiled.q[::5])
+    a, b = compute_metrics(compiled_sparse), compute_metrics(stepped_sparse)
+    assert [ja.rms_error for ja in a.joints] == [jb.rms_error for jb in b.joints]
     # the friction change takes effect at t = 1.5 s: without it, the same run up to there only
     doc = _events_document()
     del doc["events"][1]
@@ -417,11 +427,23 @@ def test_the_compiled_loop_is_mujoco_stepped_from_python_to_the_bit(tmp_path, mo
     assert np.abs(compiled.friction[~before] - unchanged.friction[~before]).max() > 0.05
 
 
-def test_mj_step_is_called_in_the_bindings_own_library():
-    """The address is used only when the library found holds the callbacks the bindings set."""
-    from dualadapt.mujoco_engine import step_address
+def test_mj_step_is_called_in_the_bindings_own_library(tmp_path):
+    """The address is used only when the library found holds the callbacks the bindings set: the
+    wheel's libmujoco beside the bindings is theirs, a second copy of it loaded from elsewhere is
+    not (it would step without the friction callback)."""
+    import ctypes
+    import shutil
+    from pathlib import Path
 
-    assert step_address() is not None  # (this machine's wheel: libmujoco beside the bindings)
+    from dualadapt.mujoco_engine import _bindings_library, _library_paths, step_address
+
+    assert step_address() is not None
+    theirs = _library_paths(Path(mujoco.__file__).parent)[0]
+    assert _bindings_library(mujoco, ctypes.CDLL(str(theirs)))
+    copy = tmp_path / theirs.name
+    shutil.copy(theirs, copy)
+    assert not _bindings_library(mujoco, ctypes.CDLL(str(copy)))
+    assert mujoco.get_mjcb_passive() is None  # (the check's probe removed)
 
 
 def test_an_interrupt_in_mujocos_callback_is_raised_and_nothing_left_behind(paper_mujoco, monkeypatch):
@@ -492,12 +514,14 @@ def test_ctrl_c_of_a_run_on_mujoco_is_one_line(tmp_path):
     import time
 
     proc = subprocess.Popen([sys.executable, "-m", "dualadapt", "run", "paper-mujoco", "--set", "t_final=400",
-                             "--out", str(tmp_path / "out"), "-q"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             "--out", str(tmp_path / "out")], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             text=True, start_new_session=True)
-    time.sleep(8.0)  # (started, and the loops under way: 400 s take ~5 s each)
+    first = proc.stderr.readline()  # (printed as the workers start)
+    assert first.startswith("simulating"), first
+    time.sleep(4.0)  # (the loops compiled or loaded, and under way: 400 s take ~5 s each)
     assert proc.poll() is None
     os.killpg(proc.pid, signal.SIGINT)
-    out, err = proc.communicate(timeout=120)
+    _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
-    assert err.strip().splitlines()[-1] == "interrupted" and "ERROR" not in err and "Traceback" not in err, err
+    assert err.strip().splitlines() == ["interrupted"], err  # (and no MuJoCo "ERROR", no traceback)
     assert not (tmp_path / "out").exists()

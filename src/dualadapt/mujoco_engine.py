@@ -10,6 +10,11 @@ no Python between two samples.  The address is used only after a check that the 
 the bindings' own: a callback set through the bindings must appear in its ``mjcb_passive``
 (a second copy of the library would step without the hooks).  Where that check fails
 (:func:`step_address` returns None) the loop steps MuJoCo from Python, with the same result.
+Called so, ``mj_step`` is outside the bindings' guard that turns MuJoCo's fatal errors
+(``mju_error``: an arena too small for the model's constraints, say) into ``mujoco.FatalError``:
+such an error ends the process, with MuJoCo's message.  The loop's models meet none (no contacts
+by default, a fixed set of constraints); a run that warns (an unstable state) stops as a
+divergence, as before.
 
 **The hooks.**  MuJoCo's callbacks are globals of the library: the passive-force callback (the
 scenario's friction law applied at every evaluation of the dynamics) and the warning handler
@@ -96,31 +101,36 @@ def _library_paths(folder: Path) -> list[Path]:
     return [p for pattern in ("libmujoco.so*", "libmujoco*.dylib", "mujoco.dll") for p in sorted(folder.glob(pattern))]
 
 
+def _bindings_library(mj, lib) -> bool:
+    """Whether the loaded library ``lib`` is the one the bindings run: a callback set through them
+    shows in its ``mjcb_passive`` (another copy of the library has globals of its own)."""
+    probe = _PASSIVE(lambda _m, _d: None)
+    with _ONE_RUN:
+        mj.set_mjcb_passive(probe)
+        try:
+            return ctypes.c_void_p.in_dll(lib, "mjcb_passive").value == ctypes.cast(probe, ctypes.c_void_p).value
+        except ValueError:  # (no such symbol)
+            return False
+        finally:
+            mj.set_mjcb_passive(None)
+
+
 @lru_cache(maxsize=1)
 def step_address() -> int | None:
     """The address of ``mj_step`` in the MuJoCo library the bindings run, or None where it cannot
     be found or is not theirs (then the loop steps MuJoCo from Python); None too where numba runs
-    everything as Python."""
+    everything as Python.  (Not to be called inside :func:`engine_hooks`: it sets the passive
+    callback for its check.)"""
     if not jit_enabled():
         return None
     mj = _mujoco()
-    probe = _PASSIVE(lambda _m, _d: None)
-    probe_address = ctypes.cast(probe, ctypes.c_void_p).value
     for path in _library_paths(Path(mj.__file__).parent):
         try:
             lib = ctypes.CDLL(str(path))
             step = ctypes.cast(lib.mj_step, ctypes.c_void_p).value
         except (OSError, AttributeError):
             continue
-        with _ONE_RUN:
-            mj.set_mjcb_passive(probe)
-            try:
-                same = ctypes.c_void_p.in_dll(lib, "mjcb_passive").value == probe_address
-            except ValueError:
-                same = False
-            finally:
-                mj.set_mjcb_passive(None)
-        if same:
+        if _bindings_library(mj, lib):
             return step
     return None
 
@@ -152,15 +162,31 @@ class EngineHooks:
             raise err
 
 
+def _ours(u) -> bool:
+    """Whether the exception ``sys.unraisablehook`` received came out of one of the package's
+    ctypes callbacks (marked ``_dualadapt_callback``): ``u.object`` is the callback up to Python
+    3.12; from 3.13 it is None, and the traceback's innermost frame is the callback's own."""
+    if getattr(u.object, "_dualadapt_callback", False):
+        return True
+    if u.object is not None or "ctypes callback" not in (u.err_msg or ""):
+        return False
+    tb = u.exc_traceback
+    while tb is not None and tb.tb_next is not None:
+        tb = tb.tb_next
+    return tb is not None and tb.tb_frame.f_globals.get("__name__", "").startswith("dualadapt.")
+
+
 @contextmanager
 def engine_hooks(plant, d):
     """While in the block: MuJoCo's passive-force callback applies the plant's friction law to
     ``d`` at every evaluation of the dynamics (``friction = "exact"``; nothing for native
     friction), and MuJoCo's warnings are collected instead of printed and written to
-    ``MUJOCO_LOG.TXT``; the block receives the :class:`EngineHooks`.  An exception raised in a
-    callback, ours or one of the compiled code's Python callbacks (a Pinocchio model's), is kept
-    there rather than printed.  The garbage collector is paused in the block (the callbacks make
-    short-lived objects only).  One block at a time in a process (the hooks are MuJoCo's globals)."""
+    ``MUJOCO_LOG.TXT``; the block receives the :class:`EngineHooks`.  An exception raised in the
+    friction callback is kept there and stops the run; so is one that escapes a callback's first
+    line, before its own ``try`` (Ctrl-C arriving as it starts), ours or a Pinocchio model's (its
+    other exceptions the model keeps, and raises after the run).  The garbage collector is paused
+    in the block (the callbacks make short-lived objects only).  One block at a time in a process
+    (the hooks are MuJoCo's globals)."""
     mj = _mujoco()
     hooks = EngineHooks()
 
@@ -184,29 +210,29 @@ def engine_hooks(plant, d):
 
         apply_friction._dualadapt_callback = True
         passive = _PASSIVE(apply_friction)
-    previous_hook = sys.unraisablehook
 
-    def unraisable(u):
-        # (an exception a ctypes callback let out, e.g. Ctrl-C on its first line: ours, or a
-        # Pinocchio model's; anything else goes to the hook there was)
-        if getattr(u.object, "_dualadapt_callback", False) and isinstance(u.exc_value, BaseException):
-            hooks.raised(u.exc_value)
-        else:
-            previous_hook(u)
-
-    collecting = gc.isenabled()
     with _ONE_RUN:
-        mj.set_mju_user_warning(warning)
-        sys.unraisablehook = unraisable
-        gc.disable()
+        previous_hook, collecting = sys.unraisablehook, gc.isenabled()
+
+        def unraisable(u):
+            # (an exception a ctypes callback let out: ours is kept, anything else goes to the
+            # hook there was)
+            if isinstance(u.exc_value, BaseException) and _ours(u):
+                hooks.raised(u.exc_value)
+            else:
+                previous_hook(u)
+
         try:
+            sys.unraisablehook = unraisable
+            gc.disable()
+            mj.set_mju_user_warning(warning)
             if passive is not None:
                 mj.set_mjcb_passive(passive)
             yield hooks
         finally:
-            if collecting:
-                gc.enable()
+            # (MuJoCo's pointers first: the thunks go with this frame)
             mj.set_mjcb_passive(None)
             mj.set_mju_user_warning(None)
             sys.unraisablehook = previous_hook
-
+            if collecting:
+                gc.enable()

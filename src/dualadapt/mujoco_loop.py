@@ -140,7 +140,7 @@ def mujoco_samples(k0, k1, first, nsub, engine, stop, period, qpos, qvel, act, x
     return k1, 0
 
 
-def _ends(events, nsamples: int, period: float, pace: bool) -> list[int]:
+def _ends(events, nsamples: int, period: float, pace: bool):
     """The samples after which the loop comes back to Python: before the step from each
     (``MjData.time`` set to the sample's time, the inertials of the events due changed); every
     sample when MuJoCo is stepped from Python (``pace``), otherwise the samples within two
@@ -148,7 +148,7 @@ def _ends(events, nsamples: int, period: float, pace: bool) -> list[int]:
     is the sample's time plus MuJoCo's stage offset, as when MuJoCo is stepped from Python) and
     the last."""
     if pace:
-        return list(range(nsamples + 1))
+        return range(nsamples + 1)
     near = {k for t in events for k in range(int(t / period) - 2, int(t / period) + 3) if 0 <= k < nsamples}
     return sorted(near | {nsamples})
 
@@ -204,6 +204,7 @@ def simulate_mujoco(plant, controller, reference, *, nsub: int, nsamples: int, d
     ends = _ends([ev.t for ev in plant.events], nsamples, period, pace=address is None)
     ref_data, friction, event_times, limit = reference.data, pdata.friction, pdata.event_times, pdata.torque_limit
     step, forward = mj.mj_step, mj.mj_forward
+    qpos, qvel, ctrl = d.qpos, d.qvel, d.ctrl
     code, rows, k0 = 0, nsamples + 1, 0
     with engine_hooks(plant, d) as hooks:
         stop = hooks.stop
@@ -216,9 +217,9 @@ def simulate_mujoco(plant, controller, reference, *, nsub: int, nsamples: int, d
             if not exact:
                 forward(m, d)
                 _native_friction(mj, d, F_slot)
-            done, c = samples(k0, end + 1, k0 > 0 and address is not None, nsub, engine, stop, period, d.qpos,
-                              d.qvel, act, x, pe, LF, LI, B, nw, ref_data, friction, event_times, limit, noise, flags,
-                              alpha_arr, divergence_bound, every, REC, SCRATCH, d.ctrl, acc, clock)
+            done, c = samples(k0, end + 1, k0 > 0 and address is not None, nsub, engine, stop, period, qpos, qvel,
+                              act, x, pe, LF, LI, B, nw, ref_data, friction, event_times, limit, noise, flags,
+                              alpha_arr, divergence_bound, every, REC, SCRATCH, ctrl, acc, clock)
             if c != 0:
                 code, rows = int(c), int(done)
                 break

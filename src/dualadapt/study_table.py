@@ -75,7 +75,11 @@ class StudyTable:
         self.numeric = set(numeric)
         self.owner = uuid.uuid4().hex
         self._db = sqlite3.connect(self.path, timeout=_TIMEOUT_S, isolation_level=None)
-        _write_ahead_log(self._db)
+        try:
+            _write_ahead_log(self._db)
+        except sqlite3.Error:
+            self._db.close()
+            raise
         self._db.execute("PRAGMA synchronous=NORMAL")
         with self._transaction():
             cols = ", ".join(f"{_quote(f)} {'REAL' if f in self.numeric else 'TEXT'}"
