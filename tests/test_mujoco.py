@@ -525,3 +525,30 @@ def test_ctrl_c_of_a_run_on_mujoco_is_one_line(tmp_path):
     assert proc.returncode == 130, err
     assert err.strip().splitlines() == ["interrupted"], err  # (and no MuJoCo "ERROR", no traceback)
     assert not (tmp_path / "out").exists()
+
+
+def test_a_callbacks_exception_is_recognised_where_python_names_no_object():
+    """From Python 3.13 ctypes hands sys.unraisablehook no object for a callback's exception: ours
+    is told by its traceback's innermost frame, in the package."""
+    import types
+
+    from dualadapt.mujoco_engine import EngineHooks, _ours
+
+    hooks = EngineHooks()
+    hooks.error = KeyboardInterrupt()
+    try:
+        hooks.raise_error()  # (raised in a frame of dualadapt.mujoco_engine)
+    except KeyboardInterrupt as exc:
+        ours = exc
+    try:
+        raise KeyboardInterrupt
+    except KeyboardInterrupt as exc:
+        theirs = exc
+    msg = "Exception ignored while calling ctypes callback function <function f at 0x1>"
+
+    def args(exc, err_msg=msg):
+        return types.SimpleNamespace(object=None, err_msg=err_msg, exc_value=exc, exc_traceback=exc.__traceback__)
+
+    assert _ours(args(ours))
+    assert not _ours(args(theirs))  # (a frame of this test file)
+    assert not _ours(args(ours, "Exception ignored in: <function __del__>"))  # (not a ctypes callback)
