@@ -405,7 +405,7 @@ def test_the_compiled_loop_is_mujoco_stepped_from_python_to_the_bit(tmp_path, mo
     real_ends = loop._ends
     monkeypatch.setattr(loop, "_ends", lambda *a, pace: paced.append(pace) or real_ends(*a, pace=pace))
     compiled, compiled_sparse = sc.simulate("dual"), sc.simulate("dual", record_every=5)
-    monkeypatch.setattr(loop, "step_address", lambda: None)
+    monkeypatch.setattr("dualadapt.mujoco_engine.step_address", lambda: None)
     stepped, stepped_sparse = sc.simulate("dual"), sc.simulate("dual", record_every=5)
     assert paced == [False, False, True, True]  # (the first two in one compiled call between events)
     assert compiled.status is stepped.status is da.Status.OK

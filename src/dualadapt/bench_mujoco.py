@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import time
 
-import numpy as np
-
 __all__ = ["mujoco_benchmarks", "TARGETS_S"]
 
 #: the 20 s run's target per scenario, seconds
@@ -20,7 +18,7 @@ def _stepping_alone(scenario, samples: int) -> float:
     """MuJoCo stepping the scenario's plant for ``samples`` control periods (the friction callback
     in place, the torque held at zero) as the closed loop steps it, from compiled code (or from
     Python where the closed loop does so too): seconds."""
-    from .mujoco_engine import engine_hooks, engine_steps, step_address
+    from .mujoco_engine import engine_addresses, engine_hooks, engine_steps
     from .mujoco_model import _mujoco, build_mujoco
 
     mj = _mujoco()
@@ -29,12 +27,11 @@ def _stepping_alone(scenario, samples: int) -> float:
     d = system.new_data()
     d.qpos[:], d.qvel[:] = scenario.q0, scenario.dq0
     step, model = mj.mj_step, system.model
-    address = step_address() if scenario.plant.engine.friction == "exact" else None
-    engine = np.array([address, model._address, d._address] if address else [0, 0, 0], dtype=np.int64)
+    engine = engine_addresses(model, d, scenario.plant.engine.friction == "exact")
     with engine_hooks(scenario.plant, d) as hooks:
         engine_steps(engine, 0, hooks.stop)  # (compiled or loaded from the cache, outside the timing)
         t0 = time.perf_counter()
-        if address is not None:
+        if engine[0] != 0:
             engine_steps(engine, samples * nsub, hooks.stop)
         else:
             for k in range(samples):

@@ -44,7 +44,7 @@ from ._jit import helper, higher_order, instantiate, jit_enabled, unbound
 from .mujoco_model import _mujoco
 from .plant import event_row
 
-__all__ = ["EngineHooks", "engine_hooks", "step_address", "call_engine", "engine_steps"]
+__all__ = ["EngineHooks", "engine_hooks", "engine_addresses", "step_address", "call_engine", "engine_steps"]
 
 #: bound by instantiate(): the plant's friction kernel
 PLANT_FRICTION = unbound("PLANT_FRICTION")
@@ -133,6 +133,14 @@ def step_address() -> int | None:
         if _bindings_library(mj, lib):
             return step
     return None
+
+
+def engine_addresses(m, d, compiled: bool) -> np.ndarray:
+    """``[mj_step, model, data]`` addresses for :func:`engine_steps` and the closed loop: MuJoCo
+    stepped from compiled code, where ``compiled`` code may step it and :func:`step_address` finds
+    the bindings' ``mj_step``; zeros otherwise (MuJoCo is then stepped from Python)."""
+    address = step_address() if compiled else None
+    return np.array([address, m._address, d._address] if address else [0, 0, 0], dtype=np.int64)
 
 
 class EngineHooks:

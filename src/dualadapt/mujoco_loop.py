@@ -27,7 +27,7 @@ import numpy as np
 from ._jit import higher_order, instantiate, jit_enabled, unbound
 from .controllers.law import LawWork, controller_step, law_views, pack_law, work_views
 from .metrics import accumulate_step, step_accumulators
-from .mujoco_engine import call_engine, engine_hooks, step_address
+from .mujoco_engine import call_engine, engine_addresses, engine_hooks
 from .mujoco_model import INERTIAL_FIELDS, _mujoco, build_mujoco
 from .plant import event_row
 from .result import SimulationResult, Status
@@ -41,12 +41,14 @@ PLANT_FRICTION = unbound("PLANT_FRICTION")
 
 @higher_order
 def mujoco_sample(k, t, period, qpos, qvel, act, x, pe, LF, LI, B, nw, r, friction, event_times, limit, noise,
-                  flags, alpha, bound, row, REC, ctrl):
+                  flags, alpha, bound, every, REC, SCRATCH, ctrl, acc, clock):
     """One control sample: ``x = [q, dq, z_plant, z]`` from ``qpos, qvel``, MuJoCo's activations
     ``act`` (the plant's friction state, ``x[2 n:pe]``: LuGre's bristles) and the controller state; returns
-    the state's status (0 good, 1 not finite, 2 beyond ``bound``); on 0 it has recorded row ``row``
-    of ``REC`` (``x, q_d, dq_d, ddq_d, tau, s, fhat, F`` end to end), written the torque to
-    ``ctrl`` and the next controller state to ``x``.
+    the state's status (0 good, 1 not finite, 2 beyond ``bound``); on 0 it has recorded the
+    sample (``x, q_d, dq_d, ddq_d, tau, s, fhat, F`` end to end) as row ``k // every`` of ``REC``
+    where ``every`` divides ``k`` (else in ``SCRATCH``), accumulated its metrics when ``every > 1``
+    (:func:`~dualadapt.metrics.accumulate_step`), written the torque to ``ctrl`` and the next
+    controller state to ``x``.
 
     ``B`` holds the law's work (``nw`` entries of term scratch), then ``q_d, dq_d, ddq_d, tau,
     s, fhat, F, qm, dqm, qprev, held`` and ``z_next, dz``; ``flags = [velocity mode, delay,
@@ -79,18 +81,23 @@ def mujoco_sample(k, t, period, qpos, qvel, act, x, pe, LF, LI, B, nw, r, fricti
         hold_one_sample(k, tau, held)
     if flags[2] != 0:
         PLANT_FRICTION(x[0:n], x[n:2 * n], friction[event_row(t, event_times)], dz[0:0], dz[0:0], F)
+    kept = k % every == 0
+    R = REC if kept else SCRATCH
+    row = k // every if kept else 0
     for j in range(nx):
-        REC[row, j] = x[j]
+        R[row, j] = x[j]
     c = nx
     for part in range(7):
         src = B[o + part * n:o + (part + 1) * n]
         for i in range(n):
-            REC[row, c + i] = src[i]
+            R[row, c + i] = src[i]
         c += n
     for i in range(n):
         ctrl[i] = tau[i]
     for j in range(nz):
         x[pe + j] = z_next[j]
+    if every > 1:
+        accumulate_step(k, x, q_d, dq_d, tau, acc, clock)
     return 0
 
 
@@ -113,30 +120,22 @@ def mujoco_samples(k0, k1, first, nsub, engine, stop, period, qpos, qvel, act, x
                    event_times, limit, noise, flags, alpha, bound, every, REC, SCRATCH, ctrl, acc, clock):
     """Samples ``k0 .. k1 - 1`` of the loop (:func:`mujoco_sample`), MuJoCo stepped ``nsub`` times
     before each, from the sample before it, with the torque held (``engine = [mj_step, model,
-    data]`` addresses), except before ``k0`` unless ``first``.  Row ``k // every`` of ``REC`` is
-    recorded at each ``k`` that ``every`` divides, the metrics accumulated at every ``k`` when
-    ``every > 1``.
+    data]`` addresses), except before ``k0`` unless ``first``.
 
     Returns ``(rows, code)``: ``rows`` the samples done (all of them, ``k1``, with ``code`` 0);
     otherwise the sample at which the state was not finite (``code`` 1) or beyond ``bound`` (2), or
     at which MuJoCo had set ``stop[0]`` during the steps before it (a warning, or an exception in a
     callback; ``code`` 1)."""
-    n = qpos.shape[0]
-    o = 4 * n + nw  # (LawWork.size: then q_d, dq_d, ddq_d, tau in B, as mujoco_sample lays them out)
-    q_d, dq_d, tau = B[o:o + n], B[o + n:o + 2 * n], B[o + 3 * n:o + 4 * n]
     for k in range(k0, k1):
         if k > k0 or first:
             for j in range(nsub):
                 call_engine(engine[0], engine[1], engine[2])
                 if stop[0] != 0:
                     return k, 1
-        kept = k % every == 0
         c = mujoco_sample(k, k * period, period, qpos, qvel, act, x, pe, LF, LI, B, nw, r, friction, event_times,
-                          limit, noise, flags, alpha, bound, k // every if kept else 0, REC if kept else SCRATCH, ctrl)
+                          limit, noise, flags, alpha, bound, every, REC, SCRATCH, ctrl, acc, clock)
         if c != 0:
             return k, c
-        if every > 1:
-            accumulate_step(k, x, q_d, dq_d, tau, acc, clock)
     return k1, 0
 
 
@@ -198,10 +197,10 @@ def simulate_mujoco(plant, controller, reference, *, nsub: int, nsamples: int, d
     rec = Record(*(REC[:, c] for c in cols), np.array([every], dtype=np.int64), acc, clock)
     flags = np.array([velocity_mode, int(bool(delay)), int(exact)], dtype=np.int64)
     alpha_arr = np.array([alpha])
-    address = step_address() if exact and compiled else None
-    engine = np.array([address, m._address, d._address] if address else [0, 0, 0], dtype=np.int64)
+    engine = engine_addresses(m, d, exact and compiled)
+    compiled_steps = engine[0] != 0
     events = [(ev.t, k) for k, ev in enumerate(plant.events, start=1) if ev.params is not None]
-    ends = _ends([ev.t for ev in plant.events], nsamples, period, pace=address is None)
+    ends = _ends([ev.t for ev in plant.events], nsamples, period, pace=not compiled_steps)
     ref_data, friction, event_times, limit = reference.data, pdata.friction, pdata.event_times, pdata.torque_limit
     step, forward = mj.mj_step, mj.mj_forward
     qpos, qvel, ctrl = d.qpos, d.qvel, d.ctrl
@@ -209,7 +208,7 @@ def simulate_mujoco(plant, controller, reference, *, nsub: int, nsamples: int, d
     with engine_hooks(plant, d) as hooks:
         stop = hooks.stop
         for end in ends:
-            if k0 > 0 and address is None:  # (MuJoCo stepped from Python, from the sample before)
+            if k0 > 0 and not compiled_steps:  # (MuJoCo stepped from Python, from the sample before)
                 step(m, d, nsub)
                 if stop[0] != 0:
                     code, rows = 1, k0
@@ -217,7 +216,7 @@ def simulate_mujoco(plant, controller, reference, *, nsub: int, nsamples: int, d
             if not exact:
                 forward(m, d)
                 _native_friction(mj, d, F_slot)
-            done, c = samples(k0, end + 1, k0 > 0 and address is not None, nsub, engine, stop, period, qpos, qvel,
+            done, c = samples(k0, end + 1, k0 > 0 and compiled_steps, nsub, engine, stop, period, qpos, qvel,
                               act, x, pe, LF, LI, B, nw, ref_data, friction, event_times, limit, noise, flags,
                               alpha_arr, divergence_bound, every, REC, SCRATCH, ctrl, acc, clock)
             if c != 0:
