@@ -164,6 +164,15 @@ def test_cli_montecarlo_writes_report_and_figures(tmp_path):
     assert "robot.physical.me=normal:0.2:rel" in page
 
 
+def test_a_table_of_another_study_is_refused_for_its_columns(tmp_path):
+    """Not "cannot operate on a closed database": the mismatch itself is what the refusal says."""
+    from dualadapt.study_table import StudyTable
+
+    StudyTable(tmp_path, ["sample", "controller", "diverged_at", "a"], numeric=["diverged_at", "a"]).close()
+    with pytest.raises(ValueError, match="has other columns than this study"):
+        StudyTable(tmp_path, ["sample", "controller", "diverged_at", "b"], numeric=["diverged_at", "b"])
+
+
 def test_two_commands_opening_one_new_table_at_once_both_get_it(tmp_path):
     """SQLite answers the second of two simultaneous switches of a new file to its write-ahead log
     "database is locked" at once (68 of 300 here before the retry): both opens succeed."""

@@ -77,24 +77,23 @@ class StudyTable:
         self._db = sqlite3.connect(self.path, timeout=_TIMEOUT_S, isolation_level=None)
         try:
             _write_ahead_log(self._db)
-        except sqlite3.Error:
-            self._db.close()
+            self._db.execute("PRAGMA synchronous=NORMAL")
+            with self._transaction():
+                cols = ", ".join(f"{_quote(f)} {'REAL' if f in self.numeric else 'TEXT'}"
+                                 for f in self.fields if f not in ("sample", "controller"))
+                self._db.execute(f"CREATE TABLE IF NOT EXISTS runs (sample INTEGER NOT NULL, controller TEXT NOT "
+                                 f"NULL, {cols}, PRIMARY KEY (sample, controller))")
+                self._db.execute("CREATE TABLE IF NOT EXISTS claims (sample INTEGER PRIMARY KEY, owner TEXT NOT NULL)")
+                self._db.execute("CREATE TABLE IF NOT EXISTS owners (owner TEXT PRIMARY KEY, host TEXT, pid INTEGER, "
+                                 "seen REAL)")
+                have = [r[1] for r in self._db.execute("PRAGMA table_info(runs)")]
+                if have != self.fields:
+                    raise ValueError(f"{self.path} has other columns than this study")
+                self._db.execute("INSERT OR REPLACE INTO owners VALUES (?, ?, ?, ?)",
+                                 (self.owner, _process_id(os.getpid()), os.getpid(), time.time()))
+        except BaseException:
+            self._db.close()  # (after the transaction's rollback)
             raise
-        self._db.execute("PRAGMA synchronous=NORMAL")
-        with self._transaction():
-            cols = ", ".join(f"{_quote(f)} {'REAL' if f in self.numeric else 'TEXT'}"
-                             for f in self.fields if f not in ("sample", "controller"))
-            self._db.execute(f"CREATE TABLE IF NOT EXISTS runs (sample INTEGER NOT NULL, controller TEXT NOT NULL, "
-                             f"{cols}, PRIMARY KEY (sample, controller))")
-            self._db.execute("CREATE TABLE IF NOT EXISTS claims (sample INTEGER PRIMARY KEY, owner TEXT NOT NULL)")
-            self._db.execute("CREATE TABLE IF NOT EXISTS owners (owner TEXT PRIMARY KEY, host TEXT, pid INTEGER, "
-                             "seen REAL)")
-            have = [r[1] for r in self._db.execute("PRAGMA table_info(runs)")]
-            if have != self.fields:
-                self._db.close()
-                raise ValueError(f"{self.path} has other columns than this study")
-            self._db.execute("INSERT OR REPLACE INTO owners VALUES (?, ?, ?, ?)",
-                             (self.owner, _process_id(os.getpid()), os.getpid(), time.time()))
 
     # -- transactions -----------------------------------------------------------------------------
     @contextmanager
