@@ -212,6 +212,7 @@ def _bound_template(template, bound: tuple):
     fn.__module__ = template.__module__
     if source is not None:
         fn.__generated_source__ = source
+    fn.__bound__ = bound  # (what it binds holds in the templates it calls too: see instantiate)
     _TEMPLATES.add(id(fn))  # (the cache keeps fn alive, so its id stays its own)
     return fn
 
@@ -273,18 +274,22 @@ def _stamp(obj) -> str:
 def instantiate(template, bindings: tuple, compiled: bool):
     """``template`` with the kernels of ``bindings`` (``((name, fn), ...)``) bound.
 
-    Higher-order callees of the template are instantiated with the same bindings.  With
+    Higher-order callees of the template are instantiated with the same bindings.  What a
+    :func:`bound_template` binds itself holds over ``bindings`` in it and in the templates it calls
+    (so that one function can hold several controllers' laws, each with its own kernels).  With
     ``compiled`` the result is numba-compiled and cached on disk under a name that hashes the
     bound kernels' source and the package's (:func:`package_digest`), so a changed kernel or
     helper never reuses a stale cache entry; otherwise it is
     the same source run by Python (used for models whose kernels are Python callables).
     """
+    own = getattr(template, "__bound__", ())
+    inner = tuple({**dict(bindings), **dict(own)}.items()) if own else bindings
     glb = dict(template.__globals__)
-    glb.update(dict(bindings))
+    glb.update(dict(inner))
     for name in template.__code__.co_names:
         obj = glb.get(name)  # a template of the module, or one bound by name
         if obj is not None and id(obj) in _TEMPLATES:
-            glb[name] = instantiate(obj, bindings, compiled)
+            glb[name] = instantiate(obj, inner, compiled)
     fn = _pytypes.FunctionType(template.__code__, glb, template.__name__, template.__defaults__,
                                template.__closure__)
     if not compiled:
