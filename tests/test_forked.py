@@ -81,3 +81,56 @@ def test_workers_are_capped_by_the_cpus_this_process_may_use(monkeypatch):
     monkeypatch.setattr(_forked, "available_cpus", lambda: 1)
     out = _forked.run_jobs([(str(k), _pid_and, (k,)) for k in range(4)], workers=8)
     assert {pid for pid, _ in out} == {os.getpid()}  # one CPU: no pool at all
+
+
+def _wait_for(path, timeout=60.0):
+    import time
+
+    end = time.monotonic() + timeout
+    while not path.exists():
+        if time.monotonic() > end:
+            return False
+        time.sleep(0.01)
+    return True
+
+
+def _first(folder, wait):
+    """The first job: done at once, or once meanwhile() is (``wait``)."""
+    return _wait_for(folder / "meanwhile-done") if wait else True
+
+
+def _second(folder):
+    """The second job: whether meanwhile() had returned when it began; says it began."""
+    saw = (folder / "meanwhile-done").exists()
+    (folder / "second-began").touch()
+    return saw
+
+
+def _meanwhile(folder, until_second: bool, seen: list):
+    if until_second:
+        seen.append(_wait_for(folder / "second-began"))
+    else:
+        import time
+
+        time.sleep(0.3)
+    (folder / "meanwhile-done").touch()
+
+
+@pytest.mark.parametrize("cpus", [2, 4])
+def test_with_every_cpu_taken_the_last_job_of_the_first_round_waits_for_meanwhile(tmp_path, monkeypatch, cpus):
+    """Two workers on two CPUs: the second job starts once meanwhile() has returned (the first job
+    still running); on four CPUs at once."""
+    monkeypatch.setattr(_forked, "available_cpus", lambda: cpus)
+    seen = []
+    jobs = [("first", _first, (tmp_path, True)), ("second", _second, (tmp_path,))]
+    out = _forked.run_jobs(jobs, 2, meanwhile=lambda: _meanwhile(tmp_path, cpus > 2, seen))
+    assert out == [True, cpus == 2]  # (two CPUs: meanwhile() had returned when the second began)
+    assert seen == ([True] if cpus > 2 else [])
+
+
+def test_the_waiting_job_starts_when_the_first_is_done_if_meanwhile_takes_longer(tmp_path, monkeypatch):
+    monkeypatch.setattr(_forked, "available_cpus", lambda: 2)
+    seen = []
+    jobs = [("first", _first, (tmp_path, False)), ("second", _second, (tmp_path,))]
+    assert _forked.run_jobs(jobs, 2, meanwhile=lambda: _meanwhile(tmp_path, True, seen)) == [True, False]
+    assert seen == [True]  # (the second began while meanwhile() waited for it)

@@ -13,10 +13,13 @@ import signal
 import sys
 import traceback
 
-__all__ = ["run_jobs", "available_cpus"]
+__all__ = ["run_jobs", "available_cpus", "usable_workers"]
 
-#: in a worker: the jobs it inherited from the run_jobs call that forked it
+#: in a worker: the jobs it inherited from the run_jobs call that forked it; the one of them that
+#: waits for the gate (a multiprocessing Event), if any
 _JOBS: list | None = None
+_HELD: int | None = None
+_GATE = None
 
 
 def available_cpus() -> int:
@@ -49,19 +52,32 @@ def worker_of(parent: int) -> None:
     _die_with_parent(parent)
 
 
-def _init(jobs: list, parent: int) -> None:
-    global _JOBS
-    _JOBS = jobs
+def _init(jobs: list, parent: int, held: int | None = None, gate=None) -> None:
+    global _JOBS, _HELD, _GATE
+    _JOBS, _HELD, _GATE = jobs, held, gate
     worker_of(parent)
 
 
 def _run(index: int):
     label, fn, args = _JOBS[index]
+    if index == _HELD:
+        _GATE.wait()
     try:
         return fn(*args)
     except BaseException as exc:  # noqa: BLE001 - sent back whole, whatever it is
         # (as text: some exceptions do not survive pickling, and the label says which job failed)
         raise RuntimeError(f"{label}: {type(exc).__name__}: {exc}\n{traceback.format_exc()}") from None
+    finally:
+        if index == 0 and _GATE is not None:
+            _GATE.set()
+
+
+def usable_workers(workers: int, jobs: int) -> int:
+    """The worker processes :func:`run_jobs` starts for ``jobs`` jobs: ``workers``, at most
+    :func:`available_cpus` and ``jobs``; 1 (the jobs run in this process) where it cannot fork."""
+    if not sys.platform.startswith("linux"):
+        return 1
+    return max(1, min(int(workers), available_cpus(), int(jobs)))
 
 
 def run_jobs(jobs: list, workers: int, meanwhile=None) -> list:
@@ -69,13 +85,17 @@ def run_jobs(jobs: list, workers: int, meanwhile=None) -> list:
 
     ``meanwhile()``, if given, runs in this process while the workers work (once they are all
     forked; first, when the jobs run here): work of the caller's that needs none of the results.
+    Where the workers take every CPU, job number ``workers`` (the last of the first round)
+    waits until ``meanwhile()`` returns or the first job is done, whichever comes first: the
+    workers and this process then do not share a CPU, and a job that compiles what the first job
+    compiles loads from numba's disk cache what that one compiled in the meantime.
 
     ``workers`` is capped by :func:`available_cpus` and the number of jobs.  A job that raises
     fails the call with a RuntimeError naming its ``label`` (the remaining jobs are cancelled);
     workers ignore Ctrl-C (the parent stops the pool) and die with the parent.  Each call has its
     own pool and job list, so concurrent calls from several threads do not mix."""
-    workers = min(int(workers), available_cpus(), len(jobs))
-    if workers <= 1 or not sys.platform.startswith("linux"):
+    workers = usable_workers(workers, len(jobs))
+    if workers <= 1:
         if meanwhile is not None:
             meanwhile()
         return [fn(*args) for _, fn, args in jobs]
@@ -83,14 +103,21 @@ def run_jobs(jobs: list, workers: int, meanwhile=None) -> list:
     from concurrent.futures import ProcessPoolExecutor
     from concurrent.futures.process import BrokenProcessPool
 
+    ctx = mp.get_context("fork")
+    held = workers - 1 if meanwhile is not None and workers >= available_cpus() else None
+    gate = None if held is None else ctx.Event()
     # the jobs reach the workers as the initializer's arguments: with fork, inherited, not pickled
-    with ProcessPoolExecutor(workers, mp_context=mp.get_context("fork"), initializer=_init,
-                             initargs=(jobs, os.getpid())) as ex:
+    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init,
+                             initargs=(jobs, os.getpid(), held, gate)) as ex:
         futures = [ex.submit(_run, i) for i in range(len(jobs))]
         out = []
         try:
             if meanwhile is not None:  # (every worker is forked by now: submit forks them)
-                meanwhile()
+                try:
+                    meanwhile()
+                finally:
+                    if gate is not None:
+                        gate.set()
             for (label, _, _), f in zip(jobs, futures):
                 try:
                     out.append(f.result())
