@@ -396,7 +396,7 @@ def _warm_up(spec: StudySpec) -> None:
     step = sc.record_step
     names = [c.name for c in sc.controllers]
     if len(names) > 1:
-        sc.run(names, workers=available_cpus(), t_final=step)
+        sc.run(names, workers=available_cpus(), share_loops=False, t_final=step)
     for name in names:
         sc.simulate(name, t_final=step)
 

@@ -17,7 +17,6 @@ paper leaves out, printed with every result
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -119,7 +118,7 @@ class Scenario:
         return simulate(self.plant, controller, self.reference, **kw)
 
     def run(self, names=None, *, workers: int = 1, meanwhile=None, timings: dict | None = None,
-            **overrides) -> dict[str, SimulationResult]:
+            share_loops: bool = True, **overrides) -> dict[str, SimulationResult]:
         """Simulate the named controllers (all by default); the results in that order.
         ``overrides`` as in :meth:`simulate` (``t_final=...``); ``meanwhile()``, if given, runs in
         this process while the workers simulate.  ``timings``, if given, receives for each
@@ -127,26 +126,30 @@ class Scenario:
         the cache) its closed loop, measured by a one-step run first, and those of the run itself.
 
         With ``workers > 1`` (on Linux) the controllers run at once in forked processes
-        (:func:`dualadapt._forked.run_jobs`), the largest law first.  Each controller has its
-        own compiled closed loop: on a first run, with nothing in the compilation cache, the
-        loops then compile side by side rather than one after the other."""
-        from ._forked import run_jobs
+        (:func:`dualadapt._forked.run_jobs`).  With ``share_loops`` (the default) the controllers
+        one process runs share one compiled loop (:mod:`dualadapt.shared_loop`; the same numbers
+        as each in a loop of its own): a first run, with nothing in the compilation cache,
+        compiles one loop per worker rather than one per controller.  ``share_loops=False``
+        compiles (or loads) each controller's own loop, the one :meth:`simulate` runs, the
+        largest law first.  A MuJoCo plant's controllers have a loop each."""
+        from ._forked import run_jobs, usable_workers
+        from .shared_loop import loop_groups
 
         chosen = [c.name for c in self.controllers] if names is None else list(names)
         for name in chosen:
             self.controller(name)  # (an unknown name: KeyError here, not in a worker)
         # the longest compilation first: the law with the most terms and states
         order = sorted(chosen, key=lambda n: -(len(self.controller(n).terms) + self.controller(n).n_states))
-        if timings is None:
-            simulate = functools.partial(self.simulate, **overrides) if overrides else self.simulate
-            done = run_jobs([(f"controller {n}", simulate, (n,)) for n in order], workers, meanwhile)
+        if share_loops and self.plant.engine is None:
+            groups = loop_groups([self.controller(n) for n in order], usable_workers(workers, len(order)))
         else:
-            timed = run_jobs([(f"controller {n}", _simulate_timed, (self, n, overrides)) for n in order], workers,
-                             meanwhile)
-            done = [r for r, _, _ in timed]
-            timings.update({n: {"prepare_s": a, "simulate_s": b} for n, (_, a, b) in zip(order, timed)})
-        results = dict(zip(order, done))
-        return {name: results[name] for name in chosen}
+            groups = [(self.controller(n),) for n in order]
+        jobs = [(f"controller{'s' * (len(g) > 1)} {', '.join(c.name for c in g)}", _simulate_group,
+                 (self, g, overrides, timings is not None)) for g in groups]
+        done = {name: run for group in run_jobs(jobs, workers, meanwhile) for name, run in group}
+        if timings is not None:
+            timings.update({n: {"prepare_s": done[n][1], "simulate_s": done[n][2]} for n in order})
+        return {name: done[name][0] for name in chosen}
 
     def describe(self) -> str:
         """The scenario as run: plant, reference, start, horizon, every controller and its gains."""
@@ -198,19 +201,25 @@ class Scenario:
         return "\n".join(lines)
 
 
-def _simulate_timed(scenario: Scenario, name: str, overrides: dict):
-    """``(result, prepare_s, simulate_s)``: one step first (compiles or loads the closed loop),
-    then the run."""
+def _simulate_group(scenario: Scenario, group: tuple, overrides: dict, timed: bool) -> list:
+    """``[(name, (result, prepare_s, simulate_s)), ...]`` for the controllers of ``group``, in one
+    loop where there are several.  Timed: one step first (compiles or loads the closed loop), then
+    the run; untimed, the run alone (``prepare_s`` about 0)."""
     import time
 
-    t0 = time.perf_counter()
+    shared = dict(overrides, loop_with=group) if len(group) > 1 else overrides
     period = overrides.get("control_period", scenario.control_period)
     step = overrides.get("dt", scenario.dt) if period is None else period
     every = overrides.get("record_every", scenario.record_every)
-    scenario.simulate(name, **{**overrides, "t_final": step * every})  # (the loop of this recording)
-    t1 = time.perf_counter()
-    result = scenario.simulate(name, **overrides)
-    return result, t1 - t0, time.perf_counter() - t1
+    out = []
+    for c in group:
+        t0 = time.perf_counter()
+        if timed:
+            scenario.simulate(c, **{**shared, "t_final": step * every})  # (the loop of this recording)
+        t1 = time.perf_counter()
+        result = scenario.simulate(c, **shared)
+        out.append((c.name, (result, t1 - t0, time.perf_counter() - t1)))
+    return out
 
 
 def paper_scenario(

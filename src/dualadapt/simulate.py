@@ -38,6 +38,7 @@ from .metrics import accumulate_step, step_accumulators
 from .plant import Plant, PlantWork, plant_acceleration, plant_bindings, plant_friction
 from .result import SimulationResult, Status
 from .sensors import Sensor
+from .shared_loop import chosen, shared_bindings
 from .trajectories import Trajectory
 
 __all__ = ["Plant", "simulate"]
@@ -287,11 +288,14 @@ class SensorData(NamedTuple):
     dz: np.ndarray
 
 
-def loop_bindings(plant: Plant, controller: Controller, reference: Trajectory, record_every: int = 1) -> tuple:
+def loop_bindings(plant: Plant, controller: Controller, reference: Trajectory, record_every: int = 1,
+                  loop_with: tuple = ()) -> tuple:
     """The kernels the closed-loop templates call, as ``instantiate`` bindings (a run that records
-    every k-th step has a loop of its own, which accumulates the metrics)."""
+    every k-th step has a loop of its own, which accumulates the metrics).  With ``loop_with``
+    (two controllers or more), the loop shared by their laws (:mod:`dualadapt.shared_loop`)."""
     record = record_row if record_every == 1 else record_every_kth
-    return plant_bindings(plant) + (("REFERENCE", reference.kernel), ("RECORD", record)) + controller.bindings()
+    law = controller.bindings() if len(loop_with) < 2 else shared_bindings(loop_with)
+    return plant_bindings(plant) + (("REFERENCE", reference.kernel), ("RECORD", record)) + law
 
 
 def loop_function(plant: Plant, controller: Controller, reference: Trajectory):
@@ -316,6 +320,7 @@ def simulate(
     delay: bool = False,
     sensor: Sensor | None = None,
     record_every: int = 1,
+    loop_with: tuple[Controller, ...] = (),
 ) -> SimulationResult:
     """Simulate ``plant`` under ``controller`` tracking ``reference`` from ``t = 0`` to ``t_final``.
 
@@ -347,6 +352,11 @@ def simulate(
         (it must divide their number); the metrics are still taken over every step, accumulated
         in the loop (:func:`~dualadapt.metrics.accumulate_step`), and equal those of a full
         record.
+    loop_with : tuple of Controller
+        Controllers to compile into one loop with ``controller`` (which is added where it is not
+        among them): one compiled loop then serves each of them, its law chosen at run time
+        (:mod:`dualadapt.shared_loop`), with the numbers it gives in a loop of its own.
+        :meth:`Scenario.run` passes the controllers one worker runs.  Ignored for a MuJoCo plant.
 
     Returns
     -------
@@ -410,8 +420,14 @@ def simulate(
     work = LawWork.allocate(n, controller.scratch_size)
     pwork = PlantWork.allocate(n, layout.plant.size)
     pdata = plant.data()
-    bindings = loop_bindings(plant, controller, reference, record_every)
-    compiled = plant.model.compiled and controller.model.compiled and jit_enabled()
+    members = tuple(loop_with)
+    index = next((k for k, c in enumerate(members) if c is controller), None)
+    if members and index is None:
+        members, index = (controller, *members), 0
+    bindings = loop_bindings(plant, controller, reference, record_every, members)
+    compiled = plant.model.compiled and all(c.model.compiled for c in (controller, *members)) and jit_enabled()
+    if len(members) > 1:
+        law = chosen(law, index)
     if not sampled:
         rec = Record.allocate(nsteps, n, x0.shape[0], record_every, dt)
         loop = instantiate(simulate_loop, bindings, compiled)
