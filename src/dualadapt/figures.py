@@ -61,7 +61,10 @@ def save_figure(fig, folder: Path, name: str) -> Path:
     engine = fig.get_layout_engine()
     if engine is not None:  # lay the figure out once, not once per file (half its drawing time)
         engine.execute(fig)
-        fig.set_layout_engine("none")
+        # no engine left at all: with one (even "none", a placeholder) savefig draws the figure
+        # once more before drawing it into the file
+        with matplotlib.rc_context({"figure.autolayout": False, "figure.constrained_layout.use": False}):
+            fig.set_layout_engine(None)
     # (reproducible files: no date in an SVG, and its element ids from a fixed salt)
     with matplotlib.rc_context({"svg.hashsalt": "dualadapt"}):
         for ext in FORMATS:
