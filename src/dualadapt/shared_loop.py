@@ -2,9 +2,8 @@ r"""Several controllers of one scenario in one compiled closed loop.
 
 A controller's loop is compiled with its own law: :func:`~dualadapt.controllers.law.control_law`
 with only its terms bound and inlined.  Most of what is compiled, though, is what every loop
-repeats: the integrator, the plant, the reference, the recorder.  The laws themselves are the
-smaller part (the paper's four controllers in one loop compile in about 1.5 times the time of
-the dual law's loop alone, against about 2.5 times for their four loops).
+repeats: the integrator, the plant, the reference, the recorder; the laws themselves are the
+smaller part (``docs/performance.md``, "One loop per worker", has the figures).
 
 :func:`shared_law` writes the laws of several controllers into one function that evaluates the
 one its law data names, ::
