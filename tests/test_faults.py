@@ -281,7 +281,7 @@ def test_ctrl_c_of_a_study_is_one_line(tmp_path, pool):
                             start_new_session=True)
     os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 130
+    assert proc.returncode == 130, err
     assert err.strip().splitlines() == ["interrupted"], err
     assert count_rows(out) > 2  # the finished rows are kept
 

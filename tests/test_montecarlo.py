@@ -173,6 +173,39 @@ def test_a_table_of_another_study_is_refused_for_its_columns(tmp_path):
         StudyTable(tmp_path, ["sample", "controller", "diverged_at", "b"], numeric=["diverged_at", "b"])
 
 
+class _InterruptedBegin:
+    """A connection whose next ``BEGIN`` runs and then raises KeyboardInterrupt, as Ctrl-C does
+    when its signal arrives while SQLite executes it."""
+
+    def __init__(self, db):
+        self._db, self.armed = db, True
+
+    def execute(self, sql, *args):
+        out = self._db.execute(sql, *args)
+        if self.armed and sql.startswith("BEGIN"):
+            self.armed = False
+            raise KeyboardInterrupt
+        return out
+
+    def __getattr__(self, name):
+        return getattr(self._db, name)
+
+
+def test_ctrl_c_as_a_transaction_begins_leaves_none_open(tmp_path):
+    """The next transaction (a stopped study releasing its claims) begins; nothing was written."""
+    from dualadapt.study_table import StudyTable
+
+    table = StudyTable(tmp_path, ["sample", "controller", "diverged_at"], numeric=["diverged_at"])
+    taken, _ = table.claim([0, 1, 2], 3)
+    table._db = _InterruptedBegin(table._db)
+    with pytest.raises(KeyboardInterrupt):
+        table.add([{"sample": 0, "controller": "ctc", "diverged_at": ""}])
+    assert not table._db.in_transaction
+    table.release(taken)  # (was "cannot start a transaction within a transaction")
+    assert table.rows() == {}
+    table.close()
+
+
 def test_two_commands_opening_one_new_table_at_once_both_get_it(tmp_path):
     """SQLite answers the second of two simultaneous switches of a new file to its write-ahead log
     "database is locked" at once (68 of 300 here before the retry): both opens succeed."""

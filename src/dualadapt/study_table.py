@@ -98,11 +98,14 @@ class StudyTable:
     # -- transactions -----------------------------------------------------------------------------
     @contextmanager
     def _transaction(self):
-        self._db.execute("BEGIN IMMEDIATE")
         try:
+            self._db.execute("BEGIN IMMEDIATE")
             yield
         except BaseException:
-            self._db.execute("ROLLBACK")
+            # (also when BEGIN itself was interrupted, Ctrl-C's KeyboardInterrupt arriving as it
+            # returns: the transaction it opened is rolled back, not left open for the next one)
+            if self._db.in_transaction:
+                self._db.execute("ROLLBACK")
             raise
         self._db.execute("COMMIT")
 
