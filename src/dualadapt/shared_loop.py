@@ -35,7 +35,7 @@ import numpy as np
 
 from ._jit import bound_template, generated_template
 from .controllers import law as _law
-from .controllers.law import LawData, control_law, size_bindings
+from .controllers.law import LawData, control_law
 
 __all__ = ["ChosenLaw", "chosen", "shared_law", "shared_bindings", "loop_groups"]
 
@@ -82,8 +82,7 @@ def shared_bindings(controllers) -> tuple:
     counts = {c.n_joints for c in controllers}
     if len(counts) != 1:
         raise ValueError(f"controllers sharing a loop must have the same number of joints, got {sorted(counts)}")
-    joints = tuple(b for b in size_bindings(controllers[0].model) if b[0] == "N_JOINTS")
-    return (("control_law", shared_law(tuple(c.bindings() for c in controllers))),) + joints
+    return (("control_law", shared_law(tuple(c.bindings() for c in controllers))), ("N_JOINTS", int(counts.pop())))
 
 
 def loop_groups(controllers, count: int) -> list[tuple]:

@@ -425,7 +425,7 @@ def simulate(
     if members and index is None:
         members, index = (controller, *members), 0
     bindings = loop_bindings(plant, controller, reference, record_every, members)
-    compiled = plant.model.compiled and all(c.model.compiled for c in (controller, *members)) and jit_enabled()
+    compiled = plant.model.compiled and all(c.model.compiled for c in members or (controller,)) and jit_enabled()
     if len(members) > 1:
         law = chosen(law, index)
     if not sampled:
