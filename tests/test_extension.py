@@ -26,10 +26,11 @@ N_JOINTS = unbound("N_JOINTS")
 # -- a term ----------------------------------------------------------------------------------
 @template
 def _integral_action(S, d, z, dz, w, tau, fhat):
-    """``tau -= K_I z`` and ``dz = e``; ``d`` holds ``K_I`` per joint."""
+    """``tau -= K_I z`` and ``dz = e``; ``d.ki`` holds ``K_I`` per joint."""
+    ki, x, dx = d.ki, z.e_integral, dz.e_integral
     for i in range(N_JOINTS):
-        tau[i] -= d[i] * z[i]
-        dz[i] = S.e[i]
+        tau[i] -= ki[i] * x[i]
+        dx[i] = S.e[i]
 
 
 @da.register_term
@@ -44,7 +45,7 @@ class IntegralAction(da.Term):
         if not self.ki >= 0:
             raise ValueError(f"IntegralAction.ki must be >= 0, got {self.ki}")
         n = model.n_joints
-        return da.LoweredTerm(_integral_action, np.full(n, float(self.ki)),
+        return da.LoweredTerm(_integral_action, {"ki": np.full(n, float(self.ki))},
                               da.StateSpec("e_integral", np.zeros(n)), values={"ki": self.ki})
 
     def describe(self, lowered) -> str:
@@ -54,10 +55,11 @@ class IntegralAction(da.Term):
 # -- a friction model with a state -----------------------------------------------------------
 @kernel
 def _lagged_viscous(q, dq, d, z, dz, F):
-    """``F = c z`` and ``dz = (dq - z) / T``; ``d = [c, T]``."""
+    """``F = c z`` and ``dz = (dq - z) / T``; ``d.viscous = c``, ``d.lag = T``."""
+    x, dx = z.velocity_lag, dz.velocity_lag
     for i in range(dq.shape[0]):
-        F[i] = d[0] * z[i]
-        dz[i] = (dq[i] - z[i]) / d[1]
+        F[i] = d.viscous * x[i]
+        dx[i] = (dq[i] - x[i]) / d.lag
 
 
 @da.register_friction
@@ -80,8 +82,8 @@ class LaggedViscous(da.FrictionModel):
         return self.n
 
     @property
-    def data(self) -> np.ndarray:
-        return np.array([self.viscous, self.lag])
+    def data(self) -> dict:
+        return {"viscous": self.viscous, "lag": self.lag}
 
     @property
     def state(self) -> da.StateSpec:

@@ -316,7 +316,7 @@ def test_the_law_layout_places_every_term():
     assert lay.shape == (len(c.terms), 6)
     d = w = 0
     for row, lt in zip(lay, c.lowered):
-        assert (row[0], row[1]) == (d, d + lt.data.size) and (row[4], row[5]) == (w, w + lt.scratch)
+        assert (row[0], row[1]) == (d, d + lt.packed.size) and (row[4], row[5]) == (w, w + lt.scratch_size)
         d, w = row[1], row[5]
         if lt.state is not None:
             sl = c.state_layout[lt.state.name]

@@ -226,19 +226,79 @@ def bound_template(template, **bound):
     return _bound_template(template, tuple(sorted(bound.items())))
 
 
-def generated_template(source: str, name: str, module_globals: dict, **bound):
+def generated_template(source: str, name: str, module_globals: dict, label: str | None = None, **bound):
     """A template compiled from ``source`` (which defines the function ``name``) in the module of
     ``module_globals``, with the names ``bound`` bound: for templates whose shape depends on a
     count (a controller's number of terms), written out flat rather than nested.
 
-    Its code claims the module's file, where numba keeps its cache; its stamp (the cache key of
-    what binds it) is its source."""
-    code = compile(source, module_globals["__file__"], "exec")
+    The source is registered with :mod:`linecache` under a file name of its own,
+    ``<dualadapt LABEL HASH>``, so a traceback through it (compiled or run as Python) shows its
+    real lines; numba files its cache beside the module's (:class:`GeneratedSourceLocator`).  Its
+    stamp (the cache key of what binds it) is its source."""
+    filename = generated_filename(source, label or name)
+    code = compile(source, filename, "exec")
     ns: dict = {}
     exec(code, dict(module_globals), ns)
     fn = ns[name]
     fn.__generated_source__ = source
     return bound_template(fn, **bound)
+
+
+_GENERATED: dict[str, str] = {}
+
+
+def generated_filename(source: str, label: str) -> str:
+    """The file name under which ``source`` is registered with :mod:`linecache` (made once)."""
+    import linecache
+
+    filename = f"<dualadapt {label} {hashlib.sha1(source.encode()).hexdigest()[:10]}>"
+    if filename not in _GENERATED:
+        _GENERATED[filename] = source
+        # (no modification time: linecache.checkcache never drops it)
+        linecache.cache[filename] = (len(source), None, source.splitlines(True), filename)
+    return filename
+
+
+def _generated_locator():
+    """numba's cache locator for code compiled from :func:`generated_template`'s source: filed in
+    the cache folder of the module it runs in, stamped with that module's stamp and its source."""
+    from numba.core import caching
+
+    class GeneratedSourceLocator(caching._CacheLocator):
+        def __init__(self, inner, source):
+            self._inner, self._source = inner, source
+
+        def ensure_cache_path(self):
+            self._inner.ensure_cache_path()
+
+        def get_cache_path(self):
+            return self._inner.get_cache_path()
+
+        def get_source_stamp(self):
+            return (self._inner.get_source_stamp(), hashlib.sha1(self._source.encode()).hexdigest())
+
+        def get_disambiguator(self):
+            return self._inner.get_disambiguator()
+
+        @classmethod
+        def from_function(cls, py_func, py_file):
+            source = _GENERATED.get(py_file)
+            home = py_func.__globals__.get("__file__")
+            if source is None or home is None:
+                return None
+            for other in caching.CacheImpl._locator_classes:
+                if other is not cls:
+                    inner = other.from_function(py_func, home)
+                    if inner is not None:
+                        return cls(inner, source)
+            return None
+
+    if not any(c.__name__ == "GeneratedSourceLocator" for c in caching.CacheImpl._locator_classes):
+        caching.CacheImpl._locator_classes.insert(0, GeneratedSourceLocator)
+    return GeneratedSourceLocator
+
+
+GeneratedSourceLocator = _generated_locator()
 
 
 @lru_cache(maxsize=1)

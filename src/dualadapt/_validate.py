@@ -6,6 +6,7 @@ import numpy as np
 
 __all__ = [
     "as_vector",
+    "unknown_name",
     "as_gain_matrix",
     "as_positive_vector",
     "as_positive",
@@ -101,3 +102,15 @@ def as_gain_matrix(name: str, value, n: int, *, allow_zero: bool = False) -> np.
         what = "positive semi-definite" if allow_zero else "positive definite (every gain > 0)"
         raise ValueError(f"{name} must be {what}; its smallest eigenvalue is {eig.min():.6g}")
     return np.ascontiguousarray(arr)
+
+
+def unknown_name(what: str, name, known) -> str:
+    """The message for an unknown ``name`` of ``what`` (a term kind, a friction model): the
+    closest registered name, the registered ones, and how user code registers more."""
+    import difflib
+
+    known = list(known)
+    close = difflib.get_close_matches(str(name), known, n=1, cutoff=0.6)
+    hint = f"; did you mean {close[0]!r}?" if close else ""
+    return (f"unknown {what} {name!r}{hint}; registered: {', '.join(known)} (one defined in your own module is "
+            "registered once the module is imported: name it in the file's plugins, or pass --import MODULE)")

@@ -22,7 +22,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["StateSpec", "StateSlice", "StateLayout", "stacked", "closed_loop_layout", "RESERVED_NAMES"]
+__all__ = ["StateSpec", "StateSlice", "StateLayout", "Block", "BlockLayout", "stacked", "closed_loop_layout",
+           "RESERVED_NAMES"]
 
 #: names a state may not take: they are the result's own fields and columns
 RESERVED_NAMES = frozenset({"t", "q", "dq", "q_d", "dq_d", "ddq_d", "e", "de", "tau", "s", "friction",
@@ -185,6 +186,99 @@ class StateLayout:
     def split(self, x: np.ndarray) -> dict[str, np.ndarray]:
         """Every slice of ``x`` by name (views)."""
         return {name: self.view(x, name) for name in self.names}
+
+
+@dataclass(frozen=True)
+class Block:
+    """One named block of a flat buffer: ``buffer[start:start + size]`` seen in ``shape``."""
+
+    name: str
+    start: int
+    shape: tuple[int, ...]
+
+    @property
+    def size(self) -> int:
+        return int(np.prod(self.shape, dtype=np.int64))
+
+    @property
+    def stop(self) -> int:
+        return self.start + self.size
+
+
+@dataclass(frozen=True)
+class BlockLayout:
+    """Named blocks of a term's or a friction model's data or scratch, laid end to end.
+
+    A term declares them by name and shape (:meth:`of`), e.g. ``{"gamma": (p, p), "lower": (p,),
+    "kappa": ()}``; this computes every offset, :meth:`pack` writes values into one float64
+    vector in that order, and the kernel is handed each block as a view of its declared shape
+    (:mod:`dualadapt.views`).  Shapes have at most two axes; ``()`` is a scalar."""
+
+    blocks: tuple[Block, ...] = ()
+
+    def __post_init__(self):
+        seen = set()
+        for b in self.blocks:
+            if not isinstance(b.name, str) or not _BLOCK_NAME.match(b.name):
+                raise ValueError(f"block name {b.name!r} must be an identifier of at most 40 characters without '__'")
+            if b.name in seen:
+                raise ValueError(f"two blocks are named {b.name!r}")
+            seen.add(b.name)
+
+    @classmethod
+    def of(cls, shapes, what: str = "block") -> "BlockLayout":
+        """The layout of ``shapes``, a mapping (or ``(name, shape)`` pairs) in declaration order."""
+        items = shapes.items() if hasattr(shapes, "items") else shapes
+        blocks, start = [], 0
+        for name, shape in items:
+            try:
+                shape = (int(shape),) if np.ndim(shape) == 0 and not isinstance(shape, tuple) else \
+                    tuple(int(k) for k in shape)
+            except (TypeError, ValueError):
+                raise ValueError(f"{what} {name!r}: a shape is a tuple of at most two counts, got {shape!r}") from None
+            if len(shape) > 2 or any(k < 0 for k in shape):
+                raise ValueError(f"{what} {name!r}: a shape is a tuple of at most two counts >= 0, got {shape!r}")
+            blocks.append(Block(name, start, shape))
+            start = blocks[-1].stop
+        return cls(tuple(blocks))
+
+    @classmethod
+    def of_values(cls, values, what: str = "data") -> "BlockLayout":
+        """The layout of the arrays of ``values`` (a mapping), each block its value's shape."""
+        return cls.of(((k, np.shape(v)) for k, v in values.items()), what)
+
+    @property
+    def size(self) -> int:
+        return self.blocks[-1].stop if self.blocks else 0
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(b.name for b in self.blocks)
+
+    @property
+    def signature(self) -> tuple:
+        """``((name, shape), ...)``: what the layout is, hashable (two layouts with the same
+        signature place every block alike)."""
+        return tuple((b.name, b.shape) for b in self.blocks)
+
+    def __getitem__(self, name: str) -> Block:
+        for b in self.blocks:
+            if b.name == name:
+                return b
+        raise KeyError(f"no block {name!r}; the blocks are {list(self.names)}")
+
+    def pack(self, values, what: str = "data") -> np.ndarray:
+        """``values`` (a mapping with every block's name) as one float64 vector in this layout."""
+        out = np.empty(self.size)
+        for b in self.blocks:
+            v = np.asarray(values[b.name], dtype=np.float64)
+            if v.shape != b.shape:
+                raise ValueError(f"{what} {b.name!r} is declared with shape {b.shape}, got {v.shape}")
+            out[b.start:b.stop] = v.reshape(-1)
+        return out
+
+
+_BLOCK_NAME = re.compile(r"^(?!.*__)[A-Za-z][A-Za-z0-9_]{0,39}$")
 
 
 @dataclass(frozen=True)

@@ -41,6 +41,7 @@ from numba import types as _nbtypes
 from numba.extending import intrinsic
 
 from ._jit import helper, higher_order, instantiate, jit_enabled, unbound
+from .friction.model import flat_kernel
 from .mujoco_model import _mujoco
 from .plant import event_row
 
@@ -205,7 +206,7 @@ def engine_hooks(plant, d):
     warning = _WARNING(on_warning)
     passive = None
     if plant.engine.friction == "exact":
-        adder = instantiate(add_friction, (("PLANT_FRICTION", type(plant.friction_model).kernel),), jit_enabled())
+        adder = instantiate(add_friction, (("PLANT_FRICTION", flat_kernel(plant.friction_model)),), jit_enabled())
         pdata = plant.data()
         qpos, qvel, qfrc = d.qpos, d.qvel, d.qfrc_passive
         rows, times, F = pdata.friction, pdata.event_times, np.zeros(plant.n_joints)

@@ -26,6 +26,7 @@ import numpy as np
 
 from ._jit import higher_order, instantiate, jit_enabled, unbound
 from .controllers.law import LawWork, controller_step, law_views, pack_law, work_views
+from .friction.model import flat_kernel
 from .metrics import accumulate_step, step_accumulators
 from .mujoco_engine import call_engine, engine_addresses, engine_hooks
 from .mujoco_model import INERTIAL_FIELDS, _mujoco, build_mujoco
@@ -174,7 +175,7 @@ def simulate_mujoco(plant, controller, reference, *, nsub: int, nsamples: int, d
     pdata = plant.data()
     exact = plant.engine.friction == "exact"
     compiled = controller.model.compiled and jit_enabled()
-    friction_kernel = type(plant.friction_model).kernel
+    friction_kernel = flat_kernel(plant.friction_model)
     bindings = controller.bindings() + (("REFERENCE", reference.kernel), ("PLANT_FRICTION", friction_kernel))
     samples = instantiate(mujoco_samples, bindings, compiled)
     LF, LI = pack_law(controller.law)

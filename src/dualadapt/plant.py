@@ -23,6 +23,8 @@ import numpy as np
 from ._jit import helper, higher_order, unbound
 from ._linalg import cholesky_solve
 from .friction import FrictionModel, NoFriction
+from .friction.model import flat_kernel
+from .kernel_check import check_friction
 from .layout import stacked
 from .models.base import RobotModel
 from .plant_parts import Actuator, PlantEvent
@@ -74,6 +76,7 @@ class Plant:
                                      f"not of the plant's friction model ({type(base).__name__}); an event changes "
                                      f"the coefficients, not the model")
         object.__setattr__(self, "events", events)
+        check_friction(base)
         if self.engine is not None:
             from .mujoco_model import MujocoEngine
 
@@ -99,10 +102,10 @@ class Plant:
         """The arrays the compiled loop reads (one row per event interval)."""
         params = [np.asarray(self.model.params, dtype=np.float64)]
         fr = self.friction_model
-        frictions = [fr.data]
+        frictions = [fr.packed_data]
         for ev in self.events:
             params.append(params[-1] if ev.params is None else ev.params)
-            frictions.append(frictions[-1] if ev.friction is None else ev.friction.data)
+            frictions.append(frictions[-1] if ev.friction is None else ev.friction.packed_data)
         limits = (self.actuator or Actuator()).limits(self.n_joints)
         specs = self.state_specs
         return PlantData(
@@ -214,4 +217,4 @@ def plant_bindings(plant: Plant) -> tuple:
     forward = (("PLANT_FORWARD", rigid_forward),) if pk.forward is None else \
         (("PLANT_FORWARD", model_forward), ("MODEL_FORWARD", pk.forward))
     return (("PLANT_MASS", pk.mass), ("PLANT_CORIOLIS", pk.coriolis), ("PLANT_GRAVITY", pk.gravity),
-            ("PLANT_FRICTION", type(plant.friction_model).kernel)) + forward
+            ("PLANT_FRICTION", flat_kernel(plant.friction_model))) + forward

@@ -16,9 +16,11 @@ import numpy as np
 
 from .._jit import instantiate, jit_enabled
 from .._validate import as_gain_matrix, as_vector
+from ..kernel_check import check_terms
 from ..layout import StateLayout, stacked
 from ..models.base import RobotModel
-from .law import LAYOUT_WIDTH, LawData, LawWork, control_law, size_bindings, term_chain
+from ..views import block_views, state_blocks
+from .law import LAYOUT_WIDTH, LawData, LawWork, TermCall, binding_names, control_law, size_bindings, term_chain
 from .term import LoweredTerm, Term, format_gain
 
 __all__ = ["Controller", "ControllerState", "ControlOutput"]
@@ -128,6 +130,8 @@ class Controller:
     law: LawData = field(init=False, repr=False, compare=False)
     lowered: tuple[LoweredTerm, ...] = field(init=False, repr=False, compare=False)
     state_layout: StateLayout = field(init=False, repr=False, compare=False)
+    #: where each term's kernel finds its blocks (:class:`~dualadapt.controllers.law.TermCall`)
+    calls: tuple = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         if not isinstance(self.model, RobotModel):
@@ -149,16 +153,19 @@ class Controller:
             lowered.append(lt)
         specs = [st for lt in lowered for st in lt.states]
         layout = StateLayout.of(specs)
-        rows, d0, w0 = [], 0, 0
-        for lt in lowered:
+        rows, calls, d0, w0 = [], [], 0, 0
+        names = binding_names([t.kind or type(t).__name__ for t in terms])
+        for k, (t, lt) in enumerate(zip(terms, lowered)):
             z0 = layout[lt.states[0].name].start if lt.states else 0
-            rows += [d0, d0 + lt.data.shape[0], z0, z0 + lt.state_size, w0, w0 + lt.scratch]
-            d0 += lt.data.shape[0]
-            w0 += lt.scratch
+            rows += [d0, d0 + lt.packed.shape[0], z0, z0 + lt.state_size, w0, w0 + lt.scratch_size]
+            calls.append(TermCall(names[k], lt.kernel, block_views(lt.data_layout, d0), state_blocks(lt.states, z0),
+                                  block_views(lt.scratch_layout, w0), f"term {k + 1}: {type(t).__name__}"))
+            d0 += lt.packed.shape[0]
+            w0 += lt.scratch_size
         cat = lambda parts: np.ascontiguousarray(np.concatenate(parts)) if parts else np.zeros(0)  # noqa: E731
         law = LawData(
             lam=lam,
-            data=cat([lt.data for lt in lowered]),
+            data=cat([lt.packed for lt in lowered]),
             layout=np.array(rows, dtype=np.int64).reshape(len(lowered) * LAYOUT_WIDTH),
             # (np.require keeps the array's class: a Pinocchio model's refuses to be pickled)
             constants=np.require(self.model.constants, np.float64, "C"),
@@ -171,6 +178,8 @@ class Controller:
         object.__setattr__(self, "lowered", tuple(lowered))
         object.__setattr__(self, "state_layout", layout)
         object.__setattr__(self, "law", law)
+        object.__setattr__(self, "calls", tuple(calls))
+        check_terms(self)
 
     # -- shapes and parts ----------------------------------------------------------------------
     @property
@@ -188,7 +197,7 @@ class Controller:
 
     @property
     def scratch_size(self) -> int:
-        return int(sum(lt.scratch for lt in self.lowered))
+        return int(sum(lt.scratch_size for lt in self.lowered))
 
     @property
     def kernels(self) -> tuple:
@@ -282,11 +291,8 @@ class Controller:
         """The kernels the law's templates call, as ``instantiate`` bindings: the terms, the
         finishing kernels of those that have one, the model's regressor, its sizes."""
         lam = self.law.lam
-        layout = tuple(int(v) for v in self.law.layout)
-        done = [k for k, lt in enumerate(self.lowered) if lt.finish is not None]
-        finish = term_chain(tuple(self.lowered[k].finish for k in done),
-                            sum((layout[LAYOUT_WIDTH * k:LAYOUT_WIDTH * (k + 1)] for k in done), ()))
-        return (("TERMS", term_chain(self.kernels, layout)), ("FINISH", finish),
+        finish = tuple(c._replace(kernel=lt.finish) for c, lt in zip(self.calls, self.lowered) if lt.finish is not None)
+        return (("TERMS", term_chain(self.calls)), ("FINISH", term_chain(finish, "finish")),
                 ("REGRESSOR", self.model.kernels.regressor),
                 ("LAM_DIAGONAL", int(np.array_equal(lam, np.diag(np.diag(lam)))))) + size_bindings(self.model)
 

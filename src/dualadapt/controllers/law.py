@@ -25,15 +25,17 @@ kept in its box after each integrator step (:func:`project`).
 from __future__ import annotations
 
 from functools import lru_cache
-from typing import NamedTuple
+from typing import Callable, NamedTuple
 
 import numpy as np
 
 from .._jit import generated_template, helper, higher_order, unbound
 from .._linalg import as_matrix, matvec_add
+from ..views import view_class, view_source
 
 __all__ = ["Signals", "LawData", "LawWork", "control_law", "controller_step", "saturate", "project", "freeze",
-           "size_bindings", "term_chain", "pack_law", "law_views", "work_views", "LAYOUT_WIDTH"]
+           "size_bindings", "term_chain", "TermCall", "binding_names", "pack_law", "law_views", "work_views",
+           "LAYOUT_WIDTH"]
 
 #: bound by instantiate(): the controller's terms (term_chain), the finishing kernels of those
 #: that have one (term_chain again), its model's regressor kernel,
@@ -111,38 +113,63 @@ class LawWork(NamedTuple):
 
 
 # -- the terms, bound at compile time ---------------------------------------------------------
-_CALL = ("    TERM_{k}(S, d[{d0}:{d1}], z[{z0}:{z1}], dz[{z0}:{z1}], w[{w0}:{w1}], tau, fhat)\n")
+class TermCall(NamedTuple):
+    """Where one term's kernel finds its buffers: its blocks of the law's data, of the controller
+    state (and its derivative) and of the scratch, each ``((name, shape, start), ...)`` as
+    :func:`dualadapt.views.block_views` gives them.  ``name`` is the identifier the kernel is
+    bound under in the generated code (the term's kind); ``what`` names the term in comments."""
+
+    name: str
+    kernel: Callable
+    data: tuple
+    state: tuple
+    scratch: tuple
+    what: str = ""
+
+
+def _terms_source(calls: tuple) -> str:
+    lines = ["def apply_terms(S, L, z, dz, w, tau, fhat):",
+             f'    """The {len(calls)} terms of a controller in order, each handed the views of its own data, state,',
+             '    state derivative and scratch (offsets written in as constants)."""',
+             "    d = L.data"]
+    for c in calls:
+        lines += [f"    # {c.what or c.name}",
+                  f"    {c.name}(S, {view_source(c.name + '_data', 'd', c.data, scalars=True)}, "
+                  f"{view_source(c.name + '_state', 'z', c.state)}, {view_source(c.name + '_state', 'dz', c.state)}, "
+                  f"{view_source(c.name + '_scratch', 'w', c.scratch)}, tau, fhat)"]
+    return "\n".join(lines + ["    return None"]) + "\n"
+
+
+def binding_names(kinds) -> tuple[str, ...]:
+    """The identifiers the terms' kernels are bound under: each term's kind, numbered where a
+    kind repeats or would shadow a name of this module."""
+    names, taken = [], set(globals())
+    for k, kind in enumerate(kinds):
+        base = kind if kind.isidentifier() else f"term_{k + 1}"
+        name = base if base not in taken and base not in names and not base.startswith(("TERM", "FINISH")) \
+            else f"{base}_{k + 1}"
+        names.append(name)
+    return tuple(names)
 
 
 @lru_cache(maxsize=None)
-def _terms_source(layout: tuple) -> str:
-    count = len(layout) // LAYOUT_WIDTH
-    calls = "".join(_CALL.format(k=k, d0=layout[LAYOUT_WIDTH * k], d1=layout[LAYOUT_WIDTH * k + 1],
-                                 z0=layout[LAYOUT_WIDTH * k + 2], z1=layout[LAYOUT_WIDTH * k + 3],
-                                 w0=layout[LAYOUT_WIDTH * k + 4], w1=layout[LAYOUT_WIDTH * k + 5])
-                    for k in range(count))
-    return ("def apply_terms(S, L, z, dz, w, tau, fhat):\n"
-            f"    \"\"\"The {count} terms of a controller in order, each on its slices of the data, the state,\n"
-            "    its derivative and the scratch (``L.layout``, written in as constants).\"\"\"\n"
-            "    d = L.data\n" + calls + "    return None\n")
-
-
-@lru_cache(maxsize=None)
-def term_chain(kernels: tuple, layout: tuple):
-    """The template that calls ``kernels`` in order (bound as ``TERMS`` in :func:`control_law`),
-    each on its slices of the data, the state and the scratch as ``layout`` (the controller's
-    ``LawData.layout``, :data:`LAYOUT_WIDTH` entries a term) places them.
+def term_chain(calls: tuple, label: str = "terms"):
+    """The template that calls the kernels of ``calls`` (:class:`TermCall`) in order, bound as
+    ``TERMS`` (or ``FINISH``) in :func:`control_law`.
 
     It is written out flat for the number of terms (one call each, no nesting: numba copies an
-    inlined function's IR at every level it is inlined into) with the kernels bound as
-    ``TERM_0, TERM_1, ...`` and the slices' bounds as constants (a slice with run-time bounds
+    inlined function's IR at every level it is inlined into), each kernel bound under its term's
+    kind and handed named views of its blocks with constant offsets (a slice with run-time bounds
     costs its clamping at every evaluation), so that instantiating the law binds the model's
-    kernels in every term and inlines them into one function."""
-    if len(layout) != LAYOUT_WIDTH * len(kernels):
-        raise ValueError(f"a layout of {LAYOUT_WIDTH} entries per term is needed, got {len(layout)} for "
-                         f"{len(kernels)} terms")
-    return generated_template(_terms_source(tuple(int(v) for v in layout)), "apply_terms", globals(),
-                              **{f"TERM_{k}": fn for k, fn in enumerate(kernels)})
+    kernels in every term and inlines them into one function.  Its source is registered under a
+    file name of its own, so a traceback shows its lines."""
+    bound = {}
+    for c in calls:
+        bound[c.name] = c.kernel
+        for role, blocks in (("data", c.data), ("state", c.state), ("scratch", c.scratch)):
+            bound[f"{c.name}_{role}"] = view_class(tuple(b[0] for b in blocks))
+    label = label + ":" + "+".join(c.name for c in calls) if calls else label
+    return generated_template(_terms_source(calls), "apply_terms", globals(), label=label, **bound)
 
 
 @higher_order

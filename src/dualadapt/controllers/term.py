@@ -4,20 +4,26 @@ A controller is the sum of its terms, :math:`\tau = \sum_k \tau_k` (the way diff
 sums its terms).  Each term is a frozen dataclass holding its gains and options; bound to the
 controller's model (:meth:`Term.lower`) it gives a :class:`LoweredTerm`:
 
-* ``data``: its validated gains and constants packed in one float64 vector, laid out by the term;
+* ``data``: its validated gains and constants **by name and shape** (``{"kd": K_D}``);
 * ``state``: the :class:`~dualadapt.layout.StateSpec` of its own adaptive state (name, shape,
   initial value, labels, bounds, anti-windup), a tuple of them for a term with several named
-  states (laid end to end in its slice ``z``), or ``None`` for a static term;
-* ``scratch``: how many float64 work entries its kernel needs;
+  states, or ``None`` for a static term;
+* ``scratch``: its work arrays by name and shape (``{"Y": (n, p), "y0": (n,)}``);
 * ``kernel``: one compiled function with the signature every term shares::
 
       kernel(S, d, z, dz, w, tau, fhat)
 
   ``S`` the signals the law computes once (:class:`~dualadapt.controllers.law.Signals`: ``q, dq,
-  q_d, dq_d, ddq_d, e, de, s, dq_r, ddq_r`` and the controller model's ``constants``), ``d`` its
-  data, ``z`` its state and ``dz`` its state derivative (every entry written), ``w`` its
-  scratch; it **adds** its torque into ``tau`` (and, for a friction compensator, into the
-  friction estimate ``fhat``).  A kernel that calls the controller model's regressor is a
+  q_d, dq_d, ddq_d, e, de, s, dq_r, ddq_r`` and the controller model's ``constants``); ``d``,
+  ``z``, ``dz`` and ``w`` named tuples of views, one field per declared block in its declared
+  shape (``d.kd``, ``z.a_hat``, ``dz.a_hat``, ``w.Y``; a scalar data block is a float).  The
+  package lays the blocks out and packs the values (:class:`~dualadapt.layout.BlockLayout`):
+  a kernel holds no offset.  It writes every entry of ``dz``, **adds** its torque into ``tau``
+  (and, for a friction compensator, into the friction estimate ``fhat``), and allocates
+  nothing.  When a controller is built each new kernel is run once as Python on buffers of
+  exactly the declared sizes (:mod:`dualadapt.kernel_check`): a read or write out of a block, an
+  entry of ``dz`` left unwritten, a wrong signature or an allocation is refused there, with the
+  term, the block and the index named.  A kernel that calls the controller model's regressor is a
   template (:func:`dualadapt._jit.higher_order`) calling ``REGRESSOR``; the joint and parameter
   counts are the compile-time constants ``N_JOINTS`` and ``N_PARAMS``;
 * ``finish`` (optional): a second kernel with the same signature, called once the torque is
@@ -38,12 +44,14 @@ states its own ``schema``; :meth:`Term.from_spec` builds the term from a validat
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Callable, ClassVar, NamedTuple
 
 import numpy as np
 
-from ..layout import StateSpec
+from .._validate import unknown_name
+from ..layout import BlockLayout, StateSpec
 
 __all__ = ["Term", "LoweredTerm", "BuildContext", "register_term", "term_kinds", "term_class", "format_gain"]
 
@@ -61,28 +69,58 @@ def format_gain(x: np.ndarray) -> str:
 
 @dataclass(frozen=True, eq=False)
 class LoweredTerm:
-    """A term bound to a controller model (see the module docstring)."""
+    """A term bound to a controller model (see the module docstring).
+
+    Parameters
+    ----------
+    kernel : callable
+        ``kernel(S, d, z, dz, w, tau, fhat)``.
+    data : mapping of str to array_like
+        The term's gains and constants by name, each of any shape of at most two axes (a float is
+        a scalar block, handed to the kernel as a float).  Packed in this order.
+    state : StateSpec, tuple of StateSpec or None
+        Its states (``z.<name>`` and ``dz.<name>`` in the kernel).
+    scratch : mapping of str to shape
+        Its work arrays by name and shape (``w.<name>``), written before they are read.
+    values : dict
+        The validated gains by name (what :meth:`Term.describe` and tests read).
+    finish : callable, optional
+        The finishing kernel, same signature (module docstring).
+    """
 
     kernel: Callable
-    data: np.ndarray
+    data: Mapping[str, Any] = field(default_factory=dict)
     state: StateSpec | tuple[StateSpec, ...] | None = None
-    scratch: int = 0
-    #: the validated gains by name (what :meth:`Term.describe` and tests read)
+    scratch: Mapping[str, Any] = field(default_factory=dict)
     values: dict = field(default_factory=dict)
     finish: Callable | None = None
+    data_layout: BlockLayout = field(init=False, repr=False)
+    scratch_layout: BlockLayout = field(init=False, repr=False)
+    packed: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self):
-        d = np.ascontiguousarray(np.asarray(self.data, dtype=np.float64).reshape(-1))
-        if np.any(np.isnan(d)):
-            raise ValueError("a term's data must not hold NaN")
-        object.__setattr__(self, "data", d)
+        if not isinstance(self.data, Mapping) or not isinstance(self.scratch, Mapping):
+            raise TypeError("LoweredTerm.data is a mapping of block names to values and LoweredTerm.scratch one of "
+                            "block names to shapes (e.g. data={'kd': kd}, scratch={'Y': (n, p)}); got "
+                            f"{type(self.data).__name__} and {type(self.scratch).__name__}")
+        data = {}
+        for name, value in self.data.items():
+            v = np.array(value, dtype=np.float64)
+            if np.any(np.isnan(v)):
+                raise ValueError(f"a term's data must not hold NaN (block {name!r})")
+            v.setflags(write=False)
+            data[name] = v
+        layout = BlockLayout.of_values(data, "data block")
+        object.__setattr__(self, "data", data)
+        object.__setattr__(self, "data_layout", layout)
+        object.__setattr__(self, "packed", layout.pack(data))
+        object.__setattr__(self, "scratch_layout", BlockLayout.of(dict(self.scratch), "scratch block"))
+        object.__setattr__(self, "scratch", {b.name: b.shape for b in self.scratch_layout.blocks})
         states = (self.state,) if isinstance(self.state, StateSpec) else tuple(self.state or ())
         if not all(isinstance(st, StateSpec) for st in states):
             raise TypeError("LoweredTerm.state must be a StateSpec, a tuple of them or None, got "
                             f"{self.state!r}")
         object.__setattr__(self, "state", states[0] if len(states) == 1 else (states or None))
-        if not (isinstance(self.scratch, (int, np.integer)) and self.scratch >= 0):
-            raise ValueError(f"LoweredTerm.scratch must be an integer >= 0, got {self.scratch!r}")
 
     @property
     def states(self) -> tuple[StateSpec, ...]:
@@ -92,6 +130,10 @@ class LoweredTerm:
     @property
     def state_size(self) -> int:
         return sum(st.size for st in self.states)
+
+    @property
+    def scratch_size(self) -> int:
+        return self.scratch_layout.size
 
 
 class BuildContext(NamedTuple):
@@ -158,4 +200,4 @@ def term_class(kind: str) -> type[Term]:
     try:
         return _REGISTRY[kind]
     except KeyError:
-        raise KeyError(f"unknown term kind {kind!r}; registered: {', '.join(_REGISTRY)}") from None
+        raise KeyError(unknown_name("term kind", kind, _REGISTRY)) from None

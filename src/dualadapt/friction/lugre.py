@@ -47,15 +47,18 @@ _RK4_RESOLUTION = 1.0
 
 @kernel
 def lugre_friction(q, dq, d, z, dz, F):
-    """``d`` holds ``[sigma0, sigma1, sigma2, F_c, F_s, v_s]`` per joint."""
+    """``d``: ``sigma0, sigma1, sigma2, coulomb, static, stribeck_velocity`` (one entry a joint);
+    its state ``z.bristle``."""
+    zb, dzb = z.bristle, dz.bristle
     for i in range(dq.shape[0]):
-        s0, s1, s2, fc, fs, vs = d[6 * i], d[6 * i + 1], d[6 * i + 2], d[6 * i + 3], d[6 * i + 4], d[6 * i + 5]
+        s0, s1, s2 = d.sigma0[i], d.sigma1[i], d.sigma2[i]
+        fc, fs, vs = d.coulomb[i], d.static[i], d.stribeck_velocity[i]
         v = dq[i]
         r = v / vs
         g = fc + (fs - fc) * math.exp(-r * r)
-        zdot = v - s0 * abs(v) * z[i] / g
-        dz[i] = zdot
-        F[i] = s0 * z[i] + s1 * zdot + s2 * v
+        zdot = v - s0 * abs(v) * zb[i] / g
+        dzb[i] = zdot
+        F[i] = s0 * zb[i] + s1 * zdot + s2 * v
 
 
 @dataclass(frozen=True)
@@ -107,8 +110,8 @@ class LuGre(FrictionModel):
         return int(self.sigma0.shape[0])
 
     @property
-    def data(self) -> np.ndarray:
-        return self.table.reshape(-1)
+    def data(self) -> dict:
+        return {k: getattr(self, k) for k in ("sigma0", "sigma1", "sigma2", "coulomb", "static", "stribeck_velocity")}
 
     @property
     def state(self) -> StateSpec:

@@ -8,7 +8,8 @@ relatives.
 
 with ``sign(0) = 0``.  The paper's friction (section VI) is viscous + Coulomb,
 ``F = 0.5 dq + 0.2 sign(dq)``: ``F_s = F_c`` (no Stribeck dip).  One kernel evaluates the whole
-family; the data are ``[F_c, F_s, v_s, F_v]`` for each joint in turn.  It has no state.
+family; its data are the blocks ``coulomb``, ``static``, ``stribeck_velocity`` and ``viscous``
+(one entry a joint).  It has no state.
 
 Scenario files: ``model = "viscous_coulomb"`` (``viscous``, ``coulomb``), ``"stribeck"`` (also
 ``static``, ``stribeck_velocity``) or ``"none"``.
@@ -32,11 +33,12 @@ __all__ = ["Friction", "ViscousCoulomb", "Stribeck", "NoFriction", "stribeck_fri
 
 @kernel
 def stribeck_friction(q, dq, d, z, dz, F):
-    """Friction torque of every joint; ``d`` holds ``[F_c, F_s, v_s, F_v]`` per joint."""
+    """Friction torque of every joint from ``d.coulomb``, ``d.static``, ``d.stribeck_velocity``
+    and ``d.viscous``."""
     for i in range(dq.shape[0]):
         v = dq[i]
         sgn = 1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0)
-        fc, fs, vs, fv = d[4 * i], d[4 * i + 1], d[4 * i + 2], d[4 * i + 3]
+        fc, fs, vs, fv = d.coulomb[i], d.static[i], d.stribeck_velocity[i], d.viscous[i]
         level = fc
         if fs != fc:
             r = v / vs
@@ -83,8 +85,9 @@ class Friction(FrictionModel):
         return int(self.coulomb.shape[0])
 
     @property
-    def data(self) -> np.ndarray:
-        return self.table.reshape(-1)
+    def data(self) -> dict:
+        return {"coulomb": self.coulomb, "static": self.static, "stribeck_velocity": self.stribeck_velocity,
+                "viscous": self.viscous}
 
     def describe(self) -> str:
         if not np.any(self.table[:, [0, 1, 3]]):

@@ -70,8 +70,8 @@ from typing import Annotated, Any, ClassVar, Literal
 import numpy as np
 from pydantic import BaseModel, Field
 
-from ..._jit import higher_order, unbound
-from ..._linalg import as_matrix, matvec_add
+from ..._jit import bound_template, helper, higher_order, unbound
+from ..._linalg import matvec_add
 from ..._schema import Gain, strict_config
 from ..._validate import as_gain_matrix, as_positive
 from ...layout import StateSpec
@@ -84,65 +84,54 @@ __all__ = ["CompositeAdaptation"]
 REGRESSOR = unbound("REGRESSOR")
 N_JOINTS = unbound("N_JOINTS")
 N_PARAMS = unbound("N_PARAMS")
+#: bound per term: 1 for least squares (the gain is the state ``gain``), 0 for a constant gain
+#: (``d.gamma``); the friction columns per joint (0: none, no state ``friction_hat``)
+LEAST_SQUARES = unbound("LEAST_SQUARES")
+COLUMNS = unbound("COLUMNS")
 
-#: data: [lambda_f, kappa, lambda_0, k_0, least squares?, friction columns per joint k, v_c, 0,
-#:        v_s (n), Gamma (m x m), lower (m), upper (m)]
-_HEADER = 8
+
+@helper(inline=True)
+def _theta(a, fh, j, p, k):
+    r"""Entry ``j`` of the estimate :math:`\hat\theta = [\hat a;\ \hat a_f]` (``fh`` n x k)."""
+    if j < p:
+        return a[j]
+    r = j - p
+    return fh[r // k, r % k]
 
 
 @higher_order
 def _composite(S, d, z, dz, w, tau, fhat):
-    n, p = N_JOINTS, N_PARAMS
-    lamf, kappa = d[0], d[1]
-    least_squares = d[4] != 0.0
-    k = int(d[5])
-    vc = d[6]
+    n, p, k = N_JOINTS, N_PARAMS, COLUMNS
+    lamf, kappa = d.filter, d.weight
     m = p + k * n
     m1 = m + 1
-    vs = d[_HEADER:_HEADER + n]
-    og = _HEADER + n
-    lo = d[og + m * m:og + m * m + m]
-    hi = d[og + m * m + m:og + m * m + 2 * m]
-    # state: theta = [a_hat, friction_hat], gain (least squares), Z (n x m1), tau_f (n)
-    oz = m + m * m if least_squares else m
-    gain = as_matrix(z[m:], m, m) if least_squares else as_matrix(d[og:], m, m)
-    Z = as_matrix(z[oz:], n, m1)
-    tau_f = z[oz + n * m1:oz + n * m1 + n]
-    # scratch
-    Y = as_matrix(w, n, p)
-    y0 = w[n * p:n * p + n]
-    o = n * p + n
-    B = as_matrix(w[o:], n, p)
-    b0 = w[o + n * p:o + n * p + n]
-    o += n * p + n
-    Yg = as_matrix(w[o:], n, p)
-    yg0 = w[o + n * p:o + n * p + n]
-    o += n * p + n
-    Pe = as_matrix(w[o:], n, m1)
-    o += n * m1
-    He = as_matrix(w[o:], n, m1)
-    o += n * m1
-    eps = w[o:o + n]
-    g = w[o + n:o + n + m]
-    va = w[o + n + m:o + 2 * n + m]
-    ra = w[o + 2 * n + m:o + 3 * n + m]
-    aa = w[o + 3 * n + m:o + 4 * n + m]
-    o += 4 * n + m
-    yf = w[o:o + n * k]
-    Q = as_matrix(w[o + n * k:], n, m)
+    lo, hi = d.lower, d.upper
+    a, da = z.a_hat, dz.a_hat
+    if COLUMNS:
+        fh, dfh = z.friction_hat, dz.friction_hat
+    else:
+        fh, dfh = w.yf, w.yf  # (n x 0: never read)
+    if LEAST_SQUARES:
+        gain = z.gain
+    else:
+        gain = d.gamma
+    Z, dZ = z.regressor_filter, dz.regressor_filter
+    Y, y0, B, b0, Yg, yg0 = w.Y, w.y0, w.B, w.b0, w.Yg, w.yg0
+    Pe, He, eps, g = w.Pe, w.He, w.eps, w.g
+    va, ra, aa, yf = w.va, w.ra, w.aa, w.yf
     q, dq, s = S.q, S.dq, S.s
 
     # the torque: Y a^ + y0 + Y_f a_f^
     REGRESSOR(q, dq, S.dq_r, S.ddq_r, S.constants, Y, y0)
     for i in range(n):
         tau[i] += y0[i]
-    matvec_add(Y, z, 1.0, tau, n, p)
-    for i in range(n):
-        if k > 0:
-            friction_columns(dq[i], vc, vs[i], k, yf, k * i)
+    matvec_add(Y, a, 1.0, tau, n, p)
+    if COLUMNS:
+        for i in range(n):
+            friction_columns(dq[i], d.smoothing, d.stribeck_velocity[i], k, yf[i], 0)
             f = 0.0
             for j in range(k):
-                f += yf[k * i + j] * z[p + k * i + j]
+                f += yf[i, j] * fh[i, j]
             tau[i] += f
             fhat[i] += f
 
@@ -180,16 +169,17 @@ def _composite(S, d, z, dz, w, tau, fhat):
             for j in range(p, m):
                 He[r, j] = 0.0
             for j in range(k):
-                He[r, p + k * r + j] = yf[k * r + j]
+                He[r, p + k * r + j] = yf[r, j]
 
     # the filters and the prediction error eps = W theta^ + w0 - tau_f, with [W | w0] = lam_f Pe - Z
+    tau_f = z.torque_filter
     for i in range(n):
         acc = lamf * Pe[i, m] - Z[i, m] - tau_f[i]
         for j in range(m1):
             wij = lamf * Pe[i, j] - Z[i, j]
-            dz[oz + i * m1 + j] = lamf * (wij - He[i, j])
+            dZ[i, j] = lamf * (wij - He[i, j])
             if j < m:
-                acc += wij * z[j]
+                acc += wij * _theta(a, fh, j, p, k)
         eps[i] = acc
     # g = Ybar^T s + kappa W^T eps
     for j in range(m):
@@ -201,22 +191,27 @@ def _composite(S, d, z, dz, w, tau, fhat):
                 acc += Y[i, j] * s[i]
         else:
             i = (j - p) // k
-            acc += yf[j - p] * s[i]
+            acc += yf[i, (j - p) % k] * s[i]
         g[j] = acc
     for u in range(m):
         acc = 0.0
         for j in range(m):
             acc -= gain[u, j] * g[j]
-        if (z[u] >= hi[u] and acc > 0.0) or (z[u] <= lo[u] and acc < 0.0):
+        th = _theta(a, fh, u, p, k)
+        if (th >= hi[u] and acc > 0.0) or (th <= lo[u] and acc < 0.0):
             acc = 0.0
-        dz[u] = acc
-    if least_squares:
+        if u < p:
+            da[u] = acc
+        else:
+            dfh[(u - p) // k, (u - p) % k] = acc
+    if LEAST_SQUARES:
         # dP = lambda(t) P - kappa (W P)^T (W P), lambda(t) = lambda_0 (1 - |P|_F / k_0)
+        Q, dgain = w.Q, dz.gain
         norm = 0.0
         for u in range(m):
             for j in range(m):
                 norm += gain[u, j] * gain[u, j]
-        forget = d[2] * (1.0 - math.sqrt(norm) / d[3])
+        forget = d.forgetting * (1.0 - math.sqrt(norm) / d.gain_bound)
         for i in range(n):
             for j in range(m):
                 acc = 0.0
@@ -228,17 +223,15 @@ def _composite(S, d, z, dz, w, tau, fhat):
                 acc = forget * gain[u, j]
                 for i in range(n):
                     acc -= kappa * Q[i, u] * Q[i, j]
-                dz[m + u * m + j] = acc
+                dgain[u, j] = acc
 
 
 @higher_order
 def _composite_finish(S, d, z, dz, w, tau, fhat):
     """``d tau_f / dt = lambda_f (tau - tau_f)`` with the applied torque."""
-    n, p = N_JOINTS, N_PARAMS
-    m = p + int(d[5]) * n
-    o = (m + m * m if d[4] != 0.0 else m) + n * (m + 1)
-    for i in range(n):
-        dz[o + i] = d[0] * (tau[i] - z[o + i])
+    tau_f, dtau_f = z.torque_filter, dz.torque_filter
+    for i in range(N_JOINTS):
+        dtau_f[i] = d.filter * (tau[i] - tau_f[i])
 
 
 def _check_christoffel(model) -> None:
@@ -348,7 +341,7 @@ class CompositeAdaptation(Term):
                                  f"in {[model.param_names[j] for j in outside]}; start inside the box")
             states[0] = StateSpec("a_hat", model.params, tuple(model.param_names), lo[:p], hi[:p],
                                   freeze_when_saturated=self.anti_windup)
-        column = np.concatenate([[0.0, 1.0], np.ones(n)])
+        column = None
         if fr is not None:
             P0[p:, p:] = np.diag(fr.gains(n))
             spec = fr.state_spec(n, freeze=self.anti_windup)
@@ -366,12 +359,18 @@ class CompositeAdaptation(Term):
         labels = tuple(f"{i + 1}_{j + 1}" for i in range(n) for j in range(m + 1))
         states.append(StateSpec("regressor_filter", np.zeros((n, m + 1)), labels))
         states.append(StateSpec("torque_filter", np.zeros(n)))
-        head = [lamf, kappa, lam0, k0, float(least_squares), float(k), column[1], 0.0]
-        data = np.concatenate([head, column[2:], P0.ravel(), lo, hi])
-        scratch = 3 * (n * p + n) + 2 * n * (m + 1) + 4 * n + m + n * k + n * m
+        data = {"filter": lamf, "weight": kappa, "forgetting": lam0, "gain_bound": k0,
+                **({} if fr is None else {"smoothing": column["smoothing"],
+                                          "stribeck_velocity": column["stribeck_velocity"]}),
+                "gamma": P0, "lower": lo, "upper": hi}
+        scratch = {"Y": (n, p), "y0": (n,), "B": (n, p), "b0": (n,), "Yg": (n, p), "yg0": (n,),
+                   "Pe": (n, m + 1), "He": (n, m + 1), "eps": (n,), "g": (m,), "va": (n,), "ra": (n,), "aa": (n,),
+                   "yf": (n, k), **({"Q": (n, m)} if least_squares else {})}
         values = {"gamma": gamma, "filter": lamf, "weight": kappa, "gain": self.gain, "forgetting": lam0,
                   "gain_bound": k0, "columns": k, "initial_gain": P0}
-        return LoweredTerm(_composite, data, tuple(states), scratch=scratch, values=values, finish=_composite_finish)
+        kernel, finish = (bound_template(f, LEAST_SQUARES=int(least_squares), COLUMNS=int(k))
+                          for f in (_composite, _composite_finish))
+        return LoweredTerm(kernel, data, tuple(states), scratch=scratch, values=values, finish=finish)
 
     def describe(self, lowered: LoweredTerm) -> str:
         v = lowered.values

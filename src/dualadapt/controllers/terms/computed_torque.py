@@ -18,7 +18,7 @@ import numpy as np
 from pydantic import BaseModel
 
 from ..._jit import higher_order, unbound
-from ..._linalg import as_matrix, matvec_add
+from ..._linalg import matvec_add
 from ..._schema import Gain, strict_config
 from ..._validate import as_gain_matrix
 from ..term import LoweredTerm, Term, format_gain, register_term
@@ -32,14 +32,10 @@ N_PARAMS = unbound("N_PARAMS")
 
 @higher_order
 def _computed_torque(S, d, z, dz, w, tau, fhat):
-    """``d = [Kp (n x n), Kv (n x n), a (p)]``."""
+    """``d.kp``, ``d.kv`` (n x n) and the model's parameters ``d.a`` (p)."""
     n, p = N_JOINTS, N_PARAMS
-    kp = as_matrix(d, n, n)
-    kv = as_matrix(d[n * n:], n, n)
-    a = d[2 * n * n:2 * n * n + p]
-    Y = as_matrix(w, n, p)
-    y0 = w[n * p:n * p + n]
-    v = w[n * p + n:n * p + 2 * n]
+    kp, kv, a = d.kp, d.kv, d.a
+    Y, y0, v = w.Y, w.y0, w.v
     for i in range(n):
         v[i] = S.ddq_d[i]
     matvec_add(kv, S.de, -1.0, v, n, n)
@@ -73,7 +69,7 @@ class ComputedTorque(Term):
         kp = as_gain_matrix("kp (computed-torque stiffness Kp)", self.kp, n)
         kv = as_gain_matrix("kv (computed-torque damping Kv)", self.kv, n)
         a = np.asarray(model.params, dtype=np.float64)
-        return LoweredTerm(_computed_torque, np.concatenate([kp.ravel(), kv.ravel(), a]), scratch=n * p + 2 * n,
+        return LoweredTerm(_computed_torque, {"kp": kp, "kv": kv, "a": a}, scratch={"Y": (n, p), "y0": (n,), "v": (n,)},
                            values={"kp": kp, "kv": kv, "params": a})
 
     def describe(self, lowered: LoweredTerm) -> str:

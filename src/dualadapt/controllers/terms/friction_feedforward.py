@@ -22,19 +22,34 @@ from pydantic import BaseModel, ValidationError
 from ..._jit import bound_template, unbound
 from ..._schema import strict_config
 from ...friction import FrictionModel, friction_builder
+from ...views import view_class
 from ..term import LoweredTerm, Term, register_term
 
 __all__ = ["FrictionFeedforward"]
 
 N_JOINTS = unbound("N_JOINTS")
+#: bound per term: the friction model's kernel and the views of its state, by the model's names
 FRICTION = unbound("FRICTION")
+FRICTION_STATE = unbound("FRICTION_STATE")
 
 
 def _feedforward(S, d, z, dz, w, tau, fhat):
-    """``F = FRICTION(q, dq, d, z, dz)`` into the scratch; added to the torque and the estimate."""
+    """``F = FRICTION(q, dq, d, -, -)`` of a static model into the scratch; added to the torque
+    and the estimate (the term's data are the model's, block by block)."""
     n = N_JOINTS
-    F = w[0:n]
-    FRICTION(S.q, S.dq, d, z, dz, F)
+    F = w.F
+    FRICTION(S.q, S.dq, d, FRICTION_STATE(), FRICTION_STATE(), F)
+    for i in range(n):
+        fhat[i] += F[i]
+        tau[i] += F[i]
+
+
+def _feedforward_state(S, d, z, dz, w, tau, fhat):
+    """The same for a model with a state: the term's state ``<name>_hat`` is handed to the
+    model's kernel as its own ``<name>``."""
+    n = N_JOINTS
+    F = w.F
+    FRICTION(S.q, S.dq, d, FRICTION_STATE(z[0]), FRICTION_STATE(dz[0]), F)
     for i in range(n):
         fhat[i] += F[i]
         tau[i] += F[i]
@@ -62,10 +77,12 @@ class FrictionFeedforward(Term):
         if fr.n_joints != model.n_joints:
             raise ValueError(f"FrictionFeedforward friction has {fr.n_joints} joints, expected {model.n_joints}")
         st = fr.state
+        names = () if st is None else (st.name,)
+        kernel = bound_template(_feedforward if st is None else _feedforward_state, FRICTION=type(fr).kernel,
+                                FRICTION_STATE=view_class(names))
         if st is not None:
             st = dataclasses.replace(st, name=f"{st.name}_hat")
-        kernel = bound_template(_feedforward, FRICTION=type(fr).kernel)
-        return LoweredTerm(kernel, fr.data, st, scratch=model.n_joints, values={"friction": fr})
+        return LoweredTerm(kernel, fr.data, st, scratch={"F": (model.n_joints,)}, values={"friction": fr})
 
     def describe(self, lowered: LoweredTerm) -> str:
         return f"known friction feedforward ({self.friction.describe()})"

@@ -46,11 +46,6 @@ __all__ = ["FrictionRegressor", "friction_columns"]
 
 N_JOINTS = unbound("N_JOINTS")
 
-#: data of the columns: [columns per joint k, v_c, v_s (n)]; then, for the term, gamma (k n)
-#: and the lower bound of every estimate (k n)
-HEADER = 2
-
-
 @helper
 def friction_columns(v, vc, vs, k, out, o):
     """Write joint velocity ``v``'s ``k`` columns (2: viscous, Coulomb; 3: and Stribeck) into
@@ -68,25 +63,22 @@ def _gradient_friction(S, d, z, dz, w, tau, fhat):
     """``tau += Y_f a_f^``, ``fhat += Y_f a_f^`` and ``da_f^/dt = -Gamma_f Y_f^T s`` (projected
     onto ``a_f^ >= lower``)."""
     n = N_JOINTS
-    k = int(d[0])
-    vc = d[1]
-    vs = d[2:2 + n]
-    gamma = d[2 + n:2 + n + k * n]
-    lo = d[2 + n + k * n:2 + n + 2 * k * n]
+    k = int(d.columns)
+    vc, vs, gamma, lo = d.smoothing, d.stribeck_velocity, d.gamma, d.lower
+    yf, a, da = w.columns, z.friction_hat, dz.friction_hat
     s = S.s
     for i in range(n):
-        o = k * i
-        friction_columns(S.dq[i], vc, vs[i], k, w, o)
+        friction_columns(S.dq[i], vc, vs[i], k, yf[i], 0)
         f = 0.0
         for j in range(k):
-            f += w[o + j] * z[o + j]
+            f += yf[i, j] * a[i, j]
         tau[i] += f
         fhat[i] += f
         for j in range(k):
-            rate = -gamma[o + j] * w[o + j] * s[i]
-            if z[o + j] <= lo[o + j] and rate < 0.0:
+            rate = -gamma[i, j] * yf[i, j] * s[i]
+            if a[i, j] <= lo[i, j] and rate < 0.0:
                 rate = 0.0
-            dz[o + j] = rate
+            da[i, j] = rate
 
 
 def column_names(k: int) -> tuple[str, ...]:
@@ -140,12 +132,13 @@ class FrictionRegressor(Term):
         """Columns per joint: 2 (viscous, Coulomb), 3 with a Stribeck column."""
         return 2 if self.stribeck_velocity is None else 3
 
-    def column_data(self, n: int) -> np.ndarray:
-        """``[k, v_c, v_s (n)]``, what :func:`friction_columns` reads."""
+    def column_data(self, n: int) -> dict:
+        """The data blocks :func:`friction_columns` reads: ``columns`` (k), ``smoothing`` (v_c)
+        and ``stribeck_velocity`` (v_s, n)."""
         vc = as_positive("smoothing (v_c of tanh(dq / v_c))", self.smoothing)
         vs = np.ones(n) if self.stribeck_velocity is None else as_positive_vector(
             "stribeck_velocity (v_s of the Stribeck column)", self.stribeck_velocity, n)
-        return np.concatenate([[float(self.columns), vc], vs])
+        return {"columns": float(self.columns), "smoothing": vc, "stribeck_velocity": vs}
 
     def gains(self, n: int) -> np.ndarray:
         """The diagonal of :math:`\\Gamma_f`, ``k`` entries per joint."""
@@ -187,9 +180,10 @@ class FrictionRegressor(Term):
         n = model.n_joints
         spec = self.state_spec(n)
         gamma = self.gains(n)
-        data = np.concatenate([self.column_data(n), gamma, spec.lower])
-        return LoweredTerm(_gradient_friction, data, spec, scratch=self.columns * n,
-                           values={"gamma": gamma, "columns": self.columns})
+        k = self.columns
+        data = {**self.column_data(n), "gamma": gamma.reshape(n, k), "lower": spec.lower.reshape(n, k)}
+        return LoweredTerm(_gradient_friction, data, spec, scratch={"columns": (n, k)},
+                           values={"gamma": gamma, "columns": k})
 
     def describe(self, lowered: LoweredTerm) -> str:
         cols = "viscous + Coulomb tanh(dq/{:g})".format(self.smoothing)

@@ -22,7 +22,6 @@ import numpy as np
 from pydantic import BaseModel, Field
 
 from ..._jit import higher_order, unbound
-from ..._linalg import as_matrix
 from ..._schema import PerJoint, strict_config
 from ..._validate import as_nonnegative, as_positive_vector
 from ...fuzzy import PAPER_CENTRES, PAPER_WIDTH, FuzzyBasis, basis_weights
@@ -33,34 +32,30 @@ __all__ = ["FuzzyFriction"]
 
 N_JOINTS = unbound("N_JOINTS")
 
-# data: [m, rate (n), sigma, dead zone, centres (n m), widths (n m), grid (n 6), grid steps (n m)]
-# (the fixed compensator's [m, theta (n m), centres, widths, grid, grid steps])
+# data: rate (n), sigma, dead_zone and the basis (centres, widths, grid steps: n x m; grid: n x 6);
+# the fixed compensator's theta (n x m) and the basis
 
 
 @higher_order
 def _adaptive_fuzzy(S, d, z, dz, w, tau, fhat):
     n = N_JOINTS
-    m = int(d[0])
-    rate = d[1:1 + n]
-    sigma = d[1 + n]
-    o = 3 + n
-    centres = as_matrix(d[o:], n, m)
-    widths = as_matrix(d[o + n * m:], n, m)
-    grid = as_matrix(d[o + 2 * n * m:], n, 6)
-    step = as_matrix(d[o + 2 * n * m + 6 * n:], n, m)
-    xi = w[0:m]
+    centres, widths, grid, step = d.centres, d.widths, d.grid, d.step
+    m = centres.shape[1]
+    rate, sigma = d.rate, d.sigma
+    theta, dtheta = z.theta, dz.theta
+    xi = w.xi
     s = S.s
     s_max = 0.0
     for i in range(n):
         if abs(s[i]) > s_max:
             s_max = abs(s[i])
-    adapt = s_max >= d[2 + n]
+    adapt = s_max >= d.dead_zone
     for i in range(n):
         # xi = mu / total: one division, overlapping the sums below
         inv = 1.0 / basis_weights(S.dq[i], i, centres, widths, grid, step, xi)
         acc = 0.0
         for k in range(m):
-            acc += z[i * m + k] * xi[k]
+            acc += theta[i, k] * xi[k]
         f = acc * inv
         fhat[i] += f
         tau[i] += f
@@ -68,28 +63,25 @@ def _adaptive_fuzzy(S, d, z, dz, w, tau, fhat):
             gi = -rate[i] * s[i] * inv
             gs = -rate[i] * sigma
             for k in range(m):
-                dz[i * m + k] = gi * xi[k] + gs * z[i * m + k]
+                dtheta[i, k] = gi * xi[k] + gs * theta[i, k]
     if not adapt:
-        for k in range(dz.shape[0]):
-            dz[k] = 0.0
+        for i in range(n):
+            for k in range(m):
+                dtheta[i, k] = 0.0
 
 
 @higher_order
 def _fixed_fuzzy(S, d, z, dz, w, tau, fhat):
     n = N_JOINTS
-    m = int(d[0])
-    theta = d[1:1 + n * m]
-    o = 1 + n * m
-    centres = as_matrix(d[o:], n, m)
-    widths = as_matrix(d[o + n * m:], n, m)
-    grid = as_matrix(d[o + 2 * n * m:], n, 6)
-    step = as_matrix(d[o + 2 * n * m + 6 * n:], n, m)
-    xi = w[0:m]
+    centres, widths, grid, step = d.centres, d.widths, d.grid, d.step
+    m = centres.shape[1]
+    theta = d.theta
+    xi = w.xi
     for i in range(n):
         inv = 1.0 / basis_weights(S.dq[i], i, centres, widths, grid, step, xi)
         acc = 0.0
         for k in range(m):
-            acc += theta[i * m + k] * xi[k]
+            acc += theta[i, k] * xi[k]
         f = acc * inv
         fhat[i] += f
         tau[i] += f
@@ -164,19 +156,19 @@ class FuzzyFriction(Term):
         basis = self.resolved_basis(n)
         m = basis.n_sets
         theta0 = self.initial_theta(n)
-        sets = [basis.centres.ravel(), basis.widths.ravel(), basis.grid.ravel(), basis.grid_step.ravel()]
+        sets = {"centres": basis.centres, "widths": basis.widths, "grid": basis.grid, "step": basis.grid_step}
         values = {"basis": basis}
         if self.rate is None:
             if self.sigma or self.dead_zone or self.anti_windup:
                 raise ValueError("FuzzyFriction: sigma, dead_zone and anti_windup need a learning rate")
-            return LoweredTerm(_fixed_fuzzy, np.concatenate([[m], theta0.ravel(), *sets]), scratch=m,
+            return LoweredTerm(_fixed_fuzzy, {"theta": theta0, **sets}, scratch={"xi": (m,)},
                                values={**values, "theta": theta0})
         rate = as_positive_vector("rate (fuzzy learning rate 1/lambda_i)", self.rate, n)
         sigma = as_nonnegative("sigma (leakage of the Theta law)", self.sigma)
         dead = as_nonnegative("dead_zone (of the Theta law)", self.dead_zone)
-        data = np.concatenate([[m], rate, [sigma, dead], *sets])
+        data = {"rate": rate, "sigma": sigma, "dead_zone": dead, **sets}
         state = StateSpec("theta", theta0, freeze_when_saturated=self.anti_windup)
-        return LoweredTerm(_adaptive_fuzzy, data, state, scratch=m,
+        return LoweredTerm(_adaptive_fuzzy, data, state, scratch={"xi": (m,)},
                            values={**values, "rate": rate, "sigma": sigma, "dead_zone": dead})
 
     def describe(self, lowered: LoweredTerm) -> str:

@@ -29,7 +29,7 @@ import numpy as np
 from pydantic import BaseModel, Field
 
 from ..._jit import higher_order, unbound
-from ..._linalg import as_matrix, matvec_add
+from ..._linalg import matvec_add
 from ..._schema import Gain, strict_config
 from ..._validate import as_gain_matrix, as_nonnegative, is_diagonal
 from ...layout import StateSpec
@@ -44,45 +44,41 @@ N_PARAMS = unbound("N_PARAMS")
 
 @higher_order
 def _fixed_model(S, d, z, dz, w, tau, fhat):
-    """``tau += Y a + y0`` with the model's fixed parameters ``d``."""
+    """``tau += Y a + y0`` with the model's fixed parameters ``d.a``."""
     n, p = N_JOINTS, N_PARAMS
-    Y = as_matrix(w, n, p)
-    y0 = w[n * p:n * p + n]
+    Y, y0 = w.Y, w.y0
     REGRESSOR(S.q, S.dq, S.dq_r, S.ddq_r, S.constants, Y, y0)
     for i in range(n):
         tau[i] += y0[i]
-    matvec_add(Y, d, 1.0, tau, n, p)
+    matvec_add(Y, d.a, 1.0, tau, n, p)
 
 
 @higher_order
 def _adaptive_model(S, d, z, dz, w, tau, fhat):
-    """``tau += Y a^ + y0`` and ``dz = d a^/dt``; ``d = [sigma, dead zone, Gamma diagonal?,
-    Gamma (p x p), lower (p), upper (p)]``."""
+    """``tau += Y a^ + y0`` and ``dz.a_hat = d a^/dt``; ``d``: ``sigma``, ``dead_zone``,
+    ``diagonal`` (1 where Gamma is), ``gamma`` (p x p), ``lower`` and ``upper`` (p)."""
     n, p = N_JOINTS, N_PARAMS
-    Y = as_matrix(w, n, p)
-    y0 = w[n * p:n * p + n]
-    g = w[n * p + n:n * p + n + p]
+    Y, y0, g = w.Y, w.y0, w.g
+    a, da = z.a_hat, dz.a_hat
     s = S.s
     REGRESSOR(S.q, S.dq, S.dq_r, S.ddq_r, S.constants, Y, y0)
     for i in range(n):
         tau[i] += y0[i]
-    matvec_add(Y, z, 1.0, tau, n, p)
+    matvec_add(Y, a, 1.0, tau, n, p)
     s_max = 0.0
     for i in range(n):
         if abs(s[i]) > s_max:
             s_max = abs(s[i])
-    if s_max >= d[1]:
+    if s_max >= d.dead_zone:
         # g = Y^T s + sigma a^;  da = -Gamma g
-        sigma = d[0]
+        sigma = d.sigma
         for j in range(p):
-            acc = sigma * z[j]
+            acc = sigma * a[j]
             for i in range(n):
                 acc += Y[i, j] * s[i]
             g[j] = acc
-        gamma = as_matrix(d[3:], p, p)
-        lo = d[3 + p * p:3 + p * p + p]
-        hi = d[3 + p * p + p:3 + p * p + 2 * p]
-        diagonal = d[2] != 0.0
+        gamma, lo, hi = d.gamma, d.lower, d.upper
+        diagonal = d.diagonal != 0.0
         for k in range(p):
             if diagonal:  # the usual case: p products, not p^2 (4900 for a 7-joint arm)
                 acc = -gamma[k, k] * g[k]
@@ -91,31 +87,31 @@ def _adaptive_model(S, d, z, dz, w, tau, fhat):
                 for j in range(p):
                     acc -= gamma[k, j] * g[j]
             # projection: no motion out of the box [lo, hi]
-            if (z[k] >= hi[k] and acc > 0.0) or (z[k] <= lo[k] and acc < 0.0):
+            if (a[k] >= hi[k] and acc > 0.0) or (a[k] <= lo[k] and acc < 0.0):
                 acc = 0.0
-            dz[k] = acc
+            da[k] = acc
     else:
         for j in range(p):
-            dz[j] = 0.0
+            da[j] = 0.0
 
 
 @higher_order
 def _plain_adaptive_model(S, d, z, dz, w, tau, fhat):
     """The paper's law with none of the safeguards and a diagonal Gamma (the usual case):
-    ``tau += Y a^ + y0`` and ``da^/dt = -Gamma Y^T s``; ``d = diag(Gamma)``."""
+    ``tau += Y a^ + y0`` and ``da^/dt = -Gamma Y^T s``; ``d.gamma = diag(Gamma)``."""
     n, p = N_JOINTS, N_PARAMS
-    Y = as_matrix(w, n, p)
-    y0 = w[n * p:n * p + n]
+    Y, y0 = w.Y, w.y0
+    gamma, da = d.gamma, dz.a_hat
     s = S.s
     REGRESSOR(S.q, S.dq, S.dq_r, S.ddq_r, S.constants, Y, y0)
     for i in range(n):
         tau[i] += y0[i]
-    matvec_add(Y, z, 1.0, tau, n, p)
+    matvec_add(Y, z.a_hat, 1.0, tau, n, p)
     for j in range(p):
         acc = 0.0
         for i in range(n):
             acc += Y[i, j] * s[i]
-        dz[j] = -d[j] * acc
+        da[j] = -gamma[j] * acc
 
 
 def _bounds(bounds, p: int):
@@ -199,7 +195,7 @@ class ModelCompensation(Term):
             if self.sigma or self.dead_zone or self.bounds is not None or self.anti_windup:
                 raise ValueError("ModelCompensation: sigma, dead_zone, bounds and anti_windup need an adaptation "
                                  "gain gamma")
-            return LoweredTerm(_fixed_model, a0, scratch=n * p + n, values={"params": a0})
+            return LoweredTerm(_fixed_model, {"a": a0}, scratch={"Y": (n, p), "y0": (n,)}, values={"params": a0})
         gamma = as_gain_matrix("gamma (adaptation gain Gamma)", self.gamma, p)
         sigma = as_nonnegative("sigma (leakage of the a^ law)", self.sigma)
         dead = as_nonnegative("dead_zone (of the a^ law)", self.dead_zone)
@@ -212,9 +208,11 @@ class ModelCompensation(Term):
         values = {"gamma": gamma, "sigma": sigma, "dead_zone": dead, "lower": lo, "upper": hi}
         if is_diagonal(gamma) and sigma == 0 and dead == 0 and self.bounds is None:
             # (the same numbers as the general kernel, without its branches)
-            return LoweredTerm(_plain_adaptive_model, np.diag(gamma).copy(), state, scratch=n * p + n, values=values)
-        data = np.concatenate([[sigma, dead, float(is_diagonal(gamma))], gamma.ravel(), lo, hi])
-        return LoweredTerm(_adaptive_model, data, state, scratch=n * p + n + p, values=values)
+            return LoweredTerm(_plain_adaptive_model, {"gamma": np.diag(gamma)}, state,
+                               scratch={"Y": (n, p), "y0": (n,)}, values=values)
+        data = {"sigma": sigma, "dead_zone": dead, "diagonal": float(is_diagonal(gamma)), "gamma": gamma,
+                "lower": lo, "upper": hi}
+        return LoweredTerm(_adaptive_model, data, state, scratch={"Y": (n, p), "y0": (n,), "g": (p,)}, values=values)
 
     def describe(self, lowered: LoweredTerm) -> str:
         v = lowered.values

@@ -7,7 +7,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
-import numpy as np
 from pydantic import BaseModel
 
 from ..._jit import higher_order, unbound
@@ -23,11 +22,10 @@ N_JOINTS = unbound("N_JOINTS")
 
 @higher_order
 def _robust_tanh(S, d, z, dz, w, tau, fhat):
-    """``d = [W (n), phi (n)]``."""
-    n = N_JOINTS
-    s = S.s
-    for i in range(n):
-        tau[i] -= d[i] * tanh(s[i] / d[n + i])
+    """``d.w = W`` and ``d.phi`` (n each)."""
+    s, gain, phi = S.s, d.w, d.phi
+    for i in range(N_JOINTS):
+        tau[i] -= gain[i] * tanh(s[i] / phi[i])
 
 
 class RobustTanhSpec(BaseModel):
@@ -51,7 +49,7 @@ class RobustTanh(Term):
         n = model.n_joints
         w = as_positive_vector("w (robust gain W)", self.w, n)
         phi = as_positive_vector("phi (boundary layer width)", self.phi, n)
-        return LoweredTerm(_robust_tanh, np.concatenate([w, phi]), values={"w": w, "phi": phi})
+        return LoweredTerm(_robust_tanh, {"w": w, "phi": phi}, values={"w": w, "phi": phi})
 
     def describe(self, lowered: LoweredTerm) -> str:
         v = lowered.values

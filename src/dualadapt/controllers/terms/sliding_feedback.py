@@ -10,7 +10,7 @@ import numpy as np
 from pydantic import BaseModel
 
 from ..._jit import higher_order, unbound
-from ..._linalg import as_matrix, matvec_add
+from ..._linalg import matvec_add
 from ..._schema import Gain, strict_config
 from ..._validate import as_gain_matrix
 from ..term import LoweredTerm, Term, format_gain, register_term
@@ -22,17 +22,17 @@ N_JOINTS = unbound("N_JOINTS")
 
 @higher_order
 def _sliding_feedback(S, d, z, dz, w, tau, fhat):
-    """``d = K_D`` (n x n)."""
+    """``d.kd = K_D`` (n x n)."""
     n = N_JOINTS
-    matvec_add(as_matrix(d, n, n), S.s, -1.0, tau, n, n)
+    matvec_add(d.kd, S.s, -1.0, tau, n, n)
 
 
 @higher_order
 def _diagonal_feedback(S, d, z, dz, w, tau, fhat):
-    """``d = diag(K_D)`` (n): the usual case, n products rather than n^2."""
-    s = S.s
+    """``d.kd = diag(K_D)`` (n): the usual case, n products rather than n^2."""
+    s, kd = S.s, d.kd
     for i in range(N_JOINTS):
-        tau[i] -= d[i] * s[i]
+        tau[i] -= kd[i] * s[i]
 
 
 class SlidingFeedbackSpec(BaseModel):
@@ -53,8 +53,8 @@ class SlidingFeedback(Term):
     def lower(self, model) -> LoweredTerm:
         kd = as_gain_matrix("kd (feedback gain K_D)", self.kd, model.n_joints)
         if np.array_equal(kd, np.diag(np.diag(kd))):
-            return LoweredTerm(_diagonal_feedback, np.diag(kd).copy(), values={"kd": kd})
-        return LoweredTerm(_sliding_feedback, kd.ravel(), values={"kd": kd})
+            return LoweredTerm(_diagonal_feedback, {"kd": np.diag(kd)}, values={"kd": kd})
+        return LoweredTerm(_sliding_feedback, {"kd": kd}, values={"kd": kd})
 
     def describe(self, lowered: LoweredTerm) -> str:
         return f"feedback -K_D s (K_D = {format_gain(lowered.values['kd'])})"
