@@ -55,11 +55,24 @@ def _os_error(exc: OSError) -> str:
 
 @click.group(cls=_Commands, context_settings={"help_option_names": ["-h", "--help"]}, epilog=_EXIT_HELP)
 @click.version_option(__version__, prog_name="dualadapt")
+@click.option("--import", "imports", multiple=True, metavar="MODULE",
+              help="Import MODULE (a module name, or a path to a .py file) before the command, so that the terms "
+                   "and friction models it registers can be named in scenario files; repeatable.  A file's own "
+                   "`plugins` list does the same from inside the file.")
 @click.pass_context
-def main(ctx):
+def main(ctx, imports):
     """Dual adaptive control of robot manipulators: run the paper's study, compare controllers,
     benchmark the simulator."""
     _exit_cleanly_on_sigterm(ctx)
+    if imports:
+        from .plugins import PluginError, load_plugin
+
+        try:
+            for ref in imports:
+                load_plugin(ref)
+        except PluginError as exc:
+            raise click.UsageError(f"--import: {exc}") from None
+        ctx.obj = {"imports": imports}
 
 
 def _check_out(out, *, need_bytes: int = 0) -> None:
@@ -91,8 +104,9 @@ def _exit_cleanly_on_sigterm(ctx) -> None:
 def _load(source, sets):
     from .config import ScenarioError, load_scenario
 
+    root = click.get_current_context().find_root()
     try:
-        return load_scenario(source, sets)
+        return load_scenario(source, sets, (root.obj or {}).get("imports", ()))
     except ScenarioError as exc:
         _bad_input(str(exc))
 

@@ -179,15 +179,29 @@ def nominal_params(spec: ControllerSpec, arm) -> np.ndarray:
 
 def _controller(spec: ControllerSpec, arm, index: int, context: BuildContext):
     key = f"controllers[{index}] ({spec.name})"
-    if (spec.kind is None) == (spec.terms is None):
-        raise ScenarioError(f"{key}: give a preset kind ({', '.join(GAINS_USED)}) or a list of terms, not "
-                            + ("both" if spec.kind else "neither"))
+    if spec.kind is None and spec.terms is None:
+        raise ScenarioError(f"{key}: give a preset kind ({', '.join(GAINS_USED)}), a list of terms, or both (the "
+                            "terms are then added after the preset's)")
     nominal = _model_of(spec, arm, key)
-    if spec.terms is not None:
+    if spec.kind is None:
         return _terms_controller(spec, nominal, key, context)
     if spec.lam is not None:
         raise ScenarioError(f"{key}.lam: a preset takes Lambda in its gains (gains.lam)")
-    return _preset_controller(spec, arm, nominal, key, context)
+    preset = _preset_controller(spec, arm, nominal, key, context)
+    if not spec.terms:
+        return preset
+    extra = _term_list(spec.terms, nominal, key, context)
+    return _wrap(key, Controller, nominal, preset.terms + extra, lam=preset.lam, name=spec.name)
+
+
+def _term_list(entries, nominal, key: str, context: BuildContext) -> tuple:
+    ctx = context._replace(model=nominal)
+    terms = []
+    for j, entry in enumerate(entries):
+        where = f"{key}.terms[{j}]"
+        cls, values = _wrap(where, term_spec, entry, ())
+        terms.append(_wrap(f"{where} ({cls.kind})", cls.from_spec, dict(values), ctx))
+    return tuple(terms)
 
 
 def _terms_controller(spec: ControllerSpec, nominal, key: str, context: BuildContext):
@@ -196,14 +210,8 @@ def _terms_controller(spec: ControllerSpec, nominal, key: str, context: BuildCon
     if given:
         raise ScenarioError(f"{key}: {given} belong to a preset; with a list of terms each term takes its own "
                             f"gains and safeguards")
-    ctx = context._replace(model=nominal)
-    terms = []
-    for j, entry in enumerate(spec.terms):
-        where = f"{key}.terms[{j}]"
-        cls, values = _wrap(where, term_spec, entry, ())
-        terms.append(_wrap(f"{where} ({cls.kind})", cls.from_spec, dict(values), ctx))
     lam = 5.0 if spec.lam is None else spec.lam
-    return _wrap(key, Controller, nominal, tuple(terms), lam=lam, name=spec.name)
+    return _wrap(key, Controller, nominal, _term_list(spec.terms, nominal, key, context), lam=lam, name=spec.name)
 
 
 def fuzzy_basis(f: dict, given, n: int, context: BuildContext, key: str) -> FuzzyBasis:
@@ -310,7 +318,7 @@ def build(spec: ScenarioSpec) -> Scenario:
             params = changed.params
         fr = None if ev.friction is None else _friction(ev.friction, n, f"{key}.friction")
         events.append(_wrap(key, PlantEvent, t=ev.t, params=params, friction=fr, label=ev.label))
-    plant = _wrap("events", Plant, arm, friction, actuator, tuple(events), _engine(spec))
+    plant = _wrap("friction" if not events else "plant", Plant, arm, friction, actuator, tuple(events), _engine(spec))
     sensor = None
     if spec.sensor is not None:
         if spec.control is None:

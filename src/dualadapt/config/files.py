@@ -8,6 +8,7 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
+from ..plugins import canonical
 from .build import build, build_robot, nominal_params
 from .builtin import SCENARIOS
 from .schema import MODEL_ALTERNATIVES, ControllerSpec, Robot, ScenarioError, resolve, validate
@@ -151,6 +152,9 @@ def load_document(source: str) -> tuple[dict, str]:
             part = doc.get(table) if isinstance(doc, dict) else None
             if isinstance(part, dict) and isinstance(part.get(key), str) and not Path(part[key]).is_absolute():
                 part[key] = _resolved(path.parent / part[key], f"{table}.{key}")
+        # so are the plugins (a module beside the file is taken by its path)
+        if isinstance(doc, dict) and isinstance(doc.get("plugins"), list):
+            doc["plugins"] = [canonical(ref, path.parent) for ref in doc["plugins"]]
         return doc, str(path)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
@@ -160,10 +164,14 @@ def load_document(source: str) -> tuple[dict, str]:
         raise ScenarioError(f"{path}: cannot be read ({exc.strerror or exc})") from None
 
 
-def load_scenario(source: str, sets=()):
+def load_scenario(source: str, sets=(), imports=()):
     """(Scenario, resolved document) from a built-in name or a TOML file, with ``--set``
-    assignments applied before validation."""
+    assignments applied before validation; ``imports`` are plugins (``--import``, relative to the
+    working folder) the document is to name beside its own."""
     doc, label = load_document(source)
+    if imports:
+        own = doc.get("plugins") if isinstance(doc.get("plugins"), list) else []
+        doc["plugins"] = own + [ref for ref in map(canonical, imports) if ref not in own]
     for s in sets:
         doc = apply_set(doc, s)
     spec = validate(doc, label)

@@ -9,6 +9,8 @@ allowed, no other)::
     dt = 0.001                     # s, RK4 step; t_final / dt a whole number
     divergence_bound = 1e6         # |state| above this stops a run as diverged
     record_every = 1               # keep every k-th step (or control sample); metrics use every step
+    plugins = ["mine", "terms.py"] # modules defining the file's own terms and friction models
+                                   # (beside the file, then the Python path; dualadapt.plugins)
 
     [robot]                        # the true arm (the plant)
     model = "two_link"             # or "example_robot" (name, locked_joints), "urdf" (path, gravity)
@@ -44,6 +46,11 @@ allowed, no other)::
     # anti_windup = true; [controllers.safeguards] sigma, dead_zone, lower, upper (by parameter
     # name), fuzzy_sigma, fuzzy_dead_zone
 
+    [[controllers]]                # a preset with terms of its own added after the preset's
+    name = "dual_i"
+    kind = "dual"
+    terms = [{kind = "integral_action", ki = 10.0}]   # (a term of a plugin's, say)
+
     [[controllers]]                # ... or an explicit list of terms, each with its own keys
     name = "mine"
     lam = 5.0
@@ -74,6 +81,7 @@ from .._schema import Gain, PerJoint, field_schema
 from ..controllers import DEFAULT_GAINS, term_class
 from ..friction import friction_builder
 from ..fuzzy import PAPER_CENTRES, PAPER_WIDTH
+from ..plugins import PluginError, load_entry_points, load_plugins
 
 __all__ = ["ScenarioError", "ScenarioSpec", "ControllerSpec", "validate", "resolve", "GAINS_USED", "PRESETS",
            "MODEL_ALTERNATIVES", "term_spec", "friction_spec", "FuzzySpec"]
@@ -205,7 +213,7 @@ class ModelConstants(_Strict):
 
 class ControllerSpec(_Strict):
     name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_.-]+$", max_length=64)]
-    #: a preset; or give ``terms`` (and ``lam``) instead
+    #: a preset; or give ``terms`` (and ``lam``) instead, or both: the terms follow the preset's
     kind: Literal["dual", "slotine_li", "fuzzy", "composite", "ctc"] | None = None
     terms: list[dict[str, Any]] | None = None
     lam: Gain | None = None
@@ -275,6 +283,8 @@ class TuneSpec(_Strict):
 
 class ScenarioSpec(_Strict):
     name: str = "custom"
+    #: modules that define the file's own terms, friction models (dualadapt.plugins)
+    plugins: list[str] | None = None
     t_final: Annotated[float, Field(gt=0)] = 20.0
     dt: Annotated[float, Field(gt=0)] = 1e-3
     divergence_bound: Annotated[float, Field(gt=0)] = 1e6
@@ -402,6 +412,15 @@ def validate(doc: dict, source: str = "scenario") -> ScenarioSpec:
     if not isinstance(doc, dict):
         raise ScenarioError(f"{source}: a scenario is a table of keys, got {type(doc).__name__}")
     try:
+        load_entry_points()
+        plugins = doc.get("plugins")
+        if plugins is not None:
+            if not isinstance(plugins, list) or not all(isinstance(p, str) for p in plugins):
+                raise PluginError(f"a list of module names or paths to .py files, got {plugins!r}")
+            load_plugins(plugins)
+    except PluginError as exc:
+        raise ScenarioError(f"{source}: plugins: {exc}") from None
+    try:
         spec = ScenarioSpec.model_validate(doc)
     except ValidationError as exc:
         raise _error(_lines(exc), source) from None
@@ -442,12 +461,13 @@ def resolve(spec: ScenarioSpec) -> dict:
                 c["fuzzy"] = _drop_none(FuzzySpec().model_dump())
             if c.get("fuzzy", {}).get("sets") == "fitted":  # (the sets come from the reference)
                 c["fuzzy"] = {k: v for k, v in c["fuzzy"].items() if k not in ("centres", "width")}
-        else:
+        if cs.terms is not None:
             c["terms"] = [{"kind": entry["kind"], **_drop_none(term_spec(entry, ())[1])} for entry in cs.terms or ()]
             for t in c["terms"]:
                 if t.get("sets") == "fitted":  # (the sets come from the reference)
                     t.pop("centres", None)
                     t.pop("width", None)
+        if cs.kind is None:
             c.setdefault("lam", DEFAULT_GAINS.lam)
         if all(getattr(cs, k) is None for k in MODEL_ALTERNATIVES):
             c["model_scale"] = 1.0
