@@ -144,7 +144,7 @@ def test_existing_folder_is_not_overwritten(tmp_path):
         (["run", "paper", "--set", "friction.static=0.3"],
          "friction.static: not a key of friction model 'viscous_coulomb' (its keys: viscous, coulomb)"),
         (["run", "paper", "--set", "reference.kind=spline"],
-         "reference.kind: Input should be 'sinusoid', 'sum_of_sines' or 'quintic'"),
+         "reference.kind: unknown reference 'spline'; registered: sinusoid, sum_of_sines, quintic"),
         (["run", "paper", "--set", "kd"], "expected KEY=VALUE"),
         (["show", "paper", "--set", "robot.coriolis_form=skew"],
          "robot.coriolis_form: Input should be 'christoffel' or 'printed'"),

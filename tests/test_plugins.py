@@ -187,3 +187,89 @@ def test_a_preset_takes_a_plugin_term_after_its_own(tmp_path):
     again.write_text(dumps(doc))
     sc2, doc2 = load_scenario(str(again))
     assert doc2 == doc and [t.kind for t in sc2.controllers[0].terms] == [t.kind for t in c.terms]
+
+
+OWN_ROBOT_AND_REFERENCE = textwrap.dedent('''
+    """A user's own robot model and reference trajectory."""
+    from dataclasses import dataclass
+    from typing import ClassVar
+
+    import numpy as np
+    from pydantic import BaseModel, ConfigDict
+
+    import dualadapt as da
+    from dualadapt.kernels import kernel
+
+
+    @kernel
+    def _ramp(t, r, q_d, dq_d, ddq_d):
+        for i in range(q_d.shape[0]):
+            q_d[i] = r[0] + r[1] * t
+            dq_d[i] = r[1]
+            ddq_d[i] = 0.0
+
+
+    @da.register_reference
+    @dataclass(frozen=True)
+    class Ramp(da.Trajectory):
+        start: float = 0.5
+        rate: float = 0.1
+        n: int = 2
+        kind: ClassVar[str] = "ramp"
+        kernel = staticmethod(_ramp)
+
+        @property
+        def data(self):
+            return np.array([self.start, self.rate])
+
+        @property
+        def n_joints(self):
+            return self.n
+
+
+    class ScaledKeys(BaseModel):
+        model_config = ConfigDict(extra="forbid", strict=True)
+        scale: float = 1.0
+
+
+    def _scaled(keys):
+        arm = da.TwoLinkArm.paper()
+        return arm.with_params(keys["scale"] * arm.params)
+
+
+    da.register_robot(kind="scaled_paper_arm", schema=ScaledKeys, build=_scaled)
+''')
+
+
+def test_a_plugin_defines_a_robot_and_a_reference(tmp_path):
+    import numpy as np
+
+    import dualadapt as da
+    from dualadapt.config import load_scenario
+
+    (tmp_path / "own.py").write_text(OWN_ROBOT_AND_REFERENCE)
+    path = tmp_path / "own.toml"
+    path.write_text(textwrap.dedent('''
+        plugins = ["own"]
+        t_final = 0.2
+        [robot]
+        model = "scaled_paper_arm"
+        scale = 1.2
+        [reference]
+        kind = "ramp"
+        rate = 0.2
+        [initial]
+        q = [0.5, 0.5]
+        [[controllers]]
+        name = "ctc"
+        kind = "ctc"
+    '''))
+    sc, doc = load_scenario(str(path))
+    np.testing.assert_allclose(sc.plant.model.params, 1.2 * da.TwoLinkArm.paper().params)
+    assert doc["robot"] == {"model": "scaled_paper_arm", "scale": 1.2}
+    assert doc["reference"] == {"kind": "ramp", "start": 0.5, "rate": 0.2}
+    r = sc.simulate("ctc")
+    r.require_ok()
+    np.testing.assert_allclose(r.q_d[-1], 0.5 + 0.2 * r.t[-1], rtol=1e-12)
+    with pytest.raises(Exception, match="robot.scale: not a key of robot model 'two_link'"):
+        load_scenario(str(path), ["robot.model=two_link"])

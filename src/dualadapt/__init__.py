@@ -41,7 +41,7 @@ from .friction import Friction, FrictionModel, LuGre, NoFriction, Stribeck, Visc
 from .fuzzy import FuzzyBasis
 from .layout import StateSpec
 from .metrics import JointMetrics, Metrics, compute_metrics
-from .models import RobotModel, TwoLinkArm
+from .models import RobotModel, TwoLinkArm, register_robot
 from .plant import Plant
 from .plant_parts import Actuator, PlantEvent
 from .realtime import MeasurementError, RealTimeController
@@ -49,7 +49,7 @@ from .result import DivergedError, SimulationResult, Status
 from .scenario import Scenario, paper_scenario
 from .sensors import Sensor
 from .simulate import simulate
-from .trajectories import Quintic, Sinusoid, SumOfSines, Trajectory
+from .trajectories import Quintic, Sinusoid, SumOfSines, Trajectory, register_reference
 
 try:
     __version__ = version("dualadapt")
@@ -58,10 +58,10 @@ except PackageNotFoundError:  # pragma: no cover - running from a source tree
 
 __all__ = [
     "__version__",
-    "RobotModel", "TwoLinkArm",
+    "RobotModel", "TwoLinkArm", "register_robot",
     "FrictionModel", "register_friction", "Friction", "ViscousCoulomb", "Stribeck", "NoFriction", "LuGre",
     "FuzzyBasis",
-    "Trajectory", "SumOfSines", "Sinusoid", "Quintic",
+    "Trajectory", "SumOfSines", "Sinusoid", "Quintic", "register_reference",
     "Controller", "ControllerState", "ControlOutput", "Term", "LoweredTerm", "StateSpec", "register_term",
     "ModelCompensation", "CompositeAdaptation", "FrictionRegressor", "ComputedTorque", "FuzzyFriction",
     "FrictionFeedforward", "SlidingFeedback", "RobustTanh",

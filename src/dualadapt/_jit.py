@@ -322,7 +322,11 @@ def package_digest() -> str:
 def _stamp(obj) -> str:
     src = getattr(obj, "py_func", obj)
     text = getattr(src, "__generated_source__", None)  # (a function made by generated_template)
-    if text is None:
+    if isinstance(src, type):
+        # a class bound into a template (the named tuple of a kernel's views): its name says what
+        # it is (dualadapt.views), and inspect would parse its module's whole source for it
+        text = f"class {src.__module__}.{src.__qualname__}{getattr(src, '_fields', '')}"
+    elif text is None:
         try:
             text = inspect.getsource(src)
         except (OSError, TypeError):

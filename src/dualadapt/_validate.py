@@ -111,6 +111,6 @@ def unknown_name(what: str, name, known) -> str:
 
     known = list(known)
     close = difflib.get_close_matches(str(name), known, n=1, cutoff=0.6)
-    hint = f"; did you mean {close[0]!r}?" if close else ""
-    return (f"unknown {what} {name!r}{hint}; registered: {', '.join(known)} (one defined in your own module is "
-            "registered once the module is imported: name it in the file's plugins, or pass --import MODULE)")
+    hint = f"; did you mean {close[0]!r}? registered" if close else "; registered"
+    return (f"unknown {what} {name!r}{hint}: {', '.join(known)} (one defined in your own module is registered "
+            "once the module is imported: name it in the file's plugins, or pass --import MODULE)")

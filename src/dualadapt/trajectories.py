@@ -9,19 +9,28 @@ calling the object evaluates it from Python.
   :math:`q_{d1} = q_{d2} = \sin t`.
 * :class:`Quintic`: a rest-to-rest fifth-order polynomial from ``q0`` at ``t0`` to ``q1`` at
   ``t1`` (zero velocity and acceleration at both ends), held constant outside ``[t0, t1]``.
+
+Scenario files name them by kind (``sinusoid``, ``sum_of_sines``, ``quintic``); a trajectory of
+the user's registers under its own (:func:`register_reference`, in a plugin).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict
 
 from ._jit import kernel
+from ._schema import PerJoint
 from ._validate import as_vector
+from .registry import Registry
 
-__all__ = ["Trajectory", "SumOfSines", "Sinusoid", "Quintic"]
+__all__ = ["Trajectory", "SumOfSines", "Sinusoid", "Quintic", "register_reference", "reference_kinds",
+           "reference_builder"]
 
 
 @kernel
@@ -208,3 +217,83 @@ class Quintic(Trajectory):
     @property
     def n_joints(self) -> int:
         return int(self.q0.shape[0])
+
+
+# -- scenario files ------------------------------------------------------------------------------
+class _Entry:
+    def __init__(self, kind, schema, build):
+        self.kind, self.schema, self.build = kind, schema, build
+
+
+_REGISTRY: Registry[_Entry] = Registry("reference")
+
+
+def register_reference(cls=None, *, kind: str | None = None, schema: type | None = None,
+                       build: Callable[[dict, int], Trajectory] | None = None):
+    """Register a reference trajectory for scenario files (``[reference] kind = "<kind>"``): as a
+    class decorator on a :class:`Trajectory` dataclass (``kind`` its class attribute, the schema
+    from its fields but ``n``, built by ``cls(**keys, n=n)`` where it has a field ``n`` and
+    ``cls(**keys)`` otherwise), or with an explicit ``kind``, pydantic ``schema`` and ``build(keys,
+    n)`` (``n`` the robot's joint count)."""
+    if cls is None and build is None:
+        return lambda c: register_reference(c, kind=kind, schema=schema)
+    name = kind or getattr(cls, "kind", "")
+    if cls is not None:
+        from ._schema import field_schema
+
+        if schema is None:
+            schema = field_schema(cls, exclude=("n",))
+        names = {f.name for f in dataclasses.fields(cls)} if dataclasses.is_dataclass(cls) else set()
+        build = (lambda keys, n: cls(**keys, n=n)) if "n" in names else (lambda keys, n: cls(**keys))
+        identity = cls.__qualname__
+    else:
+        identity = getattr(build, "__qualname__", None)
+    _REGISTRY.add(name, _Entry(name, schema, build), identity=identity)
+    return cls
+
+
+def reference_kinds() -> tuple[str, ...]:
+    """The registered reference kinds."""
+    return _REGISTRY.kinds()
+
+
+def reference_builder(kind: str):
+    """``(schema, build)`` of a registered reference kind."""
+    e = _REGISTRY[kind]
+    return e.schema, e.build
+
+
+class _Keys(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+
+
+class SinusoidKeys(_Keys):
+    amplitude: PerJoint = 1.0
+    frequency: PerJoint = 1.0
+    phase: PerJoint = 0.0
+    offset: PerJoint = 0.0
+
+
+class SumOfSinesKeys(_Keys):
+    amplitudes: list[list[float]]
+    frequencies: list[list[float]]
+    phases: list[list[float]] | None = None
+    offset: PerJoint | None = None
+
+
+class QuinticKeys(_Keys):
+    q0: list[float]
+    q1: list[float]
+    t1: float
+    t0: float = 0.0
+
+
+register_reference(kind="sinusoid", schema=SinusoidKeys,
+                   build=lambda k, n: Sinusoid(n, *(as_vector(f"reference.{key}", k[key], n)
+                                                    for key in ("amplitude", "frequency", "phase", "offset"))))
+register_reference(kind="sum_of_sines", schema=SumOfSinesKeys,
+                   build=lambda k, n: SumOfSines(k["amplitudes"], k["frequencies"], k["phases"],
+                                                 None if k["offset"] is None else
+                                                 as_vector("reference.offset", k["offset"], n)))
+register_reference(kind="quintic", schema=QuinticKeys,
+                   build=lambda k, n: Quintic(k["q0"], k["q1"], k["t1"], k["t0"]))

@@ -13,23 +13,26 @@ from ..controllers import CONTROLLERS, BuildContext, Controller, Gains, Safeguar
 from ..controllers.terms.model_compensation import bounds_by_name
 from ..friction import friction_builder
 from ..fuzzy import PAPER_CENTRES, PAPER_WIDTH, FuzzyBasis
-from ..models import TwoLinkArm
+from ..models import RobotModel, TwoLinkArm, register_robot, robot_builder
 from ..plant import Plant
 from ..plant_parts import Actuator, PlantEvent
 from ..scenario import Scenario
 from ..sensors import Sensor
-from ..trajectories import Quintic, Sinusoid, SumOfSines
+from ..trajectories import reference_builder
 from .schema import (
+    BUILTIN_ROBOTS,
     GAINS_USED,
     MODEL_ALTERNATIVES,
     ControllerSpec,
     FuzzySpec,
-    Reference,
     Robot,
+    RobotKeys,
     SafeguardSpec,
     ScenarioError,
     ScenarioSpec,
     friction_spec,
+    reference_spec,
+    robot_spec,
     term_spec,
 )
 
@@ -58,8 +61,16 @@ def _per_joint(key, v, n, default=None):
     return arr
 
 
-def build_robot(spec: Robot):
-    """The robot model of the ``[robot]`` table (the true arm)."""
+def build_robot(spec):
+    """The robot model of the ``[robot]`` table (the true arm): a table, or the :class:`Robot`
+    of a built-in model."""
+    if isinstance(spec, dict):
+        kind, keys = _wrap("robot", robot_spec, spec)
+        _, make = robot_builder(kind)
+        robot = _wrap("robot", make, keys)
+        if not isinstance(robot, RobotModel):
+            raise ScenarioError(f"robot: model {kind!r} built a {type(robot).__name__}, not a RobotModel")
+        return robot
     if spec.model != "two_link":
         given = [k for k in ("params", "physical", "e1", "e2", "coriolis_form") if getattr(spec, k) is not None]
         if given:
@@ -103,6 +114,11 @@ def build_robot(spec: Robot):
     return _wrap("robot.params", TwoLinkArm, **kw, coriolis_form=form)
 
 
+for _kind in BUILTIN_ROBOTS:
+    register_robot(kind=_kind, schema=RobotKeys,
+                   build=lambda keys, _kind=_kind: build_robot(Robot(model=_kind, **keys)))
+
+
 def _friction(table: dict, n: int, key: str = "friction"):
     """The friction model of a ``[friction]`` table (a registered model and its coefficients)."""
     kind, coeffs = _wrap(key, friction_spec, table, ())
@@ -110,27 +126,11 @@ def _friction(table: dict, n: int, key: str = "friction"):
     return _wrap(key, make, coeffs, n)
 
 
-def _reference(spec: Reference, n: int):
-    fields = {k for k, v in spec.model_dump().items() if v is not None and k != "kind"}
-    allowed = {"sinusoid": {"amplitude", "frequency", "phase", "offset"},
-               "sum_of_sines": {"amplitudes", "frequencies", "phases", "offset"},
-               "quintic": {"q0", "q1", "t0", "t1"}}[spec.kind]
-    if fields - allowed:
-        raise ScenarioError(f"reference: {sorted(fields - allowed)} not used by kind {spec.kind!r}; "
-                            f"it takes {sorted(allowed)}")
-    if spec.kind == "sinusoid":
-        return _wrap("reference", Sinusoid, n, amplitude=_per_joint("reference.amplitude", spec.amplitude, n, 1.0),
-                     frequency=_per_joint("reference.frequency", spec.frequency, n, 1.0),
-                     phase=_per_joint("reference.phase", spec.phase, n, 0.0),
-                     offset=_per_joint("reference.offset", spec.offset, n, 0.0))
-    if spec.kind == "sum_of_sines":
-        if spec.amplitudes is None or spec.frequencies is None:
-            raise ScenarioError("reference: kind 'sum_of_sines' needs amplitudes and frequencies (one list per joint)")
-        return _wrap("reference", SumOfSines, spec.amplitudes, spec.frequencies, spec.phases,
-                     None if spec.offset is None else _per_joint("reference.offset", spec.offset, n))
-    if spec.q0 is None or spec.q1 is None or spec.t1 is None:
-        raise ScenarioError("reference: kind 'quintic' needs q0, q1 and t1")
-    return _wrap("reference", Quintic, spec.q0, spec.q1, spec.t1, 0.0 if spec.t0 is None else spec.t0)
+def _reference(table: dict, n: int):
+    """The reference of a ``[reference]`` table (a registered kind and its keys)."""
+    kind, keys = _wrap("reference", reference_spec, table)
+    _, make = reference_builder(kind)
+    return _wrap("reference", make, keys, n)
 
 
 def _model_of(spec: ControllerSpec, arm, key: str):
@@ -268,7 +268,7 @@ def _engine(spec: ScenarioSpec):
     if spec.control is None:
         raise ScenarioError("plant: the MuJoCo plant runs a digital controller: add [control] period (a whole "
                             "number of dt, MuJoCo's step)")
-    if getattr(spec.robot, "coriolis_form", None) == "printed":
+    if spec.robot.get("coriolis_form") == "printed":
         raise ScenarioError("plant: MuJoCo computes a rigid body's own Coriolis forces; the paper's printed "
                             "Coriolis matrix is not one (use coriolis_form = \"christoffel\" or the built-in plant)")
     return _wrap("plant", MujocoEngine, **ps.model_dump(exclude={"engine"}))

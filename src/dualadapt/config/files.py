@@ -11,7 +11,7 @@ from typing import Any
 from ..plugins import canonical
 from .build import build, build_robot, nominal_params
 from .builtin import SCENARIOS
-from .schema import MODEL_ALTERNATIVES, ControllerSpec, Robot, ScenarioError, resolve, validate
+from .schema import MODEL_ALTERNATIVES, ControllerSpec, ScenarioError, resolve, validate
 
 __all__ = ["load_document", "load_scenario", "apply_set", "parse_value", "key_parts", "dumps"]
 
@@ -120,7 +120,7 @@ def _switch_model(doc: dict, controller: dict, chosen: str, key: str) -> None:
         return
     if chosen == "model_params" and "model_params" not in controller:
         try:
-            arm = build_robot(Robot.model_validate(doc.get("robot")))
+            arm = build_robot(doc.get("robot"))
             spec = ControllerSpec.model_validate({k: v for k, v in controller.items() if k in (
                 "name", "kind", "model_scale", "model_perturbation", "model_constants")})
             params = nominal_params(spec, arm)

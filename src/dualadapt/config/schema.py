@@ -81,10 +81,13 @@ from .._schema import Gain, PerJoint, field_schema
 from ..controllers import DEFAULT_GAINS, term_class
 from ..friction import friction_builder
 from ..fuzzy import PAPER_CENTRES, PAPER_WIDTH
+from ..models import robot_builder
 from ..plugins import PluginError, load_entry_points, load_plugins
+from ..trajectories import reference_builder
 
 __all__ = ["ScenarioError", "ScenarioSpec", "ControllerSpec", "validate", "resolve", "GAINS_USED", "PRESETS",
-           "MODEL_ALTERNATIVES", "term_spec", "friction_spec", "FuzzySpec"]
+           "MODEL_ALTERNATIVES", "term_spec", "friction_spec", "reference_spec", "robot_spec", "FuzzySpec",
+           "BUILTIN_ROBOTS"]
 
 
 class ScenarioError(ValueError):
@@ -114,10 +117,9 @@ class Params(_Strict):
     eta: float = 0.0
 
 
-class Robot(_Strict):
-    #: "two_link": the paper's analytic arm; "example_robot": a robot of example-robot-data
-    #: (``name``); "urdf": a URDF file (``path``).  The last two need the robots extra.
-    model: Literal["two_link", "example_robot", "urdf"] = "two_link"
+class RobotKeys(_Strict):
+    """The keys of the built-in robot models' ``[robot]`` table (besides ``model``)."""
+
     coriolis_form: Literal["christoffel", "printed"] | None = None
     params: Params | None = None
     physical: Physical | None = None
@@ -129,26 +131,21 @@ class Robot(_Strict):
     gravity: list[float] | None = None
 
 
+class Robot(RobotKeys):
+    #: "two_link": the paper's analytic arm; "example_robot": a robot of example-robot-data
+    #: (``name``); "urdf": a URDF file (``path``).  The last two need the robots extra.  Another
+    #: kind is a registered robot model (dualadapt.models.register_robot), with its own keys.
+    model: Literal["two_link", "example_robot", "urdf"] = "two_link"
+
+#: the robot models of the package (the [robot] table of Robot); others are registered
+BUILTIN_ROBOTS = ("two_link", "example_robot", "urdf")
+
+
 class Perturbation(_Strict):
     """A physically consistent wrong model of a URDF robot (PinocchioModel.perturbed)."""
 
     spread: Annotated[float, Field(ge=0, lt=1)]
     seed: Annotated[int, Field(ge=0)] = 0
-
-
-class Reference(_Strict):
-    kind: Literal["sinusoid", "sum_of_sines", "quintic"] = "sinusoid"
-    amplitude: PerJoint | None = None
-    frequency: PerJoint | None = None
-    phase: PerJoint | None = None
-    offset: PerJoint | None = None
-    amplitudes: list[list[float]] | None = None
-    frequencies: list[list[float]] | None = None
-    phases: list[list[float]] | None = None
-    q0: list[float] | None = None
-    q1: list[float] | None = None
-    t0: float | None = None
-    t1: float | None = None
 
 
 class Initial(_Strict):
@@ -289,10 +286,12 @@ class ScenarioSpec(_Strict):
     dt: Annotated[float, Field(gt=0)] = 1e-3
     divergence_bound: Annotated[float, Field(gt=0)] = 1e6
     record_every: Annotated[int, Field(ge=1, strict=True)] = 1
-    robot: Robot
+    #: ``model`` (a registered robot model) and its keys
+    robot: dict[str, Any]
     #: ``model`` (a registered friction model) and its coefficients
     friction: dict[str, Any] = Field(default_factory=lambda: {"model": "viscous_coulomb"})
-    reference: Reference = Field(default_factory=Reference)
+    #: ``kind`` (a registered reference) and its keys
+    reference: dict[str, Any] = Field(default_factory=lambda: {"kind": "sinusoid"})
     initial: Initial
     plant: PlantSpec | None = None
     control: ControlSpec | None = None
@@ -406,6 +405,34 @@ def friction_spec(table, where: tuple) -> tuple[str, dict]:
     return kind, _validated(schema, rest, where, f"friction model {kind!r}")
 
 
+def robot_spec(table, where: tuple = ("robot",)) -> tuple[str, dict]:
+    """``(robot model kind, its validated keys)`` of a ``[robot]`` table."""
+    key = _loc(where)
+    if not isinstance(table, dict):
+        raise ValueError(f"{key}: a robot table, got {table!r}")
+    kind = table.get("model", "two_link")
+    try:
+        schema, _ = robot_builder(kind)
+    except (KeyError, TypeError) as exc:
+        raise ValueError(f"{key}.model: {exc.args[0] if isinstance(exc, KeyError) else exc}") from None
+    rest = {k: v for k, v in table.items() if k != "model"}
+    return kind, _validated(schema, rest, where, f"robot model {kind!r}")
+
+
+def reference_spec(table, where: tuple = ("reference",)) -> tuple[str, dict]:
+    """``(reference kind, its validated keys)`` of a ``[reference]`` table."""
+    key = _loc(where)
+    if not isinstance(table, dict):
+        raise ValueError(f"{key}: a reference table, got {table!r}")
+    kind = table.get("kind", "sinusoid")
+    try:
+        schema, _ = reference_builder(kind)
+    except (KeyError, TypeError) as exc:
+        raise ValueError(f"{key}.kind: {exc.args[0] if isinstance(exc, KeyError) else exc}") from None
+    rest = {k: v for k, v in table.items() if k != "kind"}
+    return kind, _validated(schema, rest, where, f"reference {kind!r}")
+
+
 def validate(doc: dict, source: str = "scenario") -> ScenarioSpec:
     """The document checked against the schema, the registered terms' and friction models' own
     sections included (raises :class:`ScenarioError`)."""
@@ -432,6 +459,11 @@ def validate(doc: dict, source: str = "scenario") -> ScenarioSpec:
             friction_spec(table, where)
         except ValueError as exc:
             lines += str(exc).splitlines()
+    for check, table in ((robot_spec, spec.robot), (reference_spec, spec.reference)):
+        try:
+            check(table)
+        except ValueError as exc:
+            lines += str(exc).splitlines()
     for i, c in enumerate(spec.controllers):
         for j, entry in enumerate(c.terms or ()):
             try:
@@ -446,10 +478,14 @@ def validate(doc: dict, source: str = "scenario") -> ScenarioSpec:
 def resolve(spec: ScenarioSpec) -> dict:
     """The document with every default filled in (what ``dualadapt show`` prints)."""
     doc = spec.model_dump(exclude_none=True)
-    if spec.robot.model == "two_link":
+    kind, keys = robot_spec(spec.robot)
+    doc["robot"] = {"model": kind, **_drop_none(keys)}
+    if kind == "two_link":
         doc["robot"].setdefault("coriolis_form", "christoffel")
     kind, coeffs = friction_spec(spec.friction, ("friction",))
     doc["friction"] = {"model": kind, **coeffs}
+    kind, keys = reference_spec(spec.reference)
+    doc["reference"] = {"kind": kind, **_drop_none(keys)}
     for ev_doc, ev in zip(doc["events"], spec.events):
         if ev.friction is not None:
             kind, coeffs = friction_spec(ev.friction, ())

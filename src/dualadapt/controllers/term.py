@@ -50,8 +50,8 @@ from typing import Any, Callable, ClassVar, NamedTuple
 
 import numpy as np
 
-from .._validate import unknown_name
 from ..layout import BlockLayout, StateSpec
+from ..registry import Registry
 
 __all__ = ["Term", "LoweredTerm", "BuildContext", "register_term", "term_kinds", "term_class", "format_gain"]
 
@@ -171,7 +171,7 @@ class Term:
         return cls(**spec)
 
 
-_REGISTRY: dict[str, type[Term]] = {}
+_REGISTRY: Registry[type[Term]] = Registry("term kind")
 
 
 def register_term(cls: type[Term]) -> type[Term]:
@@ -182,22 +182,15 @@ def register_term(cls: type[Term]) -> type[Term]:
     kind = getattr(cls, "kind", "")
     if not isinstance(kind, str) or not kind.isidentifier():
         raise ValueError(f"{cls.__name__}.kind must be an identifier naming the term in scenario files, got {kind!r}")
-    old = _REGISTRY.get(kind)
-    if old is not None and old.__qualname__ != cls.__qualname__:
-        raise ValueError(f"term kind {kind!r} is taken by {old.__qualname__}")
     if not dataclasses.is_dataclass(cls) and cls.schema is None:
         raise TypeError(f"{cls.__name__}: a registered term is a dataclass or states its own schema")
-    _REGISTRY[kind] = cls
-    return cls
+    return _REGISTRY.add(kind, cls)
 
 
 def term_kinds() -> tuple[str, ...]:
     """The registered term kinds."""
-    return tuple(_REGISTRY)
+    return _REGISTRY.kinds()
 
 
 def term_class(kind: str) -> type[Term]:
-    try:
-        return _REGISTRY[kind]
-    except KeyError:
-        raise KeyError(unknown_name("term kind", kind, _REGISTRY)) from None
+    return _REGISTRY[kind]

@@ -32,8 +32,8 @@ import numpy as np
 
 from .._linalg import as_matrix  # noqa: F401  (the views of a generated friction_call)
 from .._schema import field_schema
-from .._validate import unknown_name
 from ..layout import BlockLayout, StateSpec
+from ..registry import Registry
 from ..views import python_views, state_blocks
 
 __all__ = ["FrictionModel", "register_friction", "friction_kinds", "friction_builder", "flat_kernel"]
@@ -164,7 +164,7 @@ class _Entry:
         self.kind, self.schema, self.build = kind, schema, build
 
 
-_REGISTRY: dict[str, _Entry] = {}
+_REGISTRY: Registry[_Entry] = Registry("friction model")
 
 
 def register_friction(cls=None, *, kind: str | None = None, schema: type | None = None,
@@ -176,28 +176,20 @@ def register_friction(cls=None, *, kind: str | None = None, schema: type | None 
     if cls is None and build is None:
         return lambda c: register_friction(c, kind=kind, schema=schema)
     name = kind or getattr(cls, "kind", "")
-    if not isinstance(name, str) or not name.isidentifier():
-        raise ValueError(f"a friction model's kind must be an identifier, got {name!r}")
     if cls is not None:
         if schema is None:
             schema = field_schema(cls, exclude=("n",))
         build = cls.from_spec
-    old = _REGISTRY.get(name)
-    if old is not None and getattr(old.build, "__qualname__", None) != getattr(build, "__qualname__", None):
-        raise ValueError(f"friction kind {name!r} is taken")
-    _REGISTRY[name] = _Entry(name, schema, build)
+    _REGISTRY.add(name, _Entry(name, schema, build), identity=getattr(build, "__qualname__", None))
     return cls
 
 
 def friction_kinds() -> tuple[str, ...]:
     """The registered friction model kinds."""
-    return tuple(_REGISTRY)
+    return _REGISTRY.kinds()
 
 
 def friction_builder(kind: str) -> tuple[Any, Callable[[dict, int], FrictionModel]]:
     """``(schema, build)`` of a registered kind."""
-    try:
-        e = _REGISTRY[kind]
-    except KeyError:
-        raise KeyError(unknown_name("friction model", kind, _REGISTRY)) from None
+    e = _REGISTRY[kind]
     return e.schema, e.build

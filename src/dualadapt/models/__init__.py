@@ -1,6 +1,7 @@
 """Robot models behind one interface (:class:`RobotModel`)."""
 
-from .base import ModelKernels, RobotModel
+from .base import ModelKernels, RobotModel, register_robot, robot_builder, robot_kinds
 from .two_link import PAPER_PHYSICAL, TwoLinkArm
 
-__all__ = ["ModelKernels", "RobotModel", "TwoLinkArm", "PAPER_PHYSICAL"]
+__all__ = ["ModelKernels", "RobotModel", "TwoLinkArm", "PAPER_PHYSICAL", "register_robot", "robot_kinds",
+           "robot_builder"]

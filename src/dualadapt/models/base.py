@@ -27,8 +27,9 @@ from typing import Callable, NamedTuple
 import numpy as np
 
 from .._validate import as_vector
+from ..registry import Registry
 
-__all__ = ["ModelKernels", "RobotModel"]
+__all__ = ["ModelKernels", "RobotModel", "register_robot", "robot_kinds", "robot_builder"]
 
 
 class ModelKernels(NamedTuple):
@@ -165,3 +166,44 @@ class RobotModel(ABC):
     def describe(self) -> str:
         """One line per parameter, for reports."""
         return "\n".join(f"{k} = {v:.6g}" for k, v in zip(self.param_names, self.params))
+
+
+# -- scenario files ------------------------------------------------------------------------------
+class _Entry(NamedTuple):
+    kind: str
+    schema: type
+    build: Callable
+
+
+_ROBOTS: Registry[_Entry] = Registry("robot model")
+
+
+def register_robot(cls=None, *, kind: str | None = None, schema: type | None = None,
+                   build: Callable[[dict], RobotModel] | None = None):
+    """Register a robot model for scenario files (``[robot] model = "<kind>"`` with its keys): as
+    a class decorator on a :class:`RobotModel` dataclass (``kind`` its class attribute, the
+    schema from its fields, built by ``cls(**keys)``), or with an explicit ``kind``, pydantic
+    ``schema`` and ``build(keys)``.  The built-in kinds are ``two_link``, ``example_robot`` and
+    ``urdf``."""
+    if cls is None and build is None:
+        return lambda c: register_robot(c, kind=kind, schema=schema)
+    name = kind or getattr(cls, "kind", "")
+    identity = None
+    if cls is not None:
+        from .._schema import field_schema
+
+        schema = field_schema(cls) if schema is None else schema
+        build, identity = (lambda keys: cls(**keys)), cls.__qualname__
+    _ROBOTS.add(name, _Entry(name, schema, build), identity=identity or getattr(build, "__qualname__", None))
+    return cls
+
+
+def robot_kinds() -> tuple[str, ...]:
+    """The registered robot model kinds."""
+    return _ROBOTS.kinds()
+
+
+def robot_builder(kind: str):
+    """``(schema, build)`` of a registered robot model kind."""
+    e = _ROBOTS[kind]
+    return e.schema, e.build

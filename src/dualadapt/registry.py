@@ -1,0 +1,58 @@
+"""The kinds a scenario file can name, one registry per idea.
+
+Terms (:func:`~dualadapt.register_term`), friction models (:func:`~dualadapt.register_friction`),
+reference trajectories (:func:`~dualadapt.register_reference`) and robots
+(:func:`~dualadapt.register_robot`) each register under a ``kind``; a scenario file names them by
+it.  A module of the user's registers its own when imported (:mod:`dualadapt.plugins`).
+Registering another object under a taken kind is an error; registering the same one again (a
+module imported twice, or under two names) is not.  An unknown kind names the closest registered
+one.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Generic, TypeVar
+
+from ._validate import unknown_name
+
+__all__ = ["Registry"]
+
+T = TypeVar("T")
+
+
+def _identity(obj) -> str:
+    return getattr(obj, "__qualname__", None) or repr(obj)
+
+
+class Registry(Generic[T]):
+    """Entries by kind name (module docstring); ``what`` names an entry in messages."""
+
+    def __init__(self, what: str):
+        self.what = what
+        self._entries: dict[str, T] = {}
+        self._ids: dict[str, Any] = {}
+
+    def add(self, kind: str, entry: T, identity: Any = None) -> T:
+        """Register ``entry`` under ``kind`` (an identifier); ``identity`` (default: the entry's
+        qualified name) tells a re-registration of the same thing from a clash."""
+        if not isinstance(kind, str) or not kind.isidentifier():
+            raise ValueError(f"a {self.what}'s kind must be an identifier naming it in scenario files, got {kind!r}")
+        old = self._entries.get(kind)
+        new_id = _identity(entry) if identity is None else identity
+        if old is not None and self._ids[kind] != new_id:
+            raise ValueError(f"{self.what} {kind!r} is taken by {self._ids[kind]}")
+        self._entries[kind] = entry
+        self._ids[kind] = new_id
+        return entry
+
+    def __getitem__(self, kind: str) -> T:
+        try:
+            return self._entries[kind]
+        except (KeyError, TypeError):
+            raise KeyError(unknown_name(self.what, kind, self._entries)) from None
+
+    def __contains__(self, kind) -> bool:
+        return kind in self._entries
+
+    def kinds(self) -> tuple[str, ...]:
+        return tuple(self._entries)
