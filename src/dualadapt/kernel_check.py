@@ -28,6 +28,7 @@ import inspect
 import os
 import types as _pytypes
 from contextlib import contextmanager
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -245,6 +246,7 @@ def _unwritten(blocks, dz: np.ndarray, labels_of) -> list[str]:
 _CHECKED: set[str] = set()
 
 
+@lru_cache(maxsize=1)
 def _marker_dir() -> Path | None:
     from numba.core import config
 
@@ -277,8 +279,11 @@ def _remember(key: str) -> None:
             pass
 
 
-def _key(*parts) -> str:
-    return hashlib.sha1("|".join([package_digest(), *map(str, parts)]).encode()).hexdigest()
+@lru_cache(maxsize=None)
+def _key(kind: str, kernels: tuple, *layout) -> str:
+    """The name of a check: the package, the kernels' source (and what they bind), the layout."""
+    parts = [package_digest(), kind, *map(_kernel_stamp, kernels), *map(str, layout)]
+    return hashlib.sha1("|".join(parts).encode()).hexdigest()
 
 
 def _kernel_stamp(fn) -> str:
@@ -333,8 +338,8 @@ def check_terms(controller) -> None:
         who = f"term {k + 1} of controller {controller.name!r} ({term.kind or type(term).__name__}, " \
               f"{_origin(type(term))})"
         kernels = (lt.kernel,) + (() if lt.finish is None else (lt.finish,))
-        key = _key("term", *map(_kernel_stamp, kernels), lt.data_layout.signature,
-                   tuple((st.name, st.shape) for st in lt.states), lt.scratch_layout.signature, n, p)
+        key = _key("term", kernels, lt.data_layout.signature, tuple((st.name, st.shape) for st in lt.states),
+                   lt.scratch_layout.signature, n, p)
         if _seen(key):
             continue
         for kern in kernels:
@@ -379,7 +384,7 @@ def check_friction(model, where: str = "the plant") -> None:
     st = model.state
     states = () if st is None else (st,)
     n = model.n_joints
-    key = _key("friction", _kernel_stamp(kernel), layout.signature, tuple((s.name, s.shape) for s in states), n)
+    key = _key("friction", (kernel,), layout.signature, tuple((s.name, s.shape) for s in states), n)
     if _seen(key):
         return
     _signature_check(kernel, who, 6, FRICTION_SIGNATURE)

@@ -17,8 +17,10 @@ columns and figures find a state by its name.
 
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
@@ -198,11 +200,11 @@ class Block:
 
     @property
     def size(self) -> int:
-        return int(np.prod(self.shape, dtype=np.int64))
+        return math.prod(self.shape)
 
     @property
     def stop(self) -> int:
-        return self.start + self.size
+        return self.start + math.prod(self.shape)
 
 
 @dataclass(frozen=True)
@@ -219,7 +221,7 @@ class BlockLayout:
     def __post_init__(self):
         seen = set()
         for b in self.blocks:
-            if not isinstance(b.name, str) or not _BLOCK_NAME.match(b.name):
+            if not _block_name_ok(b.name):
                 raise ValueError(f"block name {b.name!r} must be an identifier of at most 40 characters without '__'")
             if b.name in seen:
                 raise ValueError(f"two blocks are named {b.name!r}")
@@ -232,8 +234,7 @@ class BlockLayout:
         blocks, start = [], 0
         for name, shape in items:
             try:
-                shape = (int(shape),) if np.ndim(shape) == 0 and not isinstance(shape, tuple) else \
-                    tuple(int(k) for k in shape)
+                shape = (int(shape),) if isinstance(shape, (int, np.integer)) else tuple(int(k) for k in shape)
             except (TypeError, ValueError):
                 raise ValueError(f"{what} {name!r}: a shape is a tuple of at most two counts, got {shape!r}") from None
             if len(shape) > 2 or any(k < 0 for k in shape):
@@ -279,6 +280,11 @@ class BlockLayout:
 
 
 _BLOCK_NAME = re.compile(r"^(?!.*__)[A-Za-z][A-Za-z0-9_]{0,39}$")
+
+
+@lru_cache(maxsize=None)
+def _block_name_ok(name) -> bool:
+    return isinstance(name, str) and _BLOCK_NAME.match(name) is not None
 
 
 @dataclass(frozen=True)

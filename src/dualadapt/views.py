@@ -20,6 +20,7 @@ that compiled code taking them as arguments caches and loads across processes.
 
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 from typing import NamedTuple
 
@@ -64,7 +65,7 @@ def block_views(layout, start: int = 0) -> tuple:
 
 
 def _field(buf: str, shape: tuple, start: int, scalar_ok: bool) -> str:
-    size = int(np.prod(shape, dtype=np.int64))
+    size = math.prod(shape)
     if shape == () and scalar_ok:
         return f"{buf}[{start}]"
     if len(shape) == 2:
@@ -84,7 +85,7 @@ def python_views(blocks: tuple, buf: np.ndarray, scalars: bool = False):
     cls = view_class(tuple(name for name, _, _ in blocks))
     fields = []
     for _, shape, start in blocks:
-        size = int(np.prod(shape, dtype=np.int64))
+        size = math.prod(shape)
         if shape == () and scalars:
             fields.append(float(buf[start]))
         else:

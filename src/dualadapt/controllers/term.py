@@ -106,7 +106,7 @@ class LoweredTerm:
         data = {}
         for name, value in self.data.items():
             v = np.array(value, dtype=np.float64)
-            if np.any(np.isnan(v)):
+            if np.isnan(v).any():
                 raise ValueError(f"a term's data must not hold NaN (block {name!r})")
             v.setflags(write=False)
             data[name] = v
