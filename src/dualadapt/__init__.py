@@ -10,8 +10,7 @@ and the metrics to compare them.
 >>> print(da.compute_metrics(result).table())  # doctest: +SKIP
 """
 
-from importlib.metadata import PackageNotFoundError, version
-
+from ._version import __version__
 from .controllers import (
     CONTROLLERS,
     DEFAULT_GAINS,
@@ -50,11 +49,6 @@ from .scenario import Scenario, paper_scenario
 from .sensors import Sensor
 from .simulate import simulate
 from .trajectories import Quintic, Sinusoid, SumOfSines, Trajectory
-
-try:
-    __version__ = version("dualadapt")
-except PackageNotFoundError:  # pragma: no cover - running from a source tree
-    __version__ = "0.0.0+unknown"
 
 __all__ = [
     "__version__",

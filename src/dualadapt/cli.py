@@ -14,8 +14,8 @@ from pathlib import Path
 
 import click
 
-from . import __version__
 from ._forked import available_cpus
+from ._version import __version__
 from .output import default_folder
 
 EXIT_OK, EXIT_DIVERGED, EXIT_BAD_INPUT, EXIT_ENVIRONMENT, EXIT_INTERRUPTED = 0, 1, 2, 3, 130

@@ -34,7 +34,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
-from . import __version__
+from ._version import __version__
 from .metrics import METRIC_NAMES, Metrics, compute_metrics
 from .result import SimulationResult
 from .scenario import Scenario

@@ -13,7 +13,7 @@ import re
 import time
 from pathlib import Path
 
-from . import __version__
+from ._version import __version__
 from .metrics import METRIC_NAMES, Metrics
 from .scenario import Scenario
 

@@ -7,7 +7,7 @@ import html
 import json
 from pathlib import Path
 
-from . import __version__
+from ._version import __version__
 from .montecarlo import StudySpec
 from .report import CSS, figure_html
 from .sweeps import short_keys, sweep_rows
