@@ -2,7 +2,8 @@ r"""The closed loop with MuJoCo as the plant: a digital controller every control
 hold), MuJoCo sub-stepping in between (:func:`simulate_mujoco`).
 
 Each sample reads ``q, dq`` from MuJoCo's ``qpos, qvel``, measures them (noise, velocity
-estimate, delay: as :func:`dualadapt.simulate.sampled_loop`), evaluates the reference and one
+estimate, delay: as :func:`dualadapt.simulate.sampled_loop`, by the same
+:mod:`~dualadapt.loop_parts`), evaluates the reference and one
 :func:`~dualadapt.controllers.law.controller_step`, records the row and writes the torque to the
 motors' ``ctrl``; then ``mj_step`` runs ``period / dt`` times and integrates the arm with the
 torque held.  The samples and the steps between them run in one compiled function that calls
@@ -26,12 +27,12 @@ import numpy as np
 
 from ._jit import higher_order, instantiate, jit_enabled, unbound
 from .controllers.law import LawWork, controller_step, law_views, pack_law, work_views
+from .loop_parts import Record, hold_one_sample, measure, state_status
 from .metrics import accumulate_step, step_accumulators
 from .mujoco_engine import call_engine, engine_addresses, engine_hooks
 from .mujoco_model import INERTIAL_FIELDS, _mujoco, build_mujoco
 from .plant import event_row
 from .result import SimulationResult, Status
-from .simulate import Record, hold_one_sample, measure, state_status
 
 __all__ = ["simulate_mujoco"]
 

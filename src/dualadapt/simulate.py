@@ -23,7 +23,6 @@ the data up to the last good step and says why and when (see :class:`SimulationR
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import numpy as np
@@ -34,7 +33,8 @@ from ._validate import as_positive, as_vector, as_whole
 from .controllers.controller import Controller, ControllerState
 from .controllers.law import N_JOINTS, LawWork, control_law, controller_step, project
 from .layout import closed_loop_layout, stacked
-from .metrics import accumulate_step, step_accumulators
+from .loop_parts import Record, hold_one_sample, measure, state_status
+from .metrics import accumulate_step
 from .plant import Plant, PlantWork, plant_acceleration, plant_bindings, plant_friction
 from .result import SimulationResult, Status
 from .sensors import Sensor
@@ -44,55 +44,9 @@ from .trajectories import Trajectory
 __all__ = ["Plant", "simulate"]
 
 
-class Record(NamedTuple):
-    """Time-major arrays the loop fills, a row every ``every[0]``-th step; where that is more than
-    one, ``acc`` and ``clock`` accumulate the metrics over every step
-    (:func:`dualadapt.metrics.accumulate_step`)."""
-
-    x: np.ndarray
-    q_d: np.ndarray
-    dq_d: np.ndarray
-    ddq_d: np.ndarray
-    tau: np.ndarray
-    s: np.ndarray
-    fhat: np.ndarray
-    f: np.ndarray
-    every: np.ndarray
-    acc: np.ndarray
-    clock: np.ndarray
-
-    def series(self) -> tuple:
-        """The time-major arrays (a row each recorded step)."""
-        return self[:8]
-
-    @staticmethod
-    def allocate(steps: int, n: int, nx: int, every: int = 1, step: float = 1.0) -> "Record":
-        """For a run of ``steps`` steps of ``step`` (a multiple of ``every``)."""
-        rows = steps // every + 1
-        z = lambda: np.empty((rows, n))  # noqa: E731
-        acc, clock = step_accumulators(n, step, steps * step)
-        return Record(np.empty((rows, nx)), z(), z(), z(), z(), z(), z(), z(), np.array([every], dtype=np.int64),
-                      acc, clock)
-
-
 # bound by instantiate(): the reference trajectory's kernel, and how a step is recorded
 REFERENCE = unbound("REFERENCE")
 RECORD = unbound("RECORD")
-
-
-@helper
-def state_status(x, bound):
-    """0 if the state is finite and within ``bound``; 1 if not finite; 2 if beyond the bound."""
-    worst = 0.0
-    for j in range(x.shape[0]):
-        v = abs(x[j])
-        if not v <= worst:  # NaN-aware max
-            worst = v
-    if not math.isfinite(worst):
-        return 1
-    if worst > bound:
-        return 2
-    return 0
 
 
 @higher_order
@@ -185,36 +139,6 @@ def simulate_loop(x, t0, dt, nsteps, bound, PD, r, L, W, P, K, R):
         if code != 0:
             return code, k + 1
     return 0, nsteps + 1
-
-
-@helper
-def measure(k, x, n, period, noise, flags, alpha, qm, dqm, qprev):
-    """The digital controller's measurement at sample ``k`` of the plant state ``x = [q, dq, ...]``:
-    ``qm = q + noise``; ``dqm = dq + noise`` (``flags[0] == 0``) or the first-order filtered
-    finite difference of ``qm`` (coefficient ``alpha[0]``; ``qprev`` the last sample's ``qm``)."""
-    for i in range(n):
-        qm[i] = x[i] + noise[k, 0, i]
-    if flags[0] == 0:
-        for i in range(n):
-            dqm[i] = x[n + i] + noise[k, 1, i]
-    else:
-        for i in range(n):
-            if k == 0:
-                dqm[i] = x[n + i]
-            else:
-                dqm[i] += alpha[0] * ((qm[i] - qprev[i]) / period - dqm[i])
-    for i in range(n):
-        qprev[i] = qm[i]
-
-
-@helper
-def hold_one_sample(k, tau, held):
-    """The one-sample delay: ``tau`` becomes the torque computed at the previous sample (zero at
-    the first); this sample's is held for the next."""
-    for i in range(tau.shape[0]):
-        v = held[i]
-        held[i] = tau[i]
-        tau[i] = v if k > 0 else 0.0
 
 
 @higher_order

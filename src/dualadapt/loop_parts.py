@@ -1,0 +1,93 @@
+"""The parts of a closed loop that the built-in plant's loops (:mod:`dualadapt.simulate`) and the
+MuJoCo plant's (:mod:`dualadapt.mujoco.loop`) share: the record a run fills
+(:class:`Record`), the state's status after a step (:func:`state_status`), and the digital
+controller's measurement of the plant (:func:`measure`) and its one-sample delay
+(:func:`hold_one_sample`)."""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from ._jit import helper
+from .metrics import step_accumulators
+
+__all__ = ["Record", "state_status", "measure", "hold_one_sample"]
+
+
+class Record(NamedTuple):
+    """Time-major arrays the loop fills, a row every ``every[0]``-th step; where that is more than
+    one, ``acc`` and ``clock`` accumulate the metrics over every step
+    (:func:`dualadapt.metrics.accumulate_step`)."""
+
+    x: np.ndarray
+    q_d: np.ndarray
+    dq_d: np.ndarray
+    ddq_d: np.ndarray
+    tau: np.ndarray
+    s: np.ndarray
+    fhat: np.ndarray
+    f: np.ndarray
+    every: np.ndarray
+    acc: np.ndarray
+    clock: np.ndarray
+
+    def series(self) -> tuple:
+        """The time-major arrays (a row each recorded step)."""
+        return self[:8]
+
+    @staticmethod
+    def allocate(steps: int, n: int, nx: int, every: int = 1, step: float = 1.0) -> "Record":
+        """For a run of ``steps`` steps of ``step`` (a multiple of ``every``)."""
+        rows = steps // every + 1
+        z = lambda: np.empty((rows, n))  # noqa: E731
+        acc, clock = step_accumulators(n, step, steps * step)
+        return Record(np.empty((rows, nx)), z(), z(), z(), z(), z(), z(), z(), np.array([every], dtype=np.int64),
+                      acc, clock)
+
+
+@helper
+def state_status(x, bound):
+    """0 if the state is finite and within ``bound``; 1 if not finite; 2 if beyond the bound."""
+    worst = 0.0
+    for j in range(x.shape[0]):
+        v = abs(x[j])
+        if not v <= worst:  # NaN-aware max
+            worst = v
+    if not math.isfinite(worst):
+        return 1
+    if worst > bound:
+        return 2
+    return 0
+
+
+@helper
+def measure(k, x, n, period, noise, flags, alpha, qm, dqm, qprev):
+    """The digital controller's measurement at sample ``k`` of the plant state ``x = [q, dq, ...]``:
+    ``qm = q + noise``; ``dqm = dq + noise`` (``flags[0] == 0``) or the first-order filtered
+    finite difference of ``qm`` (coefficient ``alpha[0]``; ``qprev`` the last sample's ``qm``)."""
+    for i in range(n):
+        qm[i] = x[i] + noise[k, 0, i]
+    if flags[0] == 0:
+        for i in range(n):
+            dqm[i] = x[n + i] + noise[k, 1, i]
+    else:
+        for i in range(n):
+            if k == 0:
+                dqm[i] = x[n + i]
+            else:
+                dqm[i] += alpha[0] * ((qm[i] - qprev[i]) / period - dqm[i])
+    for i in range(n):
+        qprev[i] = qm[i]
+
+
+@helper
+def hold_one_sample(k, tau, held):
+    """The one-sample delay: ``tau`` becomes the torque computed at the previous sample (zero at
+    the first); this sample's is held for the next."""
+    for i in range(tau.shape[0]):
+        v = held[i]
+        held[i] = tau[i]
+        tau[i] = v if k > 0 else 0.0
