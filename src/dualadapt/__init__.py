@@ -41,11 +41,12 @@ from .fuzzy import FuzzyBasis
 from .layout import StateSpec
 from .metrics import JointMetrics, Metrics, compute_metrics
 from .models import RobotModel, TwoLinkArm
+from .paper import paper_scenario
 from .plant import Plant
 from .plant_parts import Actuator, PlantEvent
 from .realtime import MeasurementError, RealTimeController
 from .result import DivergedError, SimulationResult, Status
-from .scenario import Scenario, paper_scenario
+from .scenario import Scenario
 from .sensors import Sensor
 from .simulate import simulate
 from .trajectories import Quintic, Sinusoid, SumOfSines, Trajectory

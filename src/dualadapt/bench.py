@@ -51,7 +51,7 @@ import numpy as np
 
 from . import bench_mujoco, bench_reference
 from .metrics import compute_metrics
-from .scenario import paper_scenario
+from .paper import paper_scenario
 from .simulate import simulate
 
 __all__ = ["run_benchmarks", "format_report", "compare_checkouts", "format_comparison", "check_checkout",
