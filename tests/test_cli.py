@@ -253,7 +253,7 @@ def test_drift_study_writes_its_table_and_figures(tmp_path):
 
 def test_excite_writes_a_scenario_whose_reference_is_better_conditioned(tmp_path):
     from dualadapt.config import load_scenario
-    from dualadapt.excitation import condition_number
+    from dualadapt.learning.excitation import condition_number
 
     out = tmp_path / "exciting.toml"
     res = invoke("excite", "paper", "--out", str(out), "--harmonics", "3", "--dq-max", "1.2")

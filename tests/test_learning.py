@@ -8,8 +8,8 @@ import json
 import numpy as np
 import pytest
 
-from dualadapt.learning import cases, format_table, run_one
-from dualadapt.learning_report import verdicts
+from dualadapt.learning.report import format_table, verdicts
+from dualadapt.learning.study import cases, run_one
 from dualadapt.trajectories import Sinusoid
 
 T = 20.0

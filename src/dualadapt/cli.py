@@ -487,7 +487,8 @@ def learning_cmd(out, t_final, workers, overwrite):
     try:
         import matplotlib  # noqa: F401
 
-        from .learning import format_table, run_learning_study
+        from .learning.report import format_table
+        from .learning.study import run_learning_study
     except ImportError:
         _bad_input("the study draws figures: pip install 'dualadapt[plot]'")
     if out is None:
@@ -605,7 +606,7 @@ def excite_cmd(scenario, out, harmonics, period, q_range, dq_max, ddq_max, frict
     import numpy as np
 
     from .config import dumps
-    from .excitation import ExcitationLimits, condition_number, exciting_reference
+    from .learning.excitation import ExcitationLimits, condition_number, exciting_reference
 
     if out.exists() and not overwrite:
         _bad_input(f"--out {out} exists; choose another file or pass --overwrite")

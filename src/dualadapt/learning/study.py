@@ -6,7 +6,7 @@ Cases (20 s each, the paper's arm, :math:`\hat a(0) = 0.7a`, :math:`\Lambda = 5I
 =====================  ==========================================================================
 ``sin``                the paper's reference :math:`q_d = \sin t`, frictionless
 ``sin_friction``       the paper's study: :math:`0.5\dot q + 0.2\operatorname{sign}\dot q`
-``exciting``           the reference of :func:`~dualadapt.excitation.exciting_reference`
+``exciting``           the reference of :func:`~dualadapt.learning.excitation.exciting_reference`
                        (condition number about 5 against 33), frictionless
 ``exciting_friction``  the same with the paper's friction
 ``realistic``          ``sin t`` at 1 kHz with sensor noise, :math:`K_D = 10I`, LuGre friction with
@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .controllers import (
+from ..controllers import (
     CompositeAdaptation,
     Controller,
     FrictionRegressor,
@@ -42,15 +42,15 @@ from .controllers import (
     RobustTanh,
     SlidingFeedback,
 )
-from .controllers.terms.friction_regressor import friction_columns
+from ..controllers.terms.friction_regressor import friction_columns
+from ..friction import LuGre, NoFriction, ViscousCoulomb
+from ..fuzzy import FuzzyBasis
+from ..models import TwoLinkArm
+from ..plant import Plant
+from ..sensors import Sensor
+from ..simulate import simulate
+from ..trajectories import Sinusoid, Trajectory
 from .excitation import condition_number, exciting_reference
-from .friction import LuGre, NoFriction, ViscousCoulomb
-from .fuzzy import FuzzyBasis
-from .models import TwoLinkArm
-from .plant import Plant
-from .sensors import Sensor
-from .simulate import simulate
-from .trajectories import Sinusoid, Trajectory
 
 __all__ = ["CASES", "CONTROLLERS", "run_learning_study", "Case"]
 
@@ -170,9 +170,9 @@ def run_learning_study(out, *, t_final: float = 20.0, workers: int = 1, overwrit
                        progress=None) -> dict:
     """Run every case and controller, write ``out`` (``learning.json``, ``learning.md``, the figures
     and ``report.html``; all or nothing) and return the JSON document."""
-    from ._forked import run_jobs
-    from .learning_report import write_report
-    from .output import staged_folder
+    from .._forked import run_jobs
+    from ..output import staged_folder
+    from .report import format_table, write_report
 
     out = Path(out)
     arm = TwoLinkArm.paper()
@@ -200,25 +200,3 @@ def run_learning_study(out, *, t_final: float = 20.0, workers: int = 1, overwrit
         (tmp / "learning.md").write_text(format_table(doc))
         write_report(tmp, doc, runs)
     return doc
-
-
-def _fmt(x, spec=".3g"):
-    return "-" if x is None else format(x, spec)
-
-
-def format_table(doc: dict) -> str:
-    """The metrics table (Markdown), one row per case and controller."""
-    lines = ["| case | controller | param error (end) | Fv, Fc learnt (per joint) | friction curve RMS error "
-             "[N m] | 2nd-half RMS e [rad] |", "|---|---|---|---|---|---|"]
-    for cn, case in doc["cases"].items():
-        for name, r in case["controllers"].items():
-            if r["status"] != "ok":
-                lines.append(f"| {cn} | {name} | {r['status']} | | | |")
-                continue
-            fp = "-" if r["friction_params"] is None else "; ".join(
-                f"{fv:.3f}, {fc:.3f}" for fv, fc in r["friction_params"])
-            fe = "-" if r["friction_curve_rms_error"] is None else ", ".join(
-                f"{x:.3f}" for x in r["friction_curve_rms_error"])
-            e2 = ", ".join(f"{x:.2e}" for x in r["rms_error_second_half"])
-            lines.append(f"| {cn} | {name} | {_fmt(r['param_error_final'], '.2e')} | {fp} | {fe} | {e2} |")
-    return "\n".join(lines) + "\n"

@@ -38,11 +38,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._jit import higher_order, instantiate, jit_enabled, unbound
-from ._validate import as_positive, as_positive_vector, as_vector
-from .controllers.law import size_bindings
-from .controllers.terms.friction_regressor import friction_columns
-from .trajectories import SumOfSines, Trajectory
+from .._jit import higher_order, instantiate, jit_enabled, unbound
+from .._validate import as_positive, as_positive_vector, as_vector
+from ..controllers.law import size_bindings
+from ..controllers.terms.friction_regressor import friction_columns
+from ..trajectories import SumOfSines, Trajectory
 
 __all__ = ["stacked_regressor", "condition_number", "exciting_reference", "ExcitationLimits"]
 

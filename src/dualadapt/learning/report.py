@@ -1,4 +1,5 @@
-"""Figures and the report page of the learning study (:mod:`dualadapt.learning`)."""
+"""The outputs of the learning study (:mod:`dualadapt.learning.study`): its metrics table
+(``learning.md``), its figures and its report page."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["write_report", "verdicts"]
+__all__ = ["write_report", "format_table", "verdicts"]
 
 _LABELS = {
     "slotine_li": "Slotine-Li (gradient)",
@@ -86,6 +87,28 @@ def _figures(tmp: Path, runs: dict) -> list[tuple[str, str]]:
     return made
 
 
+def _fmt(x, spec=".3g"):
+    return "-" if x is None else format(x, spec)
+
+
+def format_table(doc: dict) -> str:
+    """The metrics table (Markdown), one row per case and controller."""
+    lines = ["| case | controller | param error (end) | Fv, Fc learnt (per joint) | friction curve RMS error "
+             "[N m] | 2nd-half RMS e [rad] |", "|---|---|---|---|---|---|"]
+    for cn, case in doc["cases"].items():
+        for name, r in case["controllers"].items():
+            if r["status"] != "ok":
+                lines.append(f"| {cn} | {name} | {r['status']} | | | |")
+                continue
+            fp = "-" if r["friction_params"] is None else "; ".join(
+                f"{fv:.3f}, {fc:.3f}" for fv, fc in r["friction_params"])
+            fe = "-" if r["friction_curve_rms_error"] is None else ", ".join(
+                f"{x:.3f}" for x in r["friction_curve_rms_error"])
+            e2 = ", ".join(f"{x:.2e}" for x in r["rms_error_second_half"])
+            lines.append(f"| {cn} | {name} | {_fmt(r['param_error_final'], '.2e')} | {fp} | {fe} | {e2} |")
+    return "\n".join(lines) + "\n"
+
+
 def verdicts(doc: dict) -> list[str]:
     """Plain sentences read off the numbers: who learns the parameters, the friction, who tracks."""
     out = []
@@ -115,8 +138,6 @@ def verdicts(doc: dict) -> list[str]:
 
 def write_report(tmp: Path, doc: dict, runs: dict) -> None:
     """``report.html`` and its figures in ``tmp``."""
-    from .learning import format_table
-
     figures = _figures(tmp, runs)
     rows = format_table(doc).splitlines()
     head = [c.strip() for c in rows[0].strip("|").split("|")]
