@@ -147,7 +147,7 @@ def test_a_killed_study_resumes_with_every_trial_once(tmp_path):
 def _claim(out, n, queue):
     import optuna
 
-    from dualadapt.tuning import _storage
+    from dualadapt.tuning.study import _storage
 
     study = optuna.load_study(study_name="race", storage=_storage(out))
     queue.put([study.ask()._trial_id for _ in range(n)])
@@ -160,7 +160,7 @@ def test_two_workers_never_claim_one_queued_trial(tmp_path):
 
     import optuna
 
-    from dualadapt.tuning import _storage
+    from dualadapt.tuning.study import _storage
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     study = optuna.create_study(study_name="race", storage=_storage(tmp_path))

@@ -536,8 +536,9 @@ def tune_cmd(scenario, controller, trials, out, workers, robust, objectives, see
         import optuna  # noqa: F401
     except ImportError:
         _bad_input("tuning needs Optuna: pip install 'dualadapt[tune]'")
-    from .tuning import TuneError, make_setup, run_tuning
-    from .tuning_report import format_summary
+    from .tuning.report import format_summary
+    from .tuning.setup import TuneError, make_setup
+    from .tuning.study import run_tuning
 
     sc, doc = _load(scenario, sets)
     try:

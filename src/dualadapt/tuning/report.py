@@ -1,4 +1,4 @@
-"""The outputs of a tuning study (:mod:`dualadapt.tuning`): the trials, the Pareto front as a
+"""The outputs of a tuning study (:mod:`dualadapt.tuning.study`): the trials, the Pareto front as a
 table and a figure, the chosen trade-off as ``best.toml``, ``tune.json`` and a report page."""
 
 from __future__ import annotations
@@ -10,9 +10,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .tuning import TuneSetup, best_document, choose, pareto_front
+from .front import best_document, choose, pareto_front
+from .setup import TuneSetup
 
-__all__ = ["write_outputs"]
+__all__ = ["write_outputs", "format_summary"]
 
 
 def _rows(study) -> tuple[list[dict], dict | None]:

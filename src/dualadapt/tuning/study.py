@@ -1,0 +1,226 @@
+"""The Optuna study of a tuning run (:func:`run_tuning`): its SQLite storage, resumed where a
+killed run stopped; the trials run in forked worker processes or on a Dask pool, until the asked
+number has finished; then the outputs (:mod:`~dualadapt.tuning.report`)."""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .setup import TuneError, TuneSetup
+
+__all__ = ["run_tuning", "STUDY_NAME"]
+
+STUDY_NAME = "dualadapt-tune"
+
+
+def _storage(out: Path):
+    """The study's SQLite storage, its transactions made ``BEGIN IMMEDIATE``.
+
+    Optuna claims a queued trial by reading it as waiting and then marking it running; SQLite
+    ignores the row lock Optuna asks for, so two workers could both claim one trial (and the second
+    to finish it fails).  Taking the write lock when a transaction begins makes the claim atomic."""
+    import optuna
+    from sqlalchemy import event
+
+    storage = optuna.storages.RDBStorage(f"sqlite:///{out / 'study.db'}",
+                                         engine_kwargs={"connect_args": {"timeout": 60}})
+
+    @event.listens_for(storage.engine, "connect")
+    def _no_implicit_begin(dbapi_connection, _record):
+        dbapi_connection.isolation_level = None  # (the driver's own deferred BEGIN off)
+
+    @event.listens_for(storage.engine, "begin")
+    def _begin_immediate(connection):
+        connection.exec_driver_sql("BEGIN IMMEDIATE")
+
+    storage.engine.dispose()  # (connections opened before the listeners)
+    return storage
+
+
+def _sampler(setup: TuneSetup, seed: int):
+    import optuna
+
+    # (a trial's constraint, set by the objective, tells TPE which trials are feasible)
+    return optuna.samplers.TPESampler(seed=seed, multivariate=True, n_startup_trials=20)
+
+
+def _objective(setup: TuneSetup, n_trials: int):
+    import optuna
+
+    def objective(trial):
+        # the first n_trials trials (by number) that finish are the study: one started beyond them
+        # by a parallel worker stops, before it draws its gains (so the count is exact)
+        states = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.RUNNING)
+        ahead = [t for t in trial.study.get_trials(deepcopy=False, states=states) if t.number < trial.number]
+        if len(ahead) >= n_trials:
+            trial.study.stop()
+            raise optuna.TrialPruned("the study has its trials")
+        values = {g.name: trial.suggest_float(g.name, g.low, g.high, log=g.log) for g in setup.gains}
+        r = setup.evaluate(values)
+        trial.set_constraint("feasible", 0.0 if r["feasible"] else 1.0)
+        trial.set_user_attr("feasible", r["feasible"])
+        trial.set_user_attr("why", r["why"])
+        trial.set_user_attr("joints", r["joints"])
+        trial.set_user_attr("nominal", r["nominal"])
+        return r["values"]
+
+    return objective
+
+
+def _worker_seed(seed: int, worker: int, existing: int) -> int:
+    """The sampler's seed of one worker starting on a study of ``existing`` trials: a resumed study
+    (or another worker) must not replay the random start-up points it has already tried."""
+    return int(np.random.SeedSequence([seed, worker, existing]).generate_state(1)[0])
+
+
+def _worker(out: Path, setup: TuneSetup, n_trials: int, seed: int, worker: int = 0) -> None:
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    study = optuna.load_study(study_name=STUDY_NAME, storage=_storage(out))
+    study.sampler = _sampler(setup, _worker_seed(seed, worker, len(study.get_trials(deepcopy=False))))
+    if len(study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))) >= n_trials:
+        return
+    study.optimize(_objective(setup, n_trials), callbacks=[_stop_at(n_trials)])
+
+
+def _stop_at(n_trials: int):
+    """Stop once the finished trials and those other workers are running make ``n_trials`` (so
+    that parallel workers do not overshoot)."""
+    import optuna
+
+    return optuna.study.MaxTrialsCallback(n_trials, states=(optuna.trial.TrialState.COMPLETE,
+                                                            optuna.trial.TrialState.RUNNING))
+
+
+def _open_study(out: Path, setup: TuneSetup, seed: int):
+    """Create the study, or reopen it for the same definition; unfinished trials of a killed run
+    are marked failed and queued again (once)."""
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    storage = _storage(out)
+    definition = json.dumps(setup.definition(), sort_keys=True)
+    study = optuna.create_study(study_name=STUDY_NAME, storage=storage, load_if_exists=True,
+                                directions=["minimize"] * len(setup.objectives), sampler=_sampler(setup, seed))
+    held = study.user_attrs.get("definition")
+    if held is None:
+        study.set_user_attr("definition", definition)
+        study.enqueue_trial({g.name: g.default_value for g in setup.gains}, user_attrs={"default": True})
+    elif held != definition:
+        raise TuneError(f"{out} holds a study of another scenario, controller or search space; choose another "
+                        f"--out")
+    for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
+        storage.set_trial_state_values(t._trial_id, optuna.trial.TrialState.FAIL)
+        if set(t.params) == {g.name for g in setup.gains}:  # (one killed before it drew its gains never ran)
+            study.enqueue_trial(t.params, user_attrs={"default": bool(t.user_attrs.get("default")),
+                                                      "rerun_of": t.number})
+    return study
+
+
+def _evaluate(setup: TuneSetup, values: dict) -> dict:
+    """One trial's score (runs on a pool's worker)."""
+    return setup.evaluate(values)
+
+
+def _run_on_pool(study, setup: TuneSetup, trials: int, pool, width: int, seed: int, progress=None) -> None:
+    """Ask-and-tell over a pool (a Dask cluster): ``width`` trials at a time asked here, scored on
+    the pool, told back; the asked trials are the study's, so a killed run resumes like any."""
+    import optuna
+
+    done = optuna.trial.TrialState.COMPLETE
+    study.sampler = _sampler(setup, _worker_seed(seed, 0, len(study.get_trials(deepcopy=False))))
+    while True:
+        left = trials - len(study.get_trials(deepcopy=False, states=(done,)))
+        if left <= 0:
+            return
+        batch = []
+        for _ in range(min(width, left)):
+            t = study.ask()
+            values = {g.name: t.suggest_float(g.name, g.low, g.high, log=g.log) for g in setup.gains}
+            batch.append((t, pool.submit(_evaluate, setup, values)))
+        by_future = {id(f): t for t, f in batch}
+        for fut in pool.as_completed([f for _, f in batch]):
+            t, r = by_future[id(fut)], fut.result()
+            t.set_constraint("feasible", 0.0 if r["feasible"] else 1.0)
+            for k in ("feasible", "why", "joints", "nominal"):
+                t.set_user_attr(k, r[k])
+            study.tell(t, r["values"])
+            if progress:
+                progress(_progress_line(study, trials, setup))
+
+
+def run_tuning(out, setup: TuneSetup, *, trials: int, workers: int = 1, seed: int = 0, progress=None,
+               original: dict | None = None, pool=None) -> dict:
+    """Run (or resume) the study in ``out`` until ``trials`` trials have finished, then write the
+    outputs (``best.toml`` from the scenario document ``original``, every controller kept; default
+    the tuned one alone); returns the summary (``tune.json``).  With ``pool`` (a
+    :class:`~dualadapt.pools.DaskPool`) the trials run on it, ``workers`` at a time."""
+    import optuna
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    study = _open_study(out, setup, seed)
+    done = optuna.trial.TrialState.COMPLETE
+    workers = max(1, min(int(workers), trials))
+    if pool is not None:
+        _run_on_pool(study, setup, trials, pool, workers, seed, progress)
+    elif workers == 1 or not sys.platform.startswith("linux"):
+        if len(study.get_trials(deepcopy=False, states=(done,))) < trials:
+            existing = len(study.get_trials(deepcopy=False))
+            study.sampler = _sampler(setup, _worker_seed(seed, 0, existing))
+            report = [] if progress is None else [lambda s, t: progress(_progress_line(s, trials, setup))]
+            study.optimize(_objective(setup, trials), callbacks=[_stop_at(trials)] + report)
+    else:
+        ctx = mp.get_context("fork")
+        procs = [ctx.Process(target=_worker_main, args=(out, setup, trials, seed, k), daemon=True)
+                 for k in range(workers)]
+        for p in procs:
+            p.start()
+        try:
+            last = ""
+            while any(p.is_alive() for p in procs):
+                time.sleep(0.5)
+                if progress:
+                    line = _progress_line(study, trials, setup)
+                    if line != last:
+                        progress(line)
+                        last = line
+        finally:
+            for p in procs:
+                if p.is_alive():
+                    p.terminate()
+                p.join()
+        failed = [p.exitcode for p in procs if p.exitcode not in (0, None)]
+        if failed:
+            raise RuntimeError(f"a tuning worker failed (exit {failed[0]}); rerun the command to resume the study")
+    from .report import write_outputs
+
+    return write_outputs(out, setup, study, original=original)
+
+
+def _worker_main(out, setup, trials, seed, worker):
+    from .._forked import _die_with_parent
+
+    _die_with_parent(os.getppid())
+    _worker(out, setup, trials, seed, worker)
+
+
+def _progress_line(study, trials: int, setup: TuneSetup) -> str:
+    import optuna
+
+    got = [t for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
+           if t.user_attrs.get("feasible")]
+    n = len(study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)))
+    width = 30
+    bar = "#" * int(width * min(n, trials) / trials)
+    best = ", ".join(f"{o} {min(t.values[i] for t in got):.3g}" for i, o in enumerate(setup.objectives)) if got \
+        else "no feasible trial yet"
+    return f"[{bar:<{width}}] {n}/{trials} trials; best so far: {best}"
