@@ -19,7 +19,7 @@ from dualadapt.metrics import compute_metrics
 os.environ.setdefault("MUJOCO_GL", "egl")  # (offscreen; MuJoCo reads it when first imported)
 mujoco = pytest.importorskip("mujoco", reason="the mujoco extra is not installed: pip install -e '.[mujoco]'")
 
-from dualadapt.mujoco_model import MujocoEngine, build_mujoco, two_link_mjcf  # noqa: E402
+from dualadapt.mujoco.model import MujocoEngine, build_mujoco, two_link_mjcf  # noqa: E402
 from dualadapt.plant import Plant  # noqa: E402
 
 PAPER_CONTROLLERS = ("dual", "slotine_li", "fuzzy", "ctc")
@@ -149,7 +149,7 @@ def test_mujocos_native_friction_gives_the_metrics_within_a_few_per_cent(paper_m
 
 def test_the_step_api_around_mujoco_is_the_simulated_loop(paper_mujoco):
     """A user's own loop: RealTimeController.step every 1 ms, MuJoCo stepped in between."""
-    from dualadapt.mujoco_loop import simulate_mujoco  # noqa: F401  (the module the scenario runs)
+    from dualadapt.mujoco.loop import simulate_mujoco  # noqa: F401  (the module the scenario runs)
 
     sc = paper_mujoco
     ctrl = sc.controller("slotine_li")
@@ -397,7 +397,7 @@ def test_the_compiled_loop_is_mujoco_stepped_from_python_to_the_bit(tmp_path, mo
 
     path = tmp_path / "events.toml"
     path.write_text(dumps(_events_document()))
-    import dualadapt.mujoco_loop as loop
+    import dualadapt.mujoco.loop as loop
 
     sc = load_scenario(str(path))[0]
     assert [ev.t for ev in sc.plant.events] == [1.00025, 1.5]
@@ -405,7 +405,7 @@ def test_the_compiled_loop_is_mujoco_stepped_from_python_to_the_bit(tmp_path, mo
     real_ends = loop._ends
     monkeypatch.setattr(loop, "_ends", lambda *a, pace: paced.append(pace) or real_ends(*a, pace=pace))
     compiled, compiled_sparse = sc.simulate("dual"), sc.simulate("dual", record_every=5)
-    monkeypatch.setattr("dualadapt.mujoco_engine.step_address", lambda: None)
+    monkeypatch.setattr("dualadapt.mujoco.engine.step_address", lambda: None)
     stepped, stepped_sparse = sc.simulate("dual"), sc.simulate("dual", record_every=5)
     assert paced == [False, False, True, True]  # (the first two in one compiled call between events)
     assert compiled.status is stepped.status is da.Status.OK
@@ -435,7 +435,7 @@ def test_mj_step_is_called_in_the_bindings_own_library(tmp_path):
     import shutil
     from pathlib import Path
 
-    from dualadapt.mujoco_engine import _bindings_library, _library_paths, step_address
+    from dualadapt.mujoco.engine import _bindings_library, _library_paths, step_address
 
     assert step_address() is not None
     theirs = _library_paths(Path(mujoco.__file__).parent)[0]
@@ -452,7 +452,7 @@ def test_an_interrupt_in_mujocos_callback_is_raised_and_nothing_left_behind(pape
     import gc
     import sys
 
-    import dualadapt.mujoco_engine as engine
+    import dualadapt.mujoco.engine as engine
 
     real = engine.instantiate
     calls = []
@@ -483,7 +483,7 @@ def test_an_exception_that_escapes_a_callback_is_kept_for_the_caller(paper_mujoc
     a run keeps it for the caller and stops; anything else goes to the hook there was."""
     import ctypes
 
-    from dualadapt.mujoco_engine import RAISED, engine_hooks
+    from dualadapt.mujoco.engine import RAISED, engine_hooks
 
     seen = []
     monkeypatch.setattr("sys.unraisablehook", lambda u: seen.append(u.exc_type))
@@ -532,12 +532,12 @@ def test_a_callbacks_exception_is_recognised_where_python_names_no_object():
     is told by its traceback's innermost frame, in the package."""
     import types
 
-    from dualadapt.mujoco_engine import EngineHooks, _ours
+    from dualadapt.mujoco.engine import EngineHooks, _ours
 
     hooks = EngineHooks()
     hooks.error = KeyboardInterrupt()
     try:
-        hooks.raise_error()  # (raised in a frame of dualadapt.mujoco_engine)
+        hooks.raise_error()  # (raised in a frame of dualadapt.mujoco.engine)
     except KeyboardInterrupt as exc:
         ours = exc
     try:

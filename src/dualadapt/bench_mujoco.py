@@ -18,8 +18,8 @@ def _stepping_alone(scenario, samples: int) -> float:
     """MuJoCo stepping the scenario's plant for ``samples`` control periods (the friction callback
     in place, the torque held at zero) as the closed loop steps it, from compiled code (or from
     Python where the closed loop does so too): seconds."""
-    from .mujoco_engine import engine_addresses, engine_hooks, engine_steps
-    from .mujoco_model import _mujoco, build_mujoco
+    from .mujoco.engine import engine_addresses, engine_hooks, engine_steps
+    from .mujoco.model import _mujoco, build_mujoco
 
     mj = _mujoco()
     system = build_mujoco(scenario.plant, scenario.dt)

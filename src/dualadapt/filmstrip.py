@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .mujoco_model import _mujoco, build_mujoco
+from .mujoco.model import _mujoco, build_mujoco
 
 __all__ = ["write_filmstrip", "RenderingUnavailable"]
 

@@ -39,8 +39,8 @@ class Plant:
     change the parameters or the friction at given times (a payload picked up, say).  An event's
     friction must be of the plant's friction model (the same kernel and state), with other
     coefficients.  ``engine``: ``None`` (the package's own compiled dynamics of ``model``) or a
-    :class:`~dualadapt.mujoco_model.MujocoEngine` (MuJoCo computes the arm that ``model``
-    describes; see :mod:`dualadapt.mujoco_model`).
+    :class:`~dualadapt.mujoco.model.MujocoEngine` (MuJoCo computes the arm that ``model``
+    describes; see :mod:`dualadapt.mujoco.model`).
     """
 
     model: RobotModel
@@ -75,7 +75,7 @@ class Plant:
                                      f"the coefficients, not the model")
         object.__setattr__(self, "events", events)
         if self.engine is not None:
-            from .mujoco_model import MujocoEngine
+            from .mujoco.model import MujocoEngine
 
             if not isinstance(self.engine, MujocoEngine):
                 raise TypeError(f"Plant.engine must be None or a MujocoEngine, got {type(self.engine).__name__}")

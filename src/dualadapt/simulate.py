@@ -333,7 +333,7 @@ def simulate(
     x0 = np.ascontiguousarray(np.concatenate([q0, dq0, zp0, z0]))
 
     if plant.engine is not None:
-        from .mujoco_loop import simulate_mujoco
+        from .mujoco.loop import simulate_mujoco
 
         sensor = sensor or Sensor()
         return simulate_mujoco(plant, controller, reference, nsub=nsub, nsamples=nsamples, dt=dt,

@@ -255,7 +255,7 @@ def _engine(spec: ScenarioSpec):
             raise ScenarioError(f"plant: {sorted(ps.model_fields_set - {'engine'})} are MuJoCo's options; "
                                 f"set engine = \"mujoco\"")
         return None
-    from ..mujoco_model import MujocoEngine
+    from ..mujoco.model import MujocoEngine
 
     if spec.control is None:
         raise ScenarioError("plant: the MuJoCo plant runs a digital controller: add [control] period (a whole "
@@ -271,7 +271,7 @@ def _check_engine(plant: Plant, dt: float) -> None:
     before anything runs."""
     if plant.engine is None:
         return
-    from ..mujoco_model import build_mujoco
+    from ..mujoco.model import build_mujoco
 
     try:
         build_mujoco(plant, dt)

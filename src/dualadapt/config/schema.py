@@ -235,7 +235,7 @@ class SensorSpec(_Strict):
 
 class PlantSpec(_Strict):
     """Which engine computes the plant: the package's own dynamics or MuJoCo (the ``mujoco``
-    extra; :class:`dualadapt.mujoco_model.MujocoEngine` has the meaning of each option)."""
+    extra; :class:`dualadapt.mujoco.model.MujocoEngine` has the meaning of each option)."""
 
     engine: Literal["builtin", "mujoco"] = "builtin"
     mjcf: str | None = None

@@ -40,9 +40,9 @@ from llvmlite import ir as _ir
 from numba import types as _nbtypes
 from numba.extending import intrinsic
 
-from ._jit import helper, higher_order, instantiate, jit_enabled, unbound
-from .mujoco_model import _mujoco
-from .plant import event_row
+from .._jit import helper, higher_order, instantiate, jit_enabled, unbound
+from ..plant import event_row
+from .model import _mujoco
 
 __all__ = ["EngineHooks", "engine_hooks", "engine_addresses", "step_address", "call_engine", "engine_steps"]
 

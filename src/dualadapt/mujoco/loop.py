@@ -7,7 +7,7 @@ estimate, delay: as :func:`dualadapt.simulate.sampled_loop`, by the same
 :func:`~dualadapt.controllers.law.controller_step`, records the row and writes the torque to the
 motors' ``ctrl``; then ``mj_step`` runs ``period / dt`` times and integrates the arm with the
 torque held.  The samples and the steps between them run in one compiled function that calls
-``mj_step`` itself (:mod:`dualadapt.mujoco_engine`).  With the scenario's friction law applied
+``mj_step`` itself (:mod:`dualadapt.mujoco.engine`).  With the scenario's friction law applied
 exactly (``friction = "exact"``) and MuJoCo's RK4, the result equals the built-in plant's
 sampled-data run to rounding: the same ODE, integrated by the same method at the same step.
 
@@ -25,14 +25,14 @@ import dataclasses
 
 import numpy as np
 
-from ._jit import higher_order, instantiate, jit_enabled, unbound
-from .controllers.law import LawWork, controller_step, law_views, pack_law, work_views
-from .loop_parts import Record, hold_one_sample, measure, state_status
-from .metrics import accumulate_step, step_accumulators
-from .mujoco_engine import call_engine, engine_addresses, engine_hooks
-from .mujoco_model import INERTIAL_FIELDS, _mujoco, build_mujoco
-from .plant import event_row
-from .result import SimulationResult, Status
+from .._jit import higher_order, instantiate, jit_enabled, unbound
+from ..controllers.law import LawWork, controller_step, law_views, pack_law, work_views
+from ..loop_parts import Record, hold_one_sample, measure, state_status
+from ..metrics import accumulate_step, step_accumulators
+from ..plant import event_row
+from ..result import SimulationResult, Status
+from .engine import call_engine, engine_addresses, engine_hooks
+from .model import INERTIAL_FIELDS, _mujoco, build_mujoco
 
 __all__ = ["simulate_mujoco"]
 
@@ -161,7 +161,7 @@ def simulate_mujoco(plant, controller, reference, *, nsub: int, nsamples: int, d
     metrics of every sample are accumulated (:func:`dualadapt.metrics.accumulate_step`).
 
     With the friction law applied exactly and the compiled law, the samples between two events
-    run in one compiled call that steps MuJoCo itself (:mod:`dualadapt.mujoco_engine`); with
+    run in one compiled call that steps MuJoCo itself (:mod:`dualadapt.mujoco.engine`); with
     MuJoCo's native friction (read from its constraint forces after an ``mj_forward``), or where
     ``mj_step`` cannot be called from compiled code, each sample is one call and Python steps
     MuJoCo: the same numbers."""

@@ -26,7 +26,7 @@ Friction is the scenario's, in one of two forms:
 
 Torque limits become the motors' control ranges; armature adds reflected inertia to the
 diagonal of ``M``; contacts are off unless asked for.  The loop itself is
-:func:`dualadapt.mujoco_loop.simulate_mujoco`.  Needs the ``mujoco`` extra.
+:func:`dualadapt.mujoco.loop.simulate_mujoco`.  Needs the ``mujoco`` extra.
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ from typing import Literal
 
 import numpy as np
 
-from .friction import Friction, LuGre
+from ..friction import Friction, LuGre
 
 __all__ = ["MujocoEngine", "MujocoSystem", "build_mujoco", "two_link_mjcf"]
 
@@ -254,8 +254,8 @@ def build_mujoco(plant, dt: float) -> MujocoSystem:
     """The compiled MuJoCo model of ``plant`` (its ``engine`` a :class:`MujocoEngine`) at step
     ``dt``.  Raises ValueError naming what does not fit: a missing or
     invalid file, joints that are not the robot's, a friction the engine cannot express."""
-    from .models.pinocchio_model import PinocchioModel
-    from .models.two_link import TwoLinkArm
+    from ..models.pinocchio_model import PinocchioModel
+    from ..models.two_link import TwoLinkArm
 
     mj = _mujoco()
     engine: MujocoEngine = plant.engine
