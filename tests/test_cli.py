@@ -104,7 +104,7 @@ def test_series_as_parquet_hold_the_csvs_numbers_in_less_room(tmp_path):
 
 
 def test_series_parquet_without_pyarrow_is_refused(tmp_path, monkeypatch):
-    from dualadapt import output
+    from dualadapt.report import output
 
     monkeypatch.setattr(output, "default_series_format", lambda: "csv")
     r = invoke("run", "paper", "--out", str(tmp_path / "o"), "--set", "t_final=1", "--series", "parquet")
@@ -206,7 +206,7 @@ def test_diverged_run_exits_1_and_says_which_and_when(tmp_path):
 
 def test_interrupted_write_leaves_nothing(tmp_path, monkeypatch):
     """A failure while writing removes the partial folder and publishes nothing."""
-    from dualadapt import output
+    from dualadapt.report import output
 
     sc = da.paper_scenario(t_final=0.5, controllers=("dual",))
     results = sc.run()

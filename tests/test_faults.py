@@ -77,7 +77,7 @@ def test_a_step_api_time_that_goes_back_is_refused_and_reset_starts_over():
 
 # -- class 1: writing only where asked -----------------------------------------------------------
 def test_a_scenario_name_never_writes_outside_results(tmp_path, monkeypatch):
-    from dualadapt.output import default_folder, safe_folder_name
+    from dualadapt.report.output import default_folder, safe_folder_name
 
     assert safe_folder_name("../../x") == "_.._x"
     assert safe_folder_name("a/b") == "a_b"
@@ -137,7 +137,7 @@ def test_a_file_in_the_way_of_the_destination_is_refused(tmp_path):
 def test_a_disk_too_full_for_the_run_is_refused_with_both_sizes(tmp_path, monkeypatch):
     import shutil
 
-    from dualadapt import output
+    from dualadapt.report import output
 
     usage = shutil.disk_usage(tmp_path)
     monkeypatch.setattr(output.shutil, "disk_usage", lambda p: usage._replace(free=1_000_000))

@@ -12,7 +12,7 @@ import pytest
 pytest.importorskip("matplotlib")
 
 import dualadapt as da  # noqa: E402
-from dualadapt import figures  # noqa: E402
+from dualadapt.report import figures  # noqa: E402
 
 needs_fork = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="figures are drawn in this process "
                                 "where fork is not used")

@@ -258,7 +258,7 @@ def test_a_users_mjcf_file_is_the_plant(tmp_path):
 
 def _can_render() -> str:
     """'' where MuJoCo renders offscreen here, else why not."""
-    from dualadapt.filmstrip import RenderingUnavailable, render_frames
+    from dualadapt.report.filmstrip import RenderingUnavailable, render_frames
 
     sc = load_scenario("paper-mujoco", sets=["t_final=0.01"])[0]
     try:
@@ -270,7 +270,7 @@ def _can_render() -> str:
 
 def test_the_report_of_a_mujoco_run_shows_the_arm_or_says_why_not(tmp_path, monkeypatch):
     pytest.importorskip("matplotlib", reason="the plot extra is not installed")
-    from dualadapt import filmstrip
+    from dualadapt.report import filmstrip
 
     why = _can_render()
     out = tmp_path / "run"

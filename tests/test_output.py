@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from dualadapt.output import staged_folder
+from dualadapt.report.output import staged_folder
 
 
 def _folder(path, text):
@@ -107,7 +107,7 @@ def test_repair_and_publish_wait_for_another_run_holding_the_folder_lock(tmp_pat
     publish take an exclusive lock on the parent folder."""
     import threading
 
-    from dualadapt.output import folder_lock
+    from dualadapt.report.output import folder_lock
 
     out = tmp_path / "run"
     done = threading.Event()
@@ -128,8 +128,8 @@ def test_repair_and_publish_wait_for_another_run_holding_the_folder_lock(tmp_pat
 
 def test_time_series_written_in_workers_are_the_files_written_here(tmp_path):
     import dualadapt as da
-    from dualadapt import output
-    from dualadapt.output import write_run
+    from dualadapt.report import output
+    from dualadapt.report.output import write_run
 
     sc = da.paper_scenario(controllers=("dual", "ctc"), t_final=0.5)
     results = sc.run()
@@ -150,7 +150,7 @@ def test_time_series_written_in_workers_are_the_files_written_here(tmp_path):
 def test_partial_folders_of_writers_that_are_gone_are_removed(tmp_path):
     import subprocess
 
-    from dualadapt.output import _HOST
+    from dualadapt.report.output import _HOST
 
     done = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
     dead = int(done.stdout)

@@ -91,7 +91,7 @@ def test_a_run_too_long_to_hold_is_offered_a_recording_that_fits(tmp_path):
     assert m, r.output
     k = int(m.group(1))
     assert 20_000_000 % k == 0
-    from dualadapt.output import run_memory_estimate
+    from dualadapt.report.output import run_memory_estimate
 
     sc, _ = load_scenario("paper", ["t_final=20000", f"record_every={k}"])
     assert run_memory_estimate(sc, [c.name for c in sc.controllers]) <= 8e9

@@ -23,7 +23,7 @@ pytestmark = pytest.mark.skipif(CHROMIUM is None, reason="Chromium not installed
 def test_report_renders_with_figures_offline(tmp_path):
     from matplotlib.image import imread
 
-    from dualadapt.output import write_run
+    from dualadapt.report.output import write_run
 
     sc = da.paper_scenario(t_final=2.0, controllers=("dual", "ctc"))
     out = write_run(tmp_path / "run", sc, sc.run(), elapsed=0.1).path

@@ -14,8 +14,8 @@ pytest.importorskip("matplotlib")
 
 import dualadapt as da  # noqa: E402
 from dualadapt.metrics import compute_metrics  # noqa: E402
-from dualadapt.output import write_run  # noqa: E402
-from dualadapt.report import CSS, figure_caption, render_report  # noqa: E402
+from dualadapt.report.output import write_run  # noqa: E402
+from dualadapt.report.page import CSS, figure_caption, render_report  # noqa: E402
 
 
 class _Page(HTMLParser):
@@ -136,4 +136,4 @@ def test_a_caption_claims_a_paper_figure_only_for_the_paper_arm(diverged_run):
                                                                  "the divergence bound at t = 0.273 s (dotted line); "
                                                                  "its curves stop at its last finite state.")
     assert "counterpart of the paper's Fig. 3" in figure_caption("dual-position", realistic, metrics)
-    assert figure_caption("filmstrip", sc, metrics) == "filmstrip"  # unknown: its name (output.py gives its own)
+    assert figure_caption("filmstrip", sc, metrics) == "filmstrip"  # unknown: its name (report/output.py gives its own)

@@ -16,7 +16,7 @@ import click
 
 from ._forked import available_cpus
 from ._version import __version__
-from .output import default_folder
+from .report.output import default_folder
 
 EXIT_OK, EXIT_DIVERGED, EXIT_BAD_INPUT, EXIT_ENVIRONMENT, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
@@ -64,7 +64,7 @@ def main(ctx):
 
 def _check_out(out, *, need_bytes: int = 0) -> None:
     """A destination that cannot be written: exit 2 before any work."""
-    from .output import DestinationError, check_destination
+    from .report.output import DestinationError, check_destination
 
     try:
         check_destination(out, need_bytes=need_bytes)
@@ -128,7 +128,7 @@ def show_cmd(scenario, sets):
 def validate_cmd(file, sets):
     """Check a scenario FILE (or built-in name) without running it; print what a run of it would
     hold in memory and write."""
-    from .output import default_series_format, run_memory_estimate, run_size_estimate, size_text
+    from .report.output import default_series_format, run_memory_estimate, run_size_estimate, size_text
 
     sc, _ = _load(file, sets)
     click.echo(f"{file}: valid scenario {sc.name!r}: {sc.plant.n_joints} joints, "
@@ -170,8 +170,8 @@ def run_cmd(scenario, out, controllers, sets, overwrite, no_figures, max_memory,
     Exit status: 0 done, 1 a simulation diverged, 2 bad input (nothing run), 3 the results could
     not be written (the metrics are printed), 130 interrupted.
     """
-    from .output import prepare as prepare_output
-    from .output import write_run
+    from .report.output import prepare as prepare_output
+    from .report.output import write_run
 
     sc, doc = _load(scenario, sets)
     names = [c.name for c in sc.controllers]
@@ -193,7 +193,7 @@ def run_cmd(scenario, out, controllers, sets, overwrite, no_figures, max_memory,
         if here == target or target in here.parents:
             _bad_input(f"--out {out} is the folder you are in, or holds it: --overwrite would replace it; choose a "
                        f"folder of its own")
-    from .output import default_series_format, memory_limit, run_memory_estimate, run_size_estimate, size_text
+    from .report.output import default_series_format, memory_limit, run_memory_estimate, run_size_estimate, size_text
 
     if series == "parquet" and default_series_format() != "parquet":
         _bad_input("--series parquet needs pyarrow: pip install 'dualadapt[parquet]' (or --series csv)")
@@ -225,7 +225,7 @@ def run_cmd(scenario, out, controllers, sets, overwrite, no_figures, max_memory,
                             overwrite=overwrite, workers=_WORKERS, timings=timings, series=series)
     except OSError as exc:  # (the partial folder is gone, or kept beside a racing run's; the numbers are not lost)
         from .metrics import compute_metrics
-        from .output import RunConflict, _table
+        from .report.output import RunConflict, _table
 
         click.echo(_table({name: compute_metrics(r) for name, r in results.items()}))
         if isinstance(exc, RunConflict):
@@ -236,7 +236,7 @@ def run_cmd(scenario, out, controllers, sets, overwrite, no_figures, max_memory,
         sys.exit(EXIT_ENVIRONMENT)
     echo("")
     echo(summary.table)
-    from .output import folder_size
+    from .report.output import folder_size
 
     echo(f"\nwrote {out}, {size_text(folder_size(out))}  (simulating {simulate_s:.2f} s, after {prepare_s:.2f} s "
          f"compiling or loading the closed loops; summed over the controllers, {elapsed:.2f} s on the clock)")
@@ -280,7 +280,7 @@ def _study_options(fn):
 
 def _fewer_rows(sc, names, limit: float) -> str:
     """The advice of a refusal for memory: the smallest ``record_every`` that fits, if one does."""
-    from .output import record_every_to_fit
+    from .report.output import record_every_to_fit
 
     k = record_every_to_fit(sc, names, limit)
     return "" if k is None else f"record fewer rows (--set record_every={k}: the metrics still use every step), "
@@ -289,7 +289,7 @@ def _fewer_rows(sc, names, limit: float) -> str:
 def _check_study_memory(sc, workers: int, max_memory: float | None) -> None:
     """Refuse (exit 2) a study on local workers that would hold more than the limit: each worker
     holds one run at a time (the largest controller's, about as a ``run`` of it would)."""
-    from .output import memory_limit, run_memory_estimate, size_text
+    from .report.output import memory_limit, run_memory_estimate, size_text
 
     names = [c.name for c in sc.controllers]
     largest = max(names, key=lambda name: run_memory_estimate(sc, [name]))
@@ -376,7 +376,7 @@ def _run_study(kind, scenario, sets, controllers, out, workers, scheduler, dask_
             click.echo("figures and report.html skipped: they need matplotlib (pip install 'dualadapt[plot]')",
                        err=True)
         else:
-            from .output import folder_lock
+            from .report.output import folder_lock
             from .study_report import write_study_report
 
             with folder_lock(out):  # (two commands ending on one folder draw one after the other)
@@ -389,7 +389,7 @@ def _run_study(kind, scenario, sets, controllers, out, workers, scheduler, dask_
             click.echo(format_sweep(sweep_rows(table, spec, n_joints), n_joints))
         else:
             click.echo(mc.format_summary(summary, n_joints))
-        from .output import folder_size, size_text
+        from .report.output import folder_size, size_text
 
         runs = sum(len(spec.runs_at(i)) for i in range(spec.n_samples))
         click.echo(f"\n{spec.n_samples} {'grid points' if spec.grid else 'samples'} x {len(doc['controllers'])} "

@@ -46,7 +46,6 @@ import numpy as np
 
 from .config import ScenarioError, apply_set, build, validate
 from .metrics import METRIC_NAMES, compute_metrics
-from .output import folder_lock
 from .perturbations import (
     Perturbation,
     StudyError,
@@ -58,6 +57,7 @@ from .perturbations import (
     set_key_in_place,
 )
 from .pools import DaskPool, LocalPool, PoolError, keep_freed_memory
+from .report.output import folder_lock
 from .study_table import StudyTable
 
 __all__ = ["Perturbation", "parse_perturbation", "parse_sweep", "StudySpec", "make_spec", "run_study", "run_sample",

@@ -20,9 +20,9 @@ import numpy as np
 from .controllers import DEFAULT_GAINS, Safeguards, dual_adaptive
 from .friction import ViscousCoulomb
 from .models import TwoLinkArm
-from .output import staged_folder
 from .plant import Plant
 from .plant_parts import Actuator
+from .report.output import staged_folder
 from .sensors import Sensor
 from .simulate import simulate
 from .trajectories import Sinusoid

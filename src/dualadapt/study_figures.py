@@ -1,5 +1,5 @@
 """Figures of a Monte-Carlo study or a sweep.  Needs matplotlib; written with the run's figure
-settings (:func:`dualadapt.figures.save_figure`: PNG and a reproducible SVG).
+settings (:func:`dualadapt.report.figures.save_figure`: PNG and a reproducible SVG).
 
 * A Monte-Carlo study: ``distribution-<metric>``, the distribution of each main metric per
   controller (box plots, whiskers 5-95 %), and ``against-<key>``, the second-half error of every
@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .figures import _colors, plt, save_figure
 from .montecarlo import StudySpec
+from .report.figures import _colors, plt, save_figure
 from .sweeps import ControllerSweep, short_keys, sweep_rows
 
 __all__ = ["write_study_figures"]

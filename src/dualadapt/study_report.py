@@ -1,5 +1,5 @@
 """``report.html`` of a Monte-Carlo study or a sweep: what varies, the summary table and the
-figures, one self-contained page in the run report's style (:mod:`dualadapt.report`)."""
+figures, one self-contained page in the run report's style (:mod:`dualadapt.report.page`)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from pathlib import Path
 
 from ._version import __version__
 from .montecarlo import StudySpec
-from .report import CSS, figure_html
+from .report.page import CSS, figure_html
 from .sweeps import short_keys, sweep_rows
 
 __all__ = ["write_study_report"]

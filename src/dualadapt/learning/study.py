@@ -171,7 +171,7 @@ def run_learning_study(out, *, t_final: float = 20.0, workers: int = 1, overwrit
     """Run every case and controller, write ``out`` (``learning.json``, ``learning.md``, the figures
     and ``report.html``; all or nothing) and return the JSON document."""
     from .._forked import run_jobs
-    from ..output import staged_folder
+    from ..report.output import staged_folder
     from .report import format_table, write_report
 
     out = Path(out)

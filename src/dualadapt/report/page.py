@@ -13,9 +13,9 @@ import re
 import time
 from pathlib import Path
 
-from ._version import __version__
-from .metrics import METRIC_NAMES, Metrics
-from .scenario import Scenario
+from .._version import __version__
+from ..metrics import METRIC_NAMES, Metrics
+from ..scenario import Scenario
 
 __all__ = ["render_report", "write_report", "figure_html", "figure_caption", "CSS"]
 
@@ -181,7 +181,7 @@ def _title(name: str, scenario: Scenario, metrics) -> str:
 
 
 def figure_caption(name: str, scenario: Scenario, metrics: dict[str, Metrics]) -> str:
-    """A sentence or two on what figure ``name`` (a file name of :mod:`dualadapt.figures`) shows,
+    """A sentence or two on what figure ``name`` (a file name of :mod:`dualadapt.report.figures`) shows,
     with its symbols, and the figure of the paper it corresponds to where one does."""
     def diverged(c, timed=True):
         m = metrics.get(c)

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .mujoco.model import _mujoco, build_mujoco
+from ..mujoco.model import _mujoco, build_mujoco
 
 __all__ = ["write_filmstrip", "RenderingUnavailable"]
 
@@ -34,7 +34,7 @@ def _camera(mj, model, top_view: bool):
 
 def render_frames(scenario, result, times, size=(320, 320)) -> list[np.ndarray]:
     """MuJoCo's pictures of the plant at the states of ``result`` nearest to ``times``."""
-    from .models.two_link import TwoLinkArm
+    from ..models.two_link import TwoLinkArm
 
     mj = _mujoco()
     backend = getattr(getattr(mj, "GLContext", None), "__module__", "")

@@ -14,7 +14,7 @@ this module.
 
 Legends sit outside the axes (constrained layout), never on the curves; a diverged run is marked
 (a dotted line and its time) on every figure against time.  The report's captions are
-:func:`dualadapt.report.figure_caption`.
+:func:`dualadapt.report.page.figure_caption`.
 """
 
 from __future__ import annotations
@@ -31,10 +31,10 @@ try:
 except ImportError as exc:  # pragma: no cover - depends on the environment
     raise ImportError("figures need matplotlib: pip install 'dualadapt[plot]'") from exc
 
-from .controllers import FuzzyFriction
-from .fuzzy import FuzzyBasis
-from .result import SimulationResult
-from .scenario import Scenario
+from ..controllers import FuzzyFriction
+from ..fuzzy import FuzzyBasis
+from ..result import SimulationResult
+from ..scenario import Scenario
 
 __all__ = ["write_figures", "save_figure", "FORMATS"]
 
@@ -313,7 +313,7 @@ def write_figures(folder, scenario: Scenario, results: dict[str, SimulationResul
     26 figures for the paper's four controllers; see :func:`dualadapt._forked.run_jobs`).
     Elsewhere they are drawn here, one after the other.  The files are the same either way (and
     from run to run: the SVGs carry no date and fixed ids)."""
-    from ._forked import run_jobs
+    from .._forked import run_jobs
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)

@@ -34,10 +34,10 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
-from ._version import __version__
-from .metrics import METRIC_NAMES, Metrics, compute_metrics
-from .result import SimulationResult
-from .scenario import Scenario
+from .._version import __version__
+from ..metrics import METRIC_NAMES, Metrics, compute_metrics
+from ..result import SimulationResult
+from ..scenario import Scenario
 
 __all__ = ["RunSummary", "write_run", "SERIES_FORMATS", "default_series_format", "folder_size", "folder_lock",
            "memory_limit", "prepare", "metrics_document", "staged_folder", "safe_folder_name", "default_folder"]
@@ -351,7 +351,7 @@ def write_run(out, scenario: Scenario, results: dict[str, SimulationResult], *, 
     at full precision costs ~1 us, and matplotlib lays out text in Python:
     ``docs/performance.md``).
     """
-    from ._forked import run_jobs
+    from .._forked import run_jobs
 
     out = Path(out)
     series = series or default_series_format()
@@ -362,7 +362,7 @@ def write_run(out, scenario: Scenario, results: dict[str, SimulationResult], *, 
     with staged_folder(out, overwrite=overwrite) as tmp:
         (tmp / "scenario.txt").write_text(scenario.describe() + "\n")
         if document is not None:
-            from .config import dumps
+            from ..config import dumps
 
             (tmp / "scenario.toml").write_text(dumps(document))
         doc = metrics_document(scenario, metrics, elapsed, timings)
@@ -387,7 +387,7 @@ def prepare(figures: bool = True) -> None:
     """What :func:`write_run` will need that no result does, done ahead (while the simulations run
     elsewhere): the metrics' kernel compiled or loaded, and matplotlib imported for the figures
     (where it is installed)."""
-    from .metrics import compile_ahead
+    from ..metrics import compile_ahead
 
     compile_ahead()
     _figure_writer(figures)
@@ -401,7 +401,7 @@ def _figure_writer(wanted: bool):
         from .figures import write_figures
     except ImportError:
         return None, "figures and report.html skipped: they need matplotlib (pip install 'dualadapt[plot]')"
-    from .report import write_report
+    from .page import write_report
 
     def draw(tmp, scenario, results, metrics, elapsed, workers, timings=None):
         figs = write_figures(tmp / "figures", scenario, results, workers=workers)
