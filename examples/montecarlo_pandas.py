@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from dualadapt import montecarlo as mc
 from dualadapt.config import load_scenario
+from dualadapt.studies import montecarlo as mc
 
 # The built-in scenario with two `--set`s, as the command line would apply them.
 _, doc = load_scenario("paper", ["t_final=4"])

@@ -17,7 +17,7 @@ from dualadapt.cli import main
 from dualadapt.config import ScenarioError, build, validate
 from dualadapt.config.builtin import PAPER_DOCUMENT
 from dualadapt.realtime import MeasurementError
-from dualadapt.study_table import count_rows
+from dualadapt.studies.table import count_rows
 
 
 def invoke(*args):
@@ -323,8 +323,8 @@ def test_a_study_too_large_for_its_workers_memory_is_refused_and_told_what_fits(
 
 
 def test_a_study_that_records_every_kth_step_has_the_full_records_table(tmp_path):
-    from dualadapt import montecarlo as mc
     from dualadapt.config import load_scenario
+    from dualadapt.studies import montecarlo as mc
 
     tables = []
     for every in (1, 25):

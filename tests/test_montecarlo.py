@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from dualadapt import montecarlo as mc
 from dualadapt.cli import main
 from dualadapt.config import load_scenario
-from dualadapt.study_table import count_rows
+from dualadapt.studies import montecarlo as mc
+from dualadapt.studies.table import count_rows
 
 SHORT = ["t_final=2"]
 PERTURB = ["robot.physical.me=normal:0.2:rel", "friction.viscous=uniform:0.3:rel", "initial.q=uniform:0.1:abs"]
@@ -166,7 +166,7 @@ def test_cli_montecarlo_writes_report_and_figures(tmp_path):
 
 def test_a_table_of_another_study_is_refused_for_its_columns(tmp_path):
     """Not "cannot operate on a closed database": the mismatch itself is what the refusal says."""
-    from dualadapt.study_table import StudyTable
+    from dualadapt.studies.table import StudyTable
 
     StudyTable(tmp_path, ["sample", "controller", "diverged_at", "a"], numeric=["diverged_at", "a"]).close()
     with pytest.raises(ValueError, match="has other columns than this study"):
@@ -193,7 +193,7 @@ class _InterruptedBegin:
 
 def test_ctrl_c_as_a_transaction_begins_leaves_none_open(tmp_path):
     """The next transaction (a stopped study releasing its claims) begins; nothing was written."""
-    from dualadapt.study_table import StudyTable
+    from dualadapt.studies.table import StudyTable
 
     table = StudyTable(tmp_path, ["sample", "controller", "diverged_at"], numeric=["diverged_at"])
     taken, _ = table.claim([0, 1, 2], 3)
@@ -212,7 +212,7 @@ def test_two_commands_opening_one_new_table_at_once_both_get_it(tmp_path):
     import sqlite3
     import threading
 
-    from dualadapt.study_table import StudyTable
+    from dualadapt.studies.table import StudyTable
 
     failed = []
     for k in range(100):
@@ -377,7 +377,7 @@ def test_workers_keep_freed_memory_for_the_next_run():
     import sys
 
     code = ("import resource, dualadapt as da\n"
-            "from dualadapt.montecarlo import keep_freed_memory\n"
+            "from dualadapt.studies.montecarlo import keep_freed_memory\n"
             "import sys\n"
             "applied = keep_freed_memory() if sys.argv[1] == '1' else False\n"
             "sc = da.paper_scenario(controllers=('ctc',))\n"

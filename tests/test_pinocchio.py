@@ -331,8 +331,8 @@ def test_panda_scenario_dual_beats_computed_torque_on_every_joint():
 def test_panda_sweep_and_shared_compilation(tmp_path):
     """A sweep on the panda scenario runs (its resolved document is valid), and models of one
     robot share compiled kernels, so a rebuilt scenario does not compile again."""
-    from dualadapt import montecarlo as mc
     from dualadapt.config import load_scenario
+    from dualadapt.studies import montecarlo as mc
 
     sc1, doc = load_scenario("panda", ["t_final=0.05"])
     sc2, _ = load_scenario("panda", ["t_final=0.05"])

@@ -10,12 +10,12 @@ import re
 import pytest
 from click.testing import CliRunner
 
-from dualadapt import montecarlo as mc
 from dualadapt.cli import main
 from dualadapt.config import load_scenario
 from dualadapt.metrics import compute_metrics
-from dualadapt.study_table import count_rows
-from dualadapt.sweeps import format_sweep, short_keys, sweep_rows
+from dualadapt.studies import montecarlo as mc
+from dualadapt.studies.sweeps import format_sweep, short_keys, sweep_rows
+from dualadapt.studies.table import count_rows
 
 SHORT = ["t_final=2"]
 KD = "controllers.dual.gains.kd"

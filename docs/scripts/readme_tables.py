@@ -55,7 +55,7 @@ def paper_realistic() -> str:
 
 
 def montecarlo() -> str:
-    from dualadapt import montecarlo as mc
+    from dualadapt.studies import montecarlo as mc
 
     _, doc = load_scenario("paper")
     spec = mc.make_spec(doc, seed=0, n=1000, perturb=doc["montecarlo"]["perturb"])

@@ -303,8 +303,8 @@ def _panda_rows(base: float) -> list:
 
 def _montecarlo(samples: int) -> dict:
     """``samples`` Monte-Carlo samples of the paper (dual and ctc) on 1 and on 2 workers."""
-    from . import montecarlo as mc
     from .config import load_scenario
+    from .studies import montecarlo as mc
 
     _, doc = load_scenario("paper")
     doc["controllers"] = [c for c in doc["controllers"] if c["name"] in ("dual", "ctc")]

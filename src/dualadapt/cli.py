@@ -306,7 +306,7 @@ def _check_study_memory(sc, workers: int, max_memory: float | None) -> None:
 
 def _run_study(kind, scenario, sets, controllers, out, workers, scheduler, dask_local, no_figures, quiet, make,
                max_memory=None):
-    from . import montecarlo as mc
+    from .studies import montecarlo as mc
 
     mc.keep_freed_memory()  # this process is ours: with one worker, the runs happen here
 
@@ -371,20 +371,20 @@ def _run_study(kind, scenario, sets, controllers, out, workers, scheduler, dask_
     summary = mc.summarize(table, n_joints)
     if not no_figures:
         try:
-            from .study_figures import write_study_figures
+            from .studies.figures import write_study_figures
         except ImportError:
             click.echo("figures and report.html skipped: they need matplotlib (pip install 'dualadapt[plot]')",
                        err=True)
         else:
             from .report.output import folder_lock
-            from .study_report import write_study_report
+            from .studies.report import write_study_report
 
             with folder_lock(out):  # (two commands ending on one folder draw one after the other)
                 figs = write_study_figures(out, table, spec, n_joints)
                 write_study_report(out, spec, summary, figs, n_joints, elapsed, table)
     if not quiet:
         if spec.grid:
-            from .sweeps import format_sweep, sweep_rows
+            from .studies.sweeps import format_sweep, sweep_rows
 
             click.echo(format_sweep(sweep_rows(table, spec, n_joints), n_joints))
         else:
@@ -455,7 +455,7 @@ def drift_cmd(out, t_final, seed, overwrite):
     """Estimate drift under sensor noise: the plain adaptive laws against sigma-modification, a dead
     zone, projection and all three, on the paper's arm at 1 kHz for a long horizon."""
     try:
-        from .studies import run_drift_study
+        from .studies.drift import run_drift_study
     except ImportError:
         _bad_input("the study draws figures: pip install 'dualadapt[plot]'")
     if out is None:
@@ -465,7 +465,7 @@ def drift_cmd(out, t_final, seed, overwrite):
     _check_out(out)
     rows = run_drift_study(out, t_final=t_final, seed=seed, overwrite=overwrite,
                            progress=lambda msg: click.echo(msg, err=True))
-    from .studies import format_table
+    from .studies.drift import format_table
 
     click.echo(format_table(rows, t_final))
     click.echo(f"wrote {out}")
@@ -557,7 +557,7 @@ def tune_cmd(scenario, controller, trials, out, workers, robust, objectives, see
         _bad_input("give --scheduler or --dask-local, not both")
     pool = None
     if scheduler or dask_local:
-        from .pools import DaskPool, PoolError
+        from .studies.pools import DaskPool, PoolError
 
         try:
             pool = DaskPool(scheduler, dask_local)

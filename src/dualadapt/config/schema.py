@@ -259,7 +259,7 @@ class EventSpec(_Strict):
 
 
 class MonteCarloSpec(_Strict):
-    #: perturbations ``KEY=DIST:SPREAD[:rel|abs]`` used by `dualadapt montecarlo` (see perturbations.py)
+    #: perturbations ``KEY=DIST:SPREAD[:rel|abs]`` used by `dualadapt montecarlo` (see studies/perturbations.py)
     perturb: list[str] = Field(default_factory=list)
 
 

@@ -9,7 +9,7 @@ import copy
 import numpy as np
 
 from ..config import dumps
-from ..perturbations import set_key
+from ..studies.perturbations import set_key
 from .setup import TuneSetup
 
 __all__ = ["pareto_front", "choose", "best_document"]

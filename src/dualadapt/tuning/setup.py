@@ -14,7 +14,7 @@ from ..config import GAINS_USED, ScenarioError, build, validate
 from ..config.schema import TuneSpec
 from ..controllers.term import term_class
 from ..metrics import METRIC_NAMES, compute_metrics
-from ..perturbations import set_key
+from ..studies.perturbations import set_key
 
 __all__ = ["Gain", "TuneError", "TuneSetup", "make_setup", "tunable_gains", "DEFAULT_OBJECTIVES"]
 
@@ -164,8 +164,8 @@ def make_setup(document: dict, controller: str, *, robust: int = 0, objectives=N
         raise TuneError(f"controller {controller!r} has no gain to tune")
     samples = ()
     if robust:
-        from .. import montecarlo as mc
-        from ..perturbations import StudyError
+        from ..studies import montecarlo as mc
+        from ..studies.perturbations import StudyError
 
         perturb = (document.get("montecarlo") or {}).get("perturb") or []
         if not perturb:

@@ -162,7 +162,7 @@ def run_tuning(out, setup: TuneSetup, *, trials: int, workers: int = 1, seed: in
     """Run (or resume) the study in ``out`` until ``trials`` trials have finished, then write the
     outputs (``best.toml`` from the scenario document ``original``, every controller kept; default
     the tuned one alone); returns the summary (``tune.json``).  With ``pool`` (a
-    :class:`~dualadapt.pools.DaskPool`) the trials run on it, ``workers`` at a time."""
+    :class:`~dualadapt.studies.pools.DaskPool`) the trials run on it, ``workers`` at a time."""
     import optuna
 
     out = Path(out)

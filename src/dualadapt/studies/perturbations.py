@@ -15,7 +15,7 @@ import copy
 import math
 from dataclasses import dataclass
 
-from .config import key_parts, parse_value
+from ..config import key_parts, parse_value
 
 __all__ = ["StudyError", "Perturbation", "parse_perturbation", "parse_sweep", "get_key", "has_key", "set_key",
            "set_key_in_place"]

@@ -19,7 +19,7 @@ simulated once, at the first grid point that gives it its settings, and its row 
 the other points.
 
 Rows (one per sample and controller) are kept in ``study.sqlite`` as runs finish
-(:class:`~dualadapt.study_table.StudyTable`: one transaction per sample under a unique key);
+(:class:`~dualadapt.studies.table.StudyTable`: one transaction per sample under a unique key);
 running the same command again, or a second command on the same folder at the same time, runs
 only the samples nobody has run or is running.  At the end ``table.csv`` (and ``table.parquet``
 where pyarrow is installed) holds the rows sorted by sample and controller, ``summary.csv`` the
@@ -44,8 +44,9 @@ from typing import Callable, Iterable
 
 import numpy as np
 
-from .config import ScenarioError, apply_set, build, validate
-from .metrics import METRIC_NAMES, compute_metrics
+from ..config import ScenarioError, apply_set, build, validate
+from ..metrics import METRIC_NAMES, compute_metrics
+from ..report.output import folder_lock
 from .perturbations import (
     Perturbation,
     StudyError,
@@ -57,8 +58,7 @@ from .perturbations import (
     set_key_in_place,
 )
 from .pools import DaskPool, LocalPool, PoolError, keep_freed_memory
-from .report.output import folder_lock
-from .study_table import StudyTable
+from .table import StudyTable
 
 __all__ = ["Perturbation", "parse_perturbation", "parse_sweep", "StudySpec", "make_spec", "run_study", "run_sample",
            "summarize", "format_summary", "StudyError", "LocalPool", "DaskPool", "PoolError", "keep_freed_memory"]
@@ -390,7 +390,7 @@ def _warm_up(spec: StudySpec) -> None:
     """Compile (or load) every controller's closed loop in this process, so that forked workers
     inherit them.  With an empty cache the loops are first compiled side by side in forked
     processes (each writes its own to the disk cache), then loaded here."""
-    from ._forked import available_cpus
+    from .._forked import available_cpus
 
     sc = build(validate(spec.document))
     step = sc.record_step

@@ -45,7 +45,7 @@ def keep_freed_memory() -> bool:
 def _local_worker(parent: int) -> None:
     """A local pool's worker: ends with the study's process (``kill -9`` of it leaves no orphan),
     leaves Ctrl-C to it (the study stops its pool), and keeps freed memory for reuse."""
-    from ._forked import worker_of
+    from .._forked import worker_of
 
     worker_of(parent)
     keep_freed_memory()
@@ -57,7 +57,7 @@ def _cluster_process() -> None:
     traceback from every worker)."""
     import logging
 
-    from ._forked import worker_of
+    from .._forked import worker_of
 
     worker_of(os.getppid())
     logging.getLogger("distributed").setLevel(logging.ERROR)  # (a cancelled sample's warning, on Ctrl-C)

@@ -1,6 +1,5 @@
-"""Long-horizon studies, run by ``dualadapt study ...`` (not by the default tests).
-
-``drift``: the dual adaptive controller on the paper's arm under sensor noise for a long time
+"""The long-horizon drift study, run by ``dualadapt study drift`` (not by the default tests):
+the dual adaptive controller on the paper's arm under sensor noise for a long time
 (300 s by default), with the paper's plain laws against each safeguard -- sigma-modification,
 a dead zone, projection -- and all of them together.  Under noise the plain gradient laws keep
 integrating ``Y^T s`` driven by noise, and nothing pulls the estimates back: they drift.  The
@@ -17,15 +16,15 @@ from pathlib import Path
 
 import numpy as np
 
-from .controllers import DEFAULT_GAINS, Safeguards, dual_adaptive
-from .friction import ViscousCoulomb
-from .models import TwoLinkArm
-from .plant import Plant
-from .plant_parts import Actuator
-from .report.output import staged_folder
-from .sensors import Sensor
-from .simulate import simulate
-from .trajectories import Sinusoid
+from ..controllers import DEFAULT_GAINS, Safeguards, dual_adaptive
+from ..friction import ViscousCoulomb
+from ..models import TwoLinkArm
+from ..plant import Plant
+from ..plant_parts import Actuator
+from ..report.output import staged_folder
+from ..sensors import Sensor
+from ..simulate import simulate
+from ..trajectories import Sinusoid
 
 __all__ = ["DriftCase", "drift_cases", "run_drift_study"]
 

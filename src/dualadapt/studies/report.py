@@ -7,9 +7,9 @@ import html
 import json
 from pathlib import Path
 
-from ._version import __version__
+from .._version import __version__
+from ..report.page import CSS, figure_html
 from .montecarlo import StudySpec
-from .report.page import CSS, figure_html
 from .sweeps import short_keys, sweep_rows
 
 __all__ = ["write_study_report"]

@@ -74,7 +74,7 @@ def _keys_that_change(spec: StudySpec, name: str) -> tuple[str, ...]:
 
 def sweep_rows(table: list[dict], spec: StudySpec, n_joints: int) -> list[ControllerSweep]:
     """Each controller's distinct runs in the sweep ``spec`` (whose ``table`` is
-    :func:`~dualadapt.montecarlo.run_study`'s), sorted by score, best first."""
+    :func:`~dualadapt.studies.montecarlo.run_study`'s), sorted by score, best first."""
     if not spec.grid:
         raise ValueError("sweep_rows: the study is not a sweep (it has no grid)")
     names = [c["name"] for c in spec.document["controllers"]]

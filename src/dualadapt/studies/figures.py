@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..report.figures import _colors, plt, save_figure
 from .montecarlo import StudySpec
-from .report.figures import _colors, plt, save_figure
 from .sweeps import ControllerSweep, short_keys, sweep_rows
 
 __all__ = ["write_study_figures"]
