@@ -50,7 +50,7 @@ def test_benchmark_baselines_agree_on_the_answer():
 def test_numpy_loop_baseline_is_the_same_closed_loop():
     """The plain loop over the public API reproduces the simulator's error to round-off."""
     import dualadapt as da
-    from dualadapt.bench import _numpy_loop, _second_half_rms
+    from dualadapt.bench.run import _numpy_loop, _second_half_rms
 
     sc = da.paper_scenario(controllers=("dual",), t_final=0.2)
     res = sc.simulate("dual")
@@ -63,7 +63,7 @@ def test_reference_loop_is_the_simulators_computed_torque_loop():
     import pytest
 
     import dualadapt as da
-    from dualadapt import bench_reference as br
+    from dualadapt.bench import reference as br
 
     sc = da.paper_scenario(controllers=("ctc",), t_final=2.0)
     q = br.reference_ctc_loop(*br.reference_arguments(sc))
@@ -87,7 +87,7 @@ def test_fused_dual_loop_is_the_simulators_dual_loop():
     import pytest
 
     import dualadapt as da
-    from dualadapt import bench_reference as br
+    from dualadapt.bench import reference as br
 
     sc = da.paper_scenario(controllers=("dual",), t_final=2.0)
     rec = br.reference_dual_loop(*br.reference_dual_arguments(sc))
@@ -112,7 +112,7 @@ def test_a_checkout_to_compare_with_is_checked_before_any_timing(tmp_path):
         bench.check_checkout(tmp_path)
     from pathlib import Path
 
-    root = Path(bench.__file__).resolve().parents[2]
+    root = Path(bench.__file__).resolve().parents[3]  # (src/dualadapt/bench/__init__.py)
     assert bench.check_checkout(root) == root
     ab = {"this": "abc new", "baseline": "def old", "rounds": 2,
           "rows": {"warm_dual": {"baseline": 0.040, "this": 0.030, "ratio": 0.75},

@@ -667,15 +667,9 @@ def excite_cmd(scenario, out, harmonics, period, q_range, dq_max, ddq_max, frict
 def bench_cmd(repeat, json_path, no_cold, mc_samples, baseline, rounds, studies):
     """Time the simulator against a NumPy loop, solve_ivp and two hand-written numba loops (the
     calibration loop and the fused dual law), measured in the same run."""
-    from .bench import (
-        check_checkout,
-        check_json_path,
-        compare_checkouts,
-        format_comparison,
-        format_report,
-        run_benchmarks,
-        write_json,
-    )
+    from .bench.compare import check_checkout, compare_checkouts, format_comparison
+    from .bench.report import check_json_path, format_report, write_json
+    from .bench.run import run_benchmarks
 
     try:
         if json_path is not None:

@@ -18,8 +18,8 @@ def _stepping_alone(scenario, samples: int) -> float:
     """MuJoCo stepping the scenario's plant for ``samples`` control periods (the friction callback
     in place, the torque held at zero) as the closed loop steps it, from compiled code (or from
     Python where the closed loop does so too): seconds."""
-    from .mujoco.engine import engine_addresses, engine_hooks, engine_steps
-    from .mujoco.model import _mujoco, build_mujoco
+    from ..mujoco.engine import engine_addresses, engine_hooks, engine_steps
+    from ..mujoco.model import _mujoco, build_mujoco
 
     mj = _mujoco()
     system = build_mujoco(scenario.plant, scenario.dt)
@@ -49,7 +49,7 @@ def mujoco_benchmarks(repeat: int = 5) -> dict | None:
         import mujoco  # noqa: F401
     except ImportError:
         return None
-    from .config import ScenarioError, load_scenario
+    from ..config import ScenarioError, load_scenario
 
     out = {}
     for name in TARGETS_S:
@@ -79,8 +79,8 @@ def _native_against_exact() -> dict:
     """``paper-mujoco`` with MuJoCo's own damping and frictionloss against the exact law: per
     controller and joint, the relative change of the RMS error and of the RMS torque, and the
     largest friction-torque gap where the joint moves faster than 0.2 rad/s and anywhere."""
-    from .config import load_scenario
-    from .metrics import compute_metrics
+    from ..config import load_scenario
+    from ..metrics import compute_metrics
 
     exact, _ = load_scenario("paper-mujoco")
     native, _ = load_scenario("paper-mujoco", sets=['plant.friction="native"'])

@@ -35,8 +35,8 @@ import math
 import numba
 import numpy as np
 
-from ._linalg import tanh
-from .fuzzy import fuzzy_weights_grid
+from .._linalg import tanh
+from ..fuzzy import fuzzy_weights_grid
 
 __all__ = ["TARGET_MACHINE", "reference_ctc_loop", "reference_arguments", "reference_dual_loop",
            "reference_dual_arguments", "cold_snippet"]
@@ -113,9 +113,9 @@ def _paper_plant(scenario, c) -> bool:
     """Whether the scenario's plant and reference, and ``c``'s model, are the paper's kind: the
     two-link arm in the Christoffel form with one viscous + Coulomb friction on both joints,
     ``q_d = sin t``, no plant events or torque limits, the plant's known constants."""
-    from .friction import Friction
-    from .models.two_link import TwoLinkArm
-    from .trajectories import SumOfSines
+    from ..friction import Friction
+    from ..models.two_link import TwoLinkArm
+    from ..trajectories import SumOfSines
 
     plant, ref, f = scenario.plant, scenario.reference, scenario.plant.friction
     return bool(isinstance(plant.model, TwoLinkArm) and isinstance(c.model, TwoLinkArm)
@@ -136,7 +136,7 @@ def reference_arguments(scenario, name: str = "ctc") -> tuple:
     Raises ValueError where the scenario is not one this hand-written loop covers (the paper's:
     two-link arm in the Christoffel form, the same viscous + Coulomb friction and scalar gains on
     both joints, plain computed torque, ``q_d = sin t``, no plant events or torque limits)."""
-    from .controllers import ComputedTorque
+    from ..controllers import ComputedTorque
 
     c = scenario.controller(name)
     plant, f = scenario.plant, scenario.plant.friction
@@ -275,7 +275,7 @@ def reference_dual_arguments(scenario, name: str = "dual") -> tuple:
     """The dual loop's arguments for ``scenario``: ValueError where it is not one this loop
     covers (the paper's plant and reference as :func:`reference_arguments`, and the paper's dual
     law: diagonal Gamma, Lambda, K_D; no safeguards; one evenly spaced fuzzy basis on both joints)."""
-    from .controllers import FuzzyFriction, ModelCompensation, RobustTanh, SlidingFeedback
+    from ..controllers import FuzzyFriction, ModelCompensation, RobustTanh, SlidingFeedback
 
     c = scenario.controller(name)
     kinds = [type(t) for t in c.terms]
@@ -308,7 +308,8 @@ def reference_dual_arguments(scenario, name: str = "dual") -> tuple:
 cold_snippet = """
 import time
 t0 = time.perf_counter()
-from dualadapt import bench_reference as r, paper_scenario
+from dualadapt import paper_scenario
+from dualadapt.bench import reference as r
 args = r.reference_arguments(paper_scenario(controllers=("ctc",)))
 t1 = time.perf_counter()
 r.reference_ctc_loop(*args)

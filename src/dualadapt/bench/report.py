@@ -1,0 +1,124 @@
+"""The benchmark's figures as text (:func:`format_report`, with the targets they are held against)
+and as a JSON file written whole (:func:`write_json`; ``docs/bench.json`` is one)."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from .mujoco import format_mujoco
+
+__all__ = ["format_report", "check_json_path", "write_json"]
+
+
+def format_report(data: dict) -> str:
+    """The benchmark table as text."""
+    lines = [f"dualadapt benchmark: {data['scenario']}  (python {data['machine']['python']}, "
+             f"{data['machine']['cpu_count']} cpus)", ""]
+    lines.append(f"{'path':<12} {'controller':<11} {'time':>10} {'x compiled dual':>16}  "
+                 f"{'RMS e, 2nd half (j1, j2)':<28} note")
+    for r in data["rows"]:
+        e = ", ".join("-" if not np.isfinite(v) else f"{v:.3e}" for v in r["rms_error_second_half"])
+        lines.append(f"{r['name']:<12} {r['controller']:<11} {r['seconds'] * 1e3:>8.1f}ms "
+                     f"{r['ratio_to_baseline']:>16.2f}  {e:<28} {r['note']}")
+    c = data.get("cold")
+    if c:
+        lines += ["", "cold start (fresh process: import + compile or load + one dual run):"]
+        for key, label in (("empty_cache", "empty cache"), ("warm_cache", "second process")):
+            v = c[key]
+            lines.append(f"  {label:<15} import {v['import_s']:.2f} s, first result at {v['first_call_s']:.2f} s")
+    if data.get("step_api_us"):
+        lines += ["", f"real-time step API (RealTimeController.step, two-link dual): "
+                  f"{data['step_api_us']['two_link_dual']:.1f} us per step "
+                  f"(target {data['targets']['step_api_us']:.0f} us)"]
+        if "panda_dual" in data["step_api_us"]:
+            su = data["step_api_us"]
+            calls = su.get("panda_regressor_calls", float("nan"))
+            lines.append(f"  Panda (7 joints, 70 parameters, Pinocchio through C callbacks): "
+                         f"{su['panda_dual']:.0f} us per step = the regressor's two Pinocchio calls {calls:.0f} us "
+                         f"+ {su['panda_dual'] - calls:.0f} us")
+            if "panda_law" in su:
+                lines.append(f"  Panda law in compiled code (as the closed loop calls it): {su['panda_law']:.1f} us "
+                             f"per evaluation = the regressor's calls + {su['panda_law'] - calls:.1f} us "
+                             f"(target: + 15 us)")
+    m = data.get("montecarlo")
+    if m:
+        lines += ["", f"Monte-Carlo, paper, dual + ctc, {m['samples']} samples "
+                      f"({m['simulations']} simulations of 20 s):"]
+        for w in (1, 2):
+            w_key = w if w in m["seconds"] else str(w)
+            lines.append(f"  {w} worker{'s' if w > 1 else ' '}: {m['seconds'][w_key]:.1f} s "
+                         f"(1000 samples: {m['projected_1000_samples_s'][w_key]:.0f} s)")
+        lines.append(f"  speed-up with 2 workers: {m['speedup_2_workers']:.2f}x "
+                     f"(target: 1000 samples in {data['targets']['montecarlo_1000_samples_2_workers_s']:.0f} s)")
+    st = data.get("studies")
+    if st:
+        tg = data["targets"]
+        lines += ["", "long commands (fresh processes):",
+                  f"  study learning (30 runs of 20 s): {st['learning_empty_cache_s']:.0f} s with an empty compilation "
+                  f"cache, {st['learning_warm_cache_s']:.0f} s with it filled (target: {tg['learning_study_s']:.0f} s)",
+                  f"  tune paper --controller dual --trials 200: {st['tune_200_trials_s']:.0f} s "
+                  f"(target: {tg['tune_200_trials_s']:.0f} s)"]
+    if data.get("mujoco"):
+        lines += format_mujoco(data["mujoco"])
+    t = data["targets"]
+    ref = data.get("reference")
+    scaled = ""
+    if ref:
+        im = ref["target_machine"]
+        f_warm = ref["warm_s"] / im["warm_s"]
+        s_warm = t["warm_dual_s"] * f_warm  # the warm target scaled to this machine
+        scaled = (f"; {s_warm * 1e3:.0f} ms scaled to this machine: "
+                  f"{'met' if data['baseline_s'] <= s_warm else 'not met'}")
+        lines += ["", "calibration loop (computed torque, hand-written numba; same answer as compiled ctc "
+                  f"to {ref['max_rel_error_vs_compiled_ctc']:.0e}):",
+                  f"  warm {ref['warm_s'] * 1e3:.2f} ms here, {im['warm_s'] * 1e3:.1f} ms where the targets were set: "
+                  f"this machine x{f_warm:.2f}; warm dual target scaled: {s_warm * 1e3:.0f} ms "
+                  f"(now {data['baseline_s'] * 1e3:.1f} ms)"]
+        if "compile_s" in ref:
+            lines.append(f"  fresh process: first result at {ref['first_call_s']:.2f} s "
+                         f"(compile {ref['compile_s']:.2f} s; "
+                         f"{im['compile_s']:.1f} s there). Compile time follows the code more than the machine: "
+                         "the cold target is not scaled")
+    fd = data.get("fused_dual")
+    if fd:
+        lines += ["", f"fused dual loop (the dual law and its plant written out by hand; states agree to "
+                  f"{fd['max_abs_state_difference']:.0e}): {fd['fused_min_s'] * 1e3:.1f} ms, the package's loop "
+                  f"{fd['package_min_s'] * 1e3:.1f} ms: x{fd['ratio']:.2f} (goal: within x1.3)"]
+    lines += ["", f"targets: warm dual <= {t['warm_dual_s'] * 1e3:.0f} ms "
+              f"(now {data['baseline_s'] * 1e3:.1f} ms{scaled}); cold first call < {t['cold_first_call_s']:.0f} s"
+              + (f" (now {c['empty_cache']['first_call_s']:.2f} s)" if c else "")]
+    panda = [r for r in data["rows"] if r["name"] == "panda"]
+    if panda:
+        lines.append(f"         panda 20 s run < {t['panda_run_s']:.0f} s (now "
+                     + ", ".join(f"{r['controller']} {r['seconds']:.2f} s" for r in panda) + ")")
+    return "\n".join(lines)
+
+
+def check_json_path(path) -> Path:
+    """``path`` as a Path, or ValueError if a JSON file cannot be written there (checked before
+    minutes of timing, not after)."""
+    path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"--json: {path} is a folder; give a file name")
+    if not path.parent.is_dir():
+        raise ValueError(f"--json: folder {path.parent} does not exist")
+    if not os.access(path.parent, os.W_OK):
+        raise ValueError(f"--json: folder {path.parent} is not writable")
+    return path
+
+
+def write_json(data: dict, path) -> Path:
+    """Write the figures as JSON, whole or not at all: a previous file is replaced only by a
+    complete one."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.part")
+    try:
+        tmp.write_text(json.dumps(data, indent=2))
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
