@@ -1,0 +1,71 @@
+"""The command group ``dualadapt`` and its commands: an interrupt, a failing disk or exhausted
+memory end any of them with one line and their own exit status (:class:`_Commands`); each command
+lives in the module of its kind (:mod:`~dualadapt.cli.run`, :mod:`~dualadapt.cli.studies`,
+:mod:`~dualadapt.cli.tools`)."""
+
+from __future__ import annotations
+
+import sys
+
+import click
+
+from .._version import __version__
+from .common import EXIT_ENVIRONMENT, EXIT_INTERRUPTED, os_error
+from .run import run_cmd, scenarios_cmd, show_cmd, validate_cmd
+from .studies import montecarlo_cmd, study_group, sweep_cmd
+from .tools import bench_cmd, excite_cmd, tune_cmd
+
+__all__ = ["main"]
+
+_EXIT_HELP = ("Exit status: 0 done, 1 a simulation diverged, 2 bad input (nothing run), 3 an environment or I/O "
+              "failure during the work, 130 interrupted, 143 terminated.")
+
+
+class _Commands(click.Group):
+    """The command group: an interrupt, a failing disk or exhausted memory end a command with
+    one line and their own exit status, never a traceback (what was finished is kept, as each
+    command says)."""
+
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except KeyboardInterrupt:
+            click.echo("interrupted", err=True)
+            sys.exit(EXIT_INTERRUPTED)
+        except MemoryError:
+            click.echo("error: out of memory (a shorter t_final, a longer control period or fewer controllers "
+                       "need less)", err=True)
+            sys.exit(EXIT_ENVIRONMENT)
+        except OSError as exc:
+            click.echo(f"error: {os_error(exc)}", err=True)
+            sys.exit(EXIT_ENVIRONMENT)
+
+
+@click.group(cls=_Commands, context_settings={"help_option_names": ["-h", "--help"]}, epilog=_EXIT_HELP)
+@click.version_option(__version__, prog_name="dualadapt")
+@click.pass_context
+def main(ctx):
+    """Dual adaptive control of robot manipulators: run the paper's study, compare controllers,
+    benchmark the simulator."""
+    _exit_cleanly_on_sigterm(ctx)
+
+
+def _terminated(signum, frame):
+    raise SystemExit(128 + signum)
+
+
+def _exit_cleanly_on_sigterm(ctx) -> None:
+    """``kill <pid>`` (SIGTERM) ends a command as Ctrl-C does: the result folder being written is
+    removed, a study's finished rows are kept (exit status 143).  Restored when the command ends."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return
+    previous = signal.signal(signal.SIGTERM, _terminated)
+    ctx.call_on_close(lambda: signal.signal(signal.SIGTERM, previous))
+
+
+for _command in (scenarios_cmd, show_cmd, validate_cmd, run_cmd, montecarlo_cmd, sweep_cmd, study_group, tune_cmd,
+                 excite_cmd, bench_cmd):
+    main.add_command(_command)
