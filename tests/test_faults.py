@@ -17,7 +17,7 @@ from dualadapt.cli import main
 from dualadapt.config import ScenarioError, build, validate
 from dualadapt.config.builtin import PAPER_DOCUMENT
 from dualadapt.realtime import MeasurementError
-from dualadapt.study_table import count_rows
+from dualadapt.studies.table import count_rows
 
 
 def invoke(*args):
@@ -77,7 +77,7 @@ def test_a_step_api_time_that_goes_back_is_refused_and_reset_starts_over():
 
 # -- class 1: writing only where asked -----------------------------------------------------------
 def test_a_scenario_name_never_writes_outside_results(tmp_path, monkeypatch):
-    from dualadapt.output import default_folder, safe_folder_name
+    from dualadapt.report.output import default_folder, safe_folder_name
 
     assert safe_folder_name("../../x") == "_.._x"
     assert safe_folder_name("a/b") == "a_b"
@@ -137,7 +137,7 @@ def test_a_file_in_the_way_of_the_destination_is_refused(tmp_path):
 def test_a_disk_too_full_for_the_run_is_refused_with_both_sizes(tmp_path, monkeypatch):
     import shutil
 
-    from dualadapt import output
+    from dualadapt.report import output
 
     usage = shutil.disk_usage(tmp_path)
     monkeypatch.setattr(output.shutil, "disk_usage", lambda p: usage._replace(free=1_000_000))
@@ -323,8 +323,8 @@ def test_a_study_too_large_for_its_workers_memory_is_refused_and_told_what_fits(
 
 
 def test_a_study_that_records_every_kth_step_has_the_full_records_table(tmp_path):
-    from dualadapt import montecarlo as mc
     from dualadapt.config import load_scenario
+    from dualadapt.studies import montecarlo as mc
 
     tables = []
     for every in (1, 25):

@@ -10,8 +10,7 @@ and the metrics to compare them.
 >>> print(da.compute_metrics(result).table())  # doctest: +SKIP
 """
 
-from importlib.metadata import PackageNotFoundError, version
-
+from ._version import __version__
 from .controllers import (
     CONTROLLERS,
     DEFAULT_GAINS,
@@ -42,19 +41,15 @@ from .fuzzy import FuzzyBasis
 from .layout import StateSpec
 from .metrics import JointMetrics, Metrics, compute_metrics
 from .models import RobotModel, TwoLinkArm, register_robot
+from .paper import paper_scenario
 from .plant import Plant
 from .plant_parts import Actuator, PlantEvent
 from .realtime import MeasurementError, RealTimeController
 from .result import DivergedError, SimulationResult, Status
-from .scenario import Scenario, paper_scenario
+from .scenario import Scenario
 from .sensors import Sensor
 from .simulate import simulate
 from .trajectories import Quintic, Sinusoid, SumOfSines, Trajectory, register_reference
-
-try:
-    __version__ = version("dualadapt")
-except PackageNotFoundError:  # pragma: no cover - running from a source tree
-    __version__ = "0.0.0+unknown"
 
 __all__ = [
     "__version__",

@@ -292,9 +292,7 @@ def _kernel_stamp(fn) -> str:
 
 
 # -- terms -------------------------------------------------------------------------------------
-def _signals(controller, rng):
-    from .controllers.law import Signals
-
+def _signals(controller, signals, rng):
     n = controller.n_joints
     q, dq, q_d, dq_d, ddq_d = (rng.uniform(-1.0, 1.0, n) for _ in range(5))
     lam = np.asarray(controller.law.lam)
@@ -303,7 +301,7 @@ def _signals(controller, rng):
                   ddq_r=ddq_d - lam @ de)
     sig = {k: _buffer(v, f"S.{k}", "input") for k, v in values.items()}
     constants = np.require(controller.model.constants, np.float64, "C")
-    return Signals(**sig, constants=constants), values
+    return signals(**sig, constants=constants), values
 
 
 def _regressor_for_check(model, owner: str):
@@ -328,9 +326,10 @@ def _regressor_for_check(model, owner: str):
     return REGRESSOR
 
 
-def check_terms(controller) -> None:
+def check_terms(controller, signals) -> None:
     """Run each term kernel of ``controller`` (and its finishing kernel) once as Python on
-    buffers of its declared sizes; :class:`KernelError` where one breaks the contract."""
+    buffers of its declared sizes; :class:`KernelError` where one breaks the contract.
+    ``signals`` is the law's :class:`~dualadapt.controllers.law.Signals` (what the kernels read)."""
     model = controller.model
     n, p = model.n_joints, model.n_params
     rng = None
@@ -346,7 +345,7 @@ def check_terms(controller) -> None:
             _signature_check(kern, who, 7, TERM_SIGNATURE)
         if rng is None:
             rng = np.random.default_rng(20261222)
-            S, _ = _signals(controller, rng)
+            S, _ = _signals(controller, signals, rng)
         bindings = {name: value for name, value in controller.bindings() if isinstance(value, int)}
         bindings["REGRESSOR"] = _regressor_for_check(model, who)
         data_blocks = tuple((b.name, b.shape, b.start) for b in lt.data_layout.blocks)

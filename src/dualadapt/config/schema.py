@@ -240,7 +240,7 @@ class SensorSpec(_Strict):
 
 class PlantSpec(_Strict):
     """Which engine computes the plant: the package's own dynamics or MuJoCo (the ``mujoco``
-    extra; :class:`dualadapt.mujoco_model.MujocoEngine` has the meaning of each option)."""
+    extra; :class:`dualadapt.mujoco.model.MujocoEngine` has the meaning of each option)."""
 
     engine: Literal["builtin", "mujoco"] = "builtin"
     mjcf: str | None = None
@@ -264,7 +264,7 @@ class EventSpec(_Strict):
 
 
 class MonteCarloSpec(_Strict):
-    #: perturbations ``KEY=DIST:SPREAD[:rel|abs]`` used by `dualadapt montecarlo` (see perturbations.py)
+    #: perturbations ``KEY=DIST:SPREAD[:rel|abs]`` used by `dualadapt montecarlo` (see studies/perturbations.py)
     perturb: list[str] = Field(default_factory=list)
 
 

@@ -20,7 +20,17 @@ from ..kernel_check import check_terms
 from ..layout import StateLayout, stacked
 from ..models.base import RobotModel
 from ..views import block_views, state_blocks
-from .law import LAYOUT_WIDTH, LawData, LawWork, TermCall, binding_names, control_law, size_bindings, term_chain
+from .law import (
+    LAYOUT_WIDTH,
+    LawData,
+    LawWork,
+    Signals,
+    TermCall,
+    binding_names,
+    control_law,
+    size_bindings,
+    term_chain,
+)
 from .term import LoweredTerm, Term, format_gain
 
 __all__ = ["Controller", "ControllerState", "ControlOutput"]
@@ -179,7 +189,7 @@ class Controller:
         object.__setattr__(self, "state_layout", layout)
         object.__setattr__(self, "law", law)
         object.__setattr__(self, "calls", tuple(calls))
-        check_terms(self)
+        check_terms(self, Signals)
 
     # -- shapes and parts ----------------------------------------------------------------------
     @property
