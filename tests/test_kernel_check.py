@@ -244,7 +244,100 @@ def test_the_generated_law_has_source_a_traceback_shows():
     c = da.Controller(arm, (da.SlidingFeedback(), da.RobustTanh()), lam=5.0)
     chain = dict(c.bindings())["TERMS"]
     filename = chain.__code__.co_filename
-    assert filename.startswith("<dualadapt terms:sliding_feedback+robust_tanh")
+    assert filename.startswith("<dualadapt terms:sliding_feedback_1+robust_tanh_2")
     lines = "".join(linecache.getlines(filename))
-    assert "sliding_feedback(S, sliding_feedback_data(" in lines and "robust_tanh(S," in lines
+    assert "sliding_feedback_1(S, sliding_feedback_1_data(" in lines and "robust_tanh_2(S," in lines
     assert "# term 2: RobustTanh" in lines
+
+
+def test_unpacking_iterating_and_dot_products_are_not_mistakes():
+    """What compiles and runs without allocating passes the check too."""
+    from dataclasses import dataclass
+
+    from dualadapt.kernels import template
+
+    @template
+    def _reads_like_python(S, d, z, dz, w, tau, fhat):
+        q1, q2 = S.q
+        total = 0.0
+        for v in S.s:
+            total += v
+        tau[0] += np.dot(d.m[0], S.s) + q1 - q2 + total
+
+    @dataclass(frozen=True)
+    class PythonLike(da.Term):
+        def lower(self, model):
+            return da.LoweredTerm(_reads_like_python, {"m": np.eye(2)})
+
+    c = da.Controller(da.TwoLinkArm.paper(), (PythonLike(),), lam=5.0)
+    assert c.terms[0].__class__ is PythonLike
+
+
+def test_a_helper_of_a_plugin_is_part_of_its_check(tmp_path):
+    """Changing a helper that a plugin's kernel calls re-runs the check (and recompiles)."""
+    plugin = textwrap.dedent('''
+        from dataclasses import dataclass
+        from typing import ClassVar
+
+        import numpy as np
+        import dualadapt as da
+        from dualadapt.kernels import template
+
+
+        def _fill(x, e):
+            for i in range(2):
+                x[i + OFFSET] = e[i]
+
+
+        @template
+        def _kernel(S, d, z, dz, w, tau, fhat):
+            _fill(dz.helped_x, S.e)
+
+
+        @da.register_term
+        @dataclass(frozen=True)
+        class Helped(da.Term):
+            kind: ClassVar[str] = "helped"
+
+            def lower(self, model):
+                return da.LoweredTerm(_kernel, {}, da.StateSpec("helped_x", np.zeros(2)))
+    ''')
+    (tmp_path / "mistakes.py").write_text(plugin.replace("OFFSET", "0"))
+    (tmp_path / "mistake.toml").write_text(SCENARIO.format(term="helped", friction="viscous_coulomb"))
+    assert _cli(["validate", "mistake.toml"], tmp_path).returncode == 0
+    (tmp_path / "mistakes.py").write_text(plugin.replace("OFFSET", "1"))
+    p = _cli(["validate", "mistake.toml"], tmp_path)
+    assert p.returncode == 2 and "writes dz.helped_x[2], outside dz.helped_x" in p.stderr, p.stderr
+
+
+def test_a_kind_that_names_an_argument_or_another_terms_views_compiles(tmp_path):
+    from dataclasses import dataclass
+
+    from dualadapt.kernels import template
+
+    @template
+    def _adds(S, d, z, dz, w, tau, fhat):
+        tau[0] += d.k
+
+    def make(kind, k):
+        @dataclass(frozen=True)
+        class T(da.Term):
+            def lower(self, model):
+                return da.LoweredTerm(_adds, {"k": k})
+        T.kind = kind
+        return T()
+
+    c = da.Controller(da.TwoLinkArm.paper(), (make("w", 1.0), make("foo", 2.0), make("foo_data", 4.0)), lam=5.0)
+    out = c.output(np.zeros(2), np.zeros(2), c.initial_state(), np.zeros(2), np.zeros(2), np.zeros(2))
+    assert out.tau.tolist() == [7.0, 0.0]
+
+
+def test_a_kind_is_not_taken_over_by_a_class_of_another_file():
+    from dataclasses import dataclass
+
+    @dataclass(frozen=True)
+    class SlidingFeedback(da.Term):  # (the built-in's name, defined here)
+        kind = "sliding_feedback"
+
+    with pytest.raises(ValueError, match="'sliding_feedback' is taken by SlidingFeedback in .*sliding_feedback.py"):
+        da.register_term(SlidingFeedback)

@@ -273,3 +273,23 @@ def test_a_plugin_defines_a_robot_and_a_reference(tmp_path):
     np.testing.assert_allclose(r.q_d[-1], 0.5 + 0.2 * r.t[-1], rtol=1e-12)
     with pytest.raises(Exception, match="robot.scale: not a key of robot model 'two_link'"):
         load_scenario(str(path), ["robot.model=two_link"])
+
+
+def test_import_by_name_imports_the_module_once(tmp_path):
+    user = _folder(tmp_path, plugins="")
+    (user / "mine.py").write_text('print("IMPORTED")\n' + MODULE)
+    p = _cli(["--import", "mine", "validate", "mine.toml"], user)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.count("IMPORTED") == 1, p.stdout
+
+
+def test_a_package_beside_the_file_is_a_plugin(tmp_path):
+    user = _folder(tmp_path, plugins='plugins = ["mypkg", "mypkg.extra"]')
+    pkg = user / "mypkg"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("from .terms import *  # noqa\n")
+    (pkg / "terms.py").write_text(MODULE)
+    (pkg / "extra.py").write_text("from . import terms  # noqa\n")
+    (user / "mine.py").unlink()
+    p = _cli(["validate", "user/mine.toml"], tmp_path)
+    assert p.returncode == 0, p.stderr

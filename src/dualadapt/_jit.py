@@ -319,7 +319,48 @@ def package_digest() -> str:
     return h.hexdigest()
 
 
+def _own_code(obj) -> bool:
+    """Whether ``obj`` is a function (plain, compiled or a template) of code outside this package
+    and outside the numerical libraries: a user's, whose source the package's digest does not
+    cover."""
+    f = getattr(obj, "py_func", obj)
+    if not isinstance(f, _pytypes.FunctionType):
+        return False
+    module = (getattr(f, "__module__", None) or "").split(".")[0]
+    return module not in ("dualadapt", "numpy", "numba", "scipy", "math", "builtins")
+
+
+def _reached(fn, seen: set) -> list:
+    """The user functions ``fn`` calls by global name, recursively (see :func:`_own_code`)."""
+    f = getattr(fn, "py_func", fn)
+    code = getattr(f, "__code__", None)
+    if code is None:
+        return []
+    names = set(code.co_names)
+    for const in code.co_consts:
+        if isinstance(const, _pytypes.CodeType):
+            names |= set(const.co_names)
+    out = []
+    for name in sorted(names):
+        obj = f.__globals__.get(name)
+        if obj is not None and id(obj) not in seen and _own_code(obj):
+            seen.add(id(obj))
+            out.append(obj)
+            out += _reached(obj, seen)
+    return out
+
+
 def _stamp(obj) -> str:
+    """What a bound function is, for a cache key: its name and source, and the source of every
+    user function it calls (a change in a plugin's helper recompiles, and re-checks, what calls
+    it)."""
+    text = _own_stamp(obj)
+    if _own_code(obj):
+        text += "".join("|" + _own_stamp(g) for g in _reached(obj, {id(obj)}))
+    return text
+
+
+def _own_stamp(obj) -> str:
     src = getattr(obj, "py_func", obj)
     text = getattr(src, "__generated_source__", None)  # (a function made by generated_template)
     if isinstance(src, type):

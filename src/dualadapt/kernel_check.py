@@ -80,9 +80,14 @@ class _Buffer(np.ndarray):
             self._what = getattr(obj, "_what", "buffer")
             self._role = getattr(obj, "_role", "input")
             self._block_shape = getattr(obj, "_block_shape", ())
-        if _Watch.active and self.base is None:
+        if _Watch.active and self.base is None and self.ndim > 0:  # (a 0-d temporary is a number)
             raise KernelError(f"{_Watch.owner}: its kernel allocates an array (from {self._what}); a kernel "
                               "allocates nothing: declare a scratch block and write into it")
+
+    def __iter__(self):
+        # (unpacking and for-loops as compiled code runs them: over the first axis, to its end)
+        for i in range(self.shape[0] if self.ndim else 0):
+            yield self[i]
 
     def _declared(self) -> str:
         return f"{self._what}, declared with shape {tuple(self._block_shape)}"
@@ -226,7 +231,7 @@ def _run(fn, args, owner: str, kernel) -> None:
             fn(*args)
     except KernelError as exc:
         raise KernelError(str(exc) + _where(exc, [c for c in codes if c])) from None
-    except (IndexError, AttributeError, TypeError, ValueError, ZeroDivisionError, NameError) as exc:
+    except Exception as exc:  # (whatever a user's kernel raises on its own buffers is its fault)
         raise KernelError(f"{owner}: its kernel fails on buffers of its declared sizes: "
                           f"{type(exc).__name__}: {exc}{_where(exc, [c for c in codes if c])}") from None
 

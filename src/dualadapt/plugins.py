@@ -3,8 +3,9 @@
 A plugin is a Python module whose import registers what it defines (:func:`~dualadapt.register_term`,
 :func:`~dualadapt.register_friction`).  It reaches the package three ways:
 
-* a scenario file names it: ``plugins = ["mine", "path/to/file.py"]`` (a module name, looked up
-  beside the file first and then on the Python path, or a file, relative to the scenario file);
+* a scenario file names it: ``plugins = ["mine", "path/to/file.py"]`` (a module or package
+  beside the file, kept by its path; a file, relative to the scenario file; another module name,
+  dotted ones included, looked up beside the file and then on the Python path);
 * the command line imports it: ``dualadapt --import mine run my.toml`` (repeatable; names and
   files relative to the working folder);
 * an installed package declares it in the entry-point group ``dualadapt.plugins``, e.g. in its
@@ -29,7 +30,8 @@ import traceback
 from pathlib import Path
 from types import ModuleType
 
-__all__ = ["PluginError", "load_plugin", "load_plugins", "load_entry_points", "canonical", "ENTRY_POINT_GROUP"]
+__all__ = ["PluginError", "load_plugin", "load_plugins", "load_entry_points", "canonical", "add_search_folder",
+           "ENTRY_POINT_GROUP"]
 
 ENTRY_POINT_GROUP = "dualadapt.plugins"
 
@@ -53,10 +55,12 @@ def _from_file(ref: str, path: Path) -> ModuleType:
         raise PluginError(f"plugin {ref!r}: no such file {path}")
     path = path.resolve()
     # one name per file, so that a study's workers (forked) and pickled objects find its classes
-    name = f"dualadapt_plugin_{path.stem}_{hashlib.sha1(str(path).encode()).hexdigest()[:8]}"
+    stem = path.parent.name if path.name == "__init__.py" else path.stem
+    name = f"dualadapt_plugin_{stem}_{hashlib.sha1(str(path).encode()).hexdigest()[:8]}"
     if name in sys.modules:
         return sys.modules[name]
-    spec = importlib.util.spec_from_file_location(name, path)
+    package = [str(path.parent)] if path.name == "__init__.py" else None  # (its relative imports work)
+    spec = importlib.util.spec_from_file_location(name, path, submodule_search_locations=package)
     if spec is None or spec.loader is None:
         raise PluginError(f"plugin {ref!r}: {path} is not a Python file")
     module = importlib.util.module_from_spec(spec)
@@ -80,22 +84,24 @@ def load_plugin(ref: str, base: Path | str | None = None) -> ModuleType:
         return _from_file(ref, path if path.is_absolute() else base / path)
     if not all(part.isidentifier() for part in ref.split(".")):
         raise PluginError(f"plugin {ref!r}: a module name is dotted identifiers (or give a path to a .py file)")
-    added = str(base.resolve())
-    sys.path.insert(0, added)
+    added = [f for f in [str(base.resolve()), *_SEARCH] if f not in sys.path]
+    sys.path[:0] = added
     try:
         return importlib.import_module(ref)
     except ModuleNotFoundError as exc:
         if exc.name is not None and ref.startswith(exc.name):
-            raise PluginError(f"plugin {ref!r}: no module named {exc.name!r} in {added} or on the Python path "
+            where = ", ".join(dict.fromkeys([str(base.resolve()), *_SEARCH]))
+            raise PluginError(f"plugin {ref!r}: no module named {exc.name!r} in {where} or on the Python path "
                               f"(give a path to a .py file, or install the module)") from None
         raise _failure(ref, exc) from None
     except Exception as exc:  # (a plugin's own fault, reported with its line)
         raise _failure(ref, exc) from None
     finally:
-        try:
-            sys.path.remove(added)
-        except ValueError:  # pragma: no cover - the plugin removed it
-            pass
+        for folder in added:
+            try:
+                sys.path.remove(folder)
+            except ValueError:  # pragma: no cover - the plugin removed it
+                pass
 
 
 def canonical(ref, base: Path | str | None = None):
@@ -108,8 +114,22 @@ def canonical(ref, base: Path | str | None = None):
     if _is_path(ref):
         path = Path(ref).expanduser()
         return str((path if path.is_absolute() else base / path).resolve())
-    beside = base / (ref.replace(".", "/") + ".py")
-    return str(beside.resolve()) if beside.is_file() else ref
+    if "." not in ref:  # (a module, or a package, beside the file is taken by its path)
+        for beside in (base / f"{ref}.py", base / ref / "__init__.py"):
+            if beside.is_file():
+                return str(beside.resolve())
+    return ref
+
+
+_SEARCH: list[str] = []
+
+
+def add_search_folder(folder: Path | str) -> None:
+    """Look for plugins named by module name in ``folder`` too (a scenario file's folder: a
+    dotted module of a package beside the file)."""
+    folder = str(Path(folder).resolve())
+    if folder not in _SEARCH:
+        _SEARCH.append(folder)
 
 
 def load_plugins(refs, base: Path | str | None = None) -> list[ModuleType]:

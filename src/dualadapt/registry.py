@@ -21,7 +21,15 @@ T = TypeVar("T")
 
 
 def _identity(obj) -> str:
-    return getattr(obj, "__qualname__", None) or repr(obj)
+    """Where ``obj`` was defined: its file, qualified name and (a function's) first line."""
+    import inspect
+
+    try:
+        where = inspect.getfile(obj)
+    except (TypeError, OSError):
+        where = getattr(obj, "__module__", "")
+    line = getattr(getattr(obj, "__code__", None), "co_firstlineno", "")
+    return f"{getattr(obj, '__qualname__', None) or repr(obj)} in {where}{':' + str(line) if line else ''}"
 
 
 class Registry(Generic[T]):
@@ -33,12 +41,13 @@ class Registry(Generic[T]):
         self._ids: dict[str, Any] = {}
 
     def add(self, kind: str, entry: T, identity: Any = None) -> T:
-        """Register ``entry`` under ``kind`` (an identifier); ``identity`` (default: the entry's
-        qualified name) tells a re-registration of the same thing from a clash."""
+        """Register ``entry`` under ``kind`` (an identifier); ``identity`` (the object that
+        defines it: a class or a function, default the entry) tells a re-registration of the same
+        thing (defined at the same place: a module imported twice) from a clash."""
         if not isinstance(kind, str) or not kind.isidentifier():
             raise ValueError(f"a {self.what}'s kind must be an identifier naming it in scenario files, got {kind!r}")
         old = self._entries.get(kind)
-        new_id = _identity(entry) if identity is None else identity
+        new_id = _identity(entry if identity is None else identity)
         if old is not None and self._ids[kind] != new_id:
             raise ValueError(f"{self.what} {kind!r} is taken by {self._ids[kind]}")
         self._entries[kind] = entry

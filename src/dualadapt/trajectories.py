@@ -245,10 +245,7 @@ def register_reference(cls=None, *, kind: str | None = None, schema: type | None
             schema = field_schema(cls, exclude=("n",))
         names = {f.name for f in dataclasses.fields(cls)} if dataclasses.is_dataclass(cls) else set()
         build = (lambda keys, n: cls(**keys, n=n)) if "n" in names else (lambda keys, n: cls(**keys))
-        identity = cls.__qualname__
-    else:
-        identity = getattr(build, "__qualname__", None)
-    _REGISTRY.add(name, _Entry(name, schema, build), identity=identity)
+    _REGISTRY.add(name, _Entry(name, schema, build), identity=cls if cls is not None else build)
     return cls
 
 

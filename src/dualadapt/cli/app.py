@@ -53,11 +53,11 @@ def main(ctx, imports):
     benchmark the simulator."""
     _exit_cleanly_on_sigterm(ctx)
     if imports:
-        from ..plugins import PluginError, load_plugin
+        from ..plugins import PluginError, canonical, load_plugin
 
         try:
             for ref in imports:
-                load_plugin(ref)
+                load_plugin(canonical(ref))  # (as the documents will name it: imported once)
         except PluginError as exc:
             raise click.UsageError(f"--import: {exc}") from None
         ctx.obj = {"imports": imports}

@@ -8,7 +8,7 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from ..plugins import canonical
+from ..plugins import add_search_folder, canonical
 from .build import build, build_robot, nominal_params
 from .builtin import SCENARIOS
 from .schema import MODEL_ALTERNATIVES, ControllerSpec, ScenarioError, resolve, validate
@@ -155,6 +155,7 @@ def load_document(source: str) -> tuple[dict, str]:
         # so are the plugins (a module beside the file is taken by its path)
         if isinstance(doc, dict) and isinstance(doc.get("plugins"), list):
             doc["plugins"] = [canonical(ref, path.parent) for ref in doc["plugins"]]
+            add_search_folder(path.parent)
         return doc, str(path)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: not valid TOML: {exc}") from None

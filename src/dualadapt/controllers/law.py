@@ -141,15 +141,10 @@ def _terms_source(calls: tuple) -> str:
 
 
 def binding_names(kinds) -> tuple[str, ...]:
-    """The identifiers the terms' kernels are bound under: each term's kind, numbered where a
-    kind repeats or would shadow a name of this module."""
-    names, taken = [], set(globals())
-    for k, kind in enumerate(kinds):
-        base = kind if kind.isidentifier() else f"term_{k + 1}"
-        name = base if base not in taken and base not in names and not base.startswith(("TERM", "FINISH")) \
-            else f"{base}_{k + 1}"
-        names.append(name)
-    return tuple(names)
+    """The identifiers the terms' kernels are bound under: each term's kind and its place,
+    ``<kind>_<k>`` (ending in a number, a name can meet neither another term's, nor its views'
+    ``<name>_data``, nor an argument or a global of the generated code)."""
+    return tuple(f"{kind if kind.isidentifier() else 'term'}_{k + 1}" for k, kind in enumerate(kinds))
 
 
 @lru_cache(maxsize=None)

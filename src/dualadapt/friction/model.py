@@ -154,7 +154,7 @@ def flat_kernel(model: FrictionModel):
     data row ``d`` and its flat state ``z``, handing the kernel its views: what the plant's loop
     binds."""
     st = model.state
-    kind = model.kind if (model.kind or "").isidentifier() else "friction"
+    kind = (model.kind if (model.kind or "").isidentifier() else "model") + "_friction"
     return _flat_kernel(type(model).kernel, model.data_layout.signature, state_blocks(() if st is None else (st,)),
                         kind)
 
@@ -180,7 +180,7 @@ def register_friction(cls=None, *, kind: str | None = None, schema: type | None 
         if schema is None:
             schema = field_schema(cls, exclude=("n",))
         build = cls.from_spec
-    _REGISTRY.add(name, _Entry(name, schema, build), identity=getattr(build, "__qualname__", None))
+    _REGISTRY.add(name, _Entry(name, schema, build), identity=cls if cls is not None else build)
     return cls
 
 

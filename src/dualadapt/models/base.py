@@ -188,13 +188,12 @@ def register_robot(cls=None, *, kind: str | None = None, schema: type | None = N
     if cls is None and build is None:
         return lambda c: register_robot(c, kind=kind, schema=schema)
     name = kind or getattr(cls, "kind", "")
-    identity = None
     if cls is not None:
         from .._schema import field_schema
 
         schema = field_schema(cls) if schema is None else schema
-        build, identity = (lambda keys: cls(**keys)), cls.__qualname__
-    _ROBOTS.add(name, _Entry(name, schema, build), identity=identity or getattr(build, "__qualname__", None))
+        build = lambda keys: cls(**keys)  # noqa: E731
+    _ROBOTS.add(name, _Entry(name, schema, build), identity=cls if cls is not None else build)
     return cls
 
 
