@@ -507,10 +507,15 @@ def resolve(spec: ScenarioSpec) -> dict:
             c.setdefault("lam", DEFAULT_GAINS.lam)
         if all(getattr(cs, k) is None for k in MODEL_ALTERNATIVES):
             c["model_scale"] = 1.0
-    return doc
+    return _drop_none(doc)
 
 
-def _drop_none(d: dict) -> dict:
-    # (TOML has no null: an unset option is left out)
-    return {k: v for k, v in d.items() if v is not None}
+def _drop_none(d):
+    """``d`` without its ``None`` values, in nested tables and lists too (TOML has no null: an
+    unset option is left out, e.g. a term's nested friction table's)."""
+    if isinstance(d, dict):
+        return {k: _drop_none(v) for k, v in d.items() if v is not None}
+    if isinstance(d, list):
+        return [_drop_none(v) for v in d if v is not None]
+    return d
 
