@@ -5,6 +5,8 @@ from __future__ import annotations
 import csv
 import json
 import re
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -284,3 +286,22 @@ def test_a_run_reports_compiling_apart_from_simulating(tmp_path):
     timings = json.loads((out / "metrics.json").read_text())["timings_s"]
     assert set(timings) == {"dual", "ctc"}
     assert all(t["prepare_s"] > 0 and t["simulate_s"] > 0 for t in timings.values())
+
+
+@pytest.mark.parametrize("args, message", [
+    (["run", "paper", "--max-memory", "nan"], "'nan' is not a finite number"),
+    (["excite", "paper", "--period", "nan"], "'nan' is not a finite number"),
+    (["excite", "paper", "--q-range", "inf"], "'inf' is not a finite number"),
+    (["tune", "paper", "--trials", "1000000000000"], "is not in the range 1<=x<=1000000"),
+    (None, "terms: empty; a controller without a preset kind needs"),
+])
+def test_numbers_that_are_not_numbers_and_empty_lists_are_bad_input(args, message, tmp_path):
+    if args is None:  # (a controller of no term, from a file)
+        path = tmp_path / "empty.toml"
+        path.write_text('[robot]\nmodel = "two_link"\nparams = {alpha = 6.7, beta = 3.4, eps = 3.0}\n'
+                        '[initial]\nq = [0.5, 0.5]\n[[controllers]]\nname = "none"\nterms = []\n')
+        args = ["validate", str(path)]
+    r = subprocess.run([sys.executable, "-m", "dualadapt", *args], capture_output=True, text=True, timeout=300,
+                       cwd=tmp_path)
+    assert r.returncode == 2, r.stderr
+    assert message in r.stderr and "Traceback" not in r.stderr, r.stderr

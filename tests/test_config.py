@@ -258,3 +258,12 @@ def test_set_into_the_terms_of_a_preset_says_it_has_none():
     with pytest.raises(ScenarioError, match=re.escape("controller 'dual' has no list of terms (it is the preset "
                                                       "'dual': its gains are under gains)")):
         apply_set(PAPER_DOCUMENT, "controllers.dual.terms.sliding_feedback.kd=1")
+
+
+def test_an_empty_objectives_list_is_refused_not_read_as_the_defaults():
+    from dualadapt.config import ScenarioError, load_document, validate
+
+    doc, _ = load_document("paper")
+    doc["tune"] = {"objectives": []}
+    with pytest.raises(ScenarioError, match="tune.objectives: List should have at least 1 item"):
+        validate(doc)

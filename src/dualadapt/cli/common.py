@@ -3,11 +3,26 @@ scenario, the check of a destination, the ``--set`` help and the worker count of
 
 from __future__ import annotations
 
+import math
+
 import click
 
 from .._forked import available_cpus
 
 EXIT_OK, EXIT_DIVERGED, EXIT_BAD_INPUT, EXIT_ENVIRONMENT, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+
+
+class FiniteRange(click.FloatRange):
+    """``click.FloatRange`` that also refuses ``nan`` and ``inf`` (which pass its comparisons:
+    ``--max-memory nan`` would turn the memory guard off)."""
+
+    name = "finite float range"
+
+    def convert(self, value, param, ctx):
+        v = super().convert(value, param, ctx)
+        if not math.isfinite(v):
+            self.fail(f"{value!r} is not a finite number", param, ctx)
+        return v
 
 
 def bad_input(message: str):

@@ -16,6 +16,7 @@ from .common import (
     EXIT_OK,
     SET_HELP,
     WORKERS,
+    FiniteRange,
     bad_input,
     check_out,
     fewer_rows,
@@ -78,7 +79,7 @@ def validate_cmd(file, sets):
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", help=SET_HELP)
 @click.option("--overwrite", is_flag=True, help="Replace an existing output folder (once the new one is complete).")
 @click.option("--no-figures", is_flag=True, help="Skip figures and report.html (faster).")
-@click.option("--max-memory", type=click.FloatRange(min=0, min_open=True), default=None, metavar="GB",
+@click.option("--max-memory", type=FiniteRange(min=0, min_open=True), default=None, metavar="GB",
               help="Refuse a run estimated to need more memory than this (default: half this machine's, "
                    "at most 8 GB; `dualadapt validate` prints the estimate).")
 @click.option("--series", type=click.Choice(["parquet", "csv"]), default=None,

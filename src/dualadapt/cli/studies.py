@@ -11,7 +11,7 @@ import click
 
 from .._forked import available_cpus
 from ..report.output import default_folder
-from .common import SET_HELP, bad_input, check_out, fewer_rows, load
+from .common import SET_HELP, FiniteRange, bad_input, check_out, fewer_rows, load
 
 __all__ = ["montecarlo_cmd", "sweep_cmd", "study_group"]
 
@@ -30,7 +30,7 @@ def _study_options(fn):
         click.option("--dask-local", type=click.IntRange(min=1), default=None, metavar="N",
                      help="Start a local Dask cluster of N workers and run on it."),
         click.option("--no-figures", is_flag=True, help="Skip figures and report.html."),
-        click.option("--max-memory", type=click.FloatRange(min=0, min_open=True), default=None, metavar="GB",
+        click.option("--max-memory", type=FiniteRange(min=0, min_open=True), default=None, metavar="GB",
                      help="Refuse a study whose local workers are estimated to need more memory than this "
                           "together (default: half this machine's, at most 8 GB)."),
         click.option("--quiet", "-q", is_flag=True, help="Print nothing but errors."),
@@ -200,7 +200,7 @@ def study_group():
 @study_group.command("drift")
 @click.option("--out", type=click.Path(path_type=Path), default=None,
               help="Folder to write (default results/drift-<timestamp>/); must not exist.")
-@click.option("--t-final", type=click.FloatRange(min=10.0), default=300.0, show_default=True,
+@click.option("--t-final", type=FiniteRange(min=10.0), default=300.0, show_default=True,
               help="Simulated time of each run, s.")
 @click.option("--seed", type=click.IntRange(min=0), default=3, show_default=True, help="Sensor noise seed.")
 @click.option("--overwrite", is_flag=True, help="Replace an existing output folder.")
@@ -227,7 +227,7 @@ def drift_cmd(out, t_final, seed, overwrite):
 @study_group.command("learning")
 @click.option("--out", type=click.Path(path_type=Path), default=None,
               help="Folder to write (default results/learning-<timestamp>/); must not exist.")
-@click.option("--t-final", type=click.FloatRange(min=2.0), default=20.0, show_default=True,
+@click.option("--t-final", type=FiniteRange(min=2.0), default=20.0, show_default=True,
               help="Simulated time of each run, s.")
 @click.option("--workers", type=click.IntRange(min=1), default=None,
               help="Processes to run on (default: every CPU this process may use).")

@@ -11,7 +11,7 @@ import click
 
 from .._forked import available_cpus
 from ..report.output import default_folder
-from .common import EXIT_ENVIRONMENT, SET_HELP, bad_input, check_out, load
+from .common import EXIT_ENVIRONMENT, SET_HELP, FiniteRange, bad_input, check_out, load
 
 __all__ = ["tune_cmd", "excite_cmd", "bench_cmd"]
 
@@ -19,7 +19,7 @@ __all__ = ["tune_cmd", "excite_cmd", "bench_cmd"]
 @click.command("tune")
 @click.argument("scenario")
 @click.option("--controller", "controller", required=True, metavar="NAME", help="The scenario's controller to tune.")
-@click.option("--trials", type=click.IntRange(min=1), default=200, show_default=True,
+@click.option("--trials", type=click.IntRange(min=1, max=1_000_000), default=200, show_default=True,
               help="Finished trials to reach (a resumed study counts those it has).")
 @click.option("--out", type=click.Path(path_type=Path), default=None,
               help="Study folder (default results/tune-<scenario>-<controller>/); the same folder resumes the study.")
@@ -97,13 +97,13 @@ def tune_cmd(scenario, controller, trials, out, workers, robust, objectives, see
               help="Scenario file to write (TOML): SCENARIO with the exciting reference; must not exist.")
 @click.option("--harmonics", default=5, show_default=True, type=click.IntRange(1, 20),
               help="Harmonics of the Fourier series.")
-@click.option("--period", default=10.0, show_default=True, type=click.FloatRange(min=0.0, min_open=True),
+@click.option("--period", default=10.0, show_default=True, type=FiniteRange(min=0.0, min_open=True),
               help="Fundamental period (s).")
-@click.option("--q-range", default=1.0, show_default=True, type=click.FloatRange(min=0.0, min_open=True),
+@click.option("--q-range", default=1.0, show_default=True, type=FiniteRange(min=0.0, min_open=True),
               help="Largest |q - centre| (rad); the centre is the mean of SCENARIO's reference.")
-@click.option("--dq-max", default=1.5, show_default=True, type=click.FloatRange(min=0.0, min_open=True),
+@click.option("--dq-max", default=1.5, show_default=True, type=FiniteRange(min=0.0, min_open=True),
               help="Largest |dq| (rad/s).")
-@click.option("--ddq-max", default=3.0, show_default=True, type=click.FloatRange(min=0.0, min_open=True),
+@click.option("--ddq-max", default=3.0, show_default=True, type=FiniteRange(min=0.0, min_open=True),
               help="Largest |ddq| (rad/s^2).")
 @click.option("--friction", is_flag=True, help="Also excite the viscous and Coulomb friction columns.")
 @click.option("--seed", default=0, show_default=True, type=int, help="Seed of the optimiser's starts.")

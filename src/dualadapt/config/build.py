@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 
-from ..controllers import CONTROLLERS, BuildContext, Controller, Gains, Safeguards
+from ..controllers import CONTROLLERS, BuildContext, Controller, Gains, Safeguards, term_kinds
 from ..controllers.terms.model_compensation import bounds_by_name
 from ..friction import friction_builder
 from ..fuzzy import PAPER_CENTRES, PAPER_WIDTH, FuzzyBasis
@@ -184,6 +184,9 @@ def _controller(spec: ControllerSpec, arm, index: int, context: BuildContext):
                             "terms are then added after the preset's)")
     nominal = _model_of(spec, arm, key)
     if spec.kind is None:
+        if not spec.terms:
+            raise ScenarioError(f"{key}.terms: empty; a controller without a preset kind needs at least one term "
+                                f"(registered: {', '.join(term_kinds())})")
         return _terms_controller(spec, nominal, key, context)
     if spec.lam is not None:
         raise ScenarioError(f"{key}.lam: a preset takes Lambda in its gains (gains.lam)")

@@ -274,7 +274,8 @@ class TuneSpec(_Strict):
     ``terms.sliding_feedback.kd``), the objectives (metric names) and the robust quantile."""
 
     ranges: dict[str, list[float]] = Field(default_factory=dict)
-    objectives: list[str] | None = None
+    #: at least one (leave the key out for the defaults)
+    objectives: Annotated[list[str], Field(min_length=1)] | None = None
     quantile: Annotated[float, Field(gt=0, le=1)] | None = None
 
 
