@@ -293,3 +293,18 @@ def test_a_package_beside_the_file_is_a_plugin(tmp_path):
     (user / "mine.py").unlink()
     p = _cli(["validate", "user/mine.toml"], tmp_path)
     assert p.returncode == 0, p.stderr
+
+
+def test_an_unexpected_error_is_one_line_exit_4_and_its_traceback_in_a_file(tmp_path):
+    user = _folder(tmp_path)
+    head = "return da.LoweredTerm(_integral"
+    broken = MODULE.replace(head, 'raise RuntimeError("boom")\n        ' + head)
+    assert broken != MODULE
+    (user / "mine.py").write_text(broken)
+    p = _cli(["validate", "user/mine.toml"], tmp_path)
+    assert p.returncode == 4, p.stderr
+    (line,) = p.stderr.strip().splitlines()
+    assert line.startswith("error: unexpected RuntimeError: boom (not a fault of the input") and "Traceback" not in line
+    saved = Path(line.rsplit("the traceback is in ", 1)[1].rstrip(")"))
+    assert "Traceback" in saved.read_text() and 'raise RuntimeError("boom")' in saved.read_text()
+    saved.unlink()

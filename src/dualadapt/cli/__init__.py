@@ -5,7 +5,9 @@ in :mod:`~dualadapt.cli.app`, the commands by kind in :mod:`~dualadapt.cli.run` 
 Exit status: 0 done; 1 a simulation diverged (the results written say which and when); 2 bad
 input, nothing run (a destination that cannot be written included); 3 an environment or I/O
 failure during the work (a disk that filled, memory that ran out: the message says which, and a
-``run`` prints its metrics first); 130 interrupted (Ctrl-C); 143 terminated (``kill``).
+``run`` prints its metrics first); 4 an unexpected error (a fault of dualadapt, not of the input:
+one line, its traceback saved to the file it names); 130 interrupted (Ctrl-C); 143 terminated
+(``kill``).
 """
 
 from .app import main

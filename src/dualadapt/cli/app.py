@@ -10,7 +10,7 @@ import sys
 import click
 
 from .._version import __version__
-from .common import EXIT_ENVIRONMENT, EXIT_INTERRUPTED, os_error
+from .common import EXIT_ENVIRONMENT, EXIT_INTERNAL, EXIT_INTERRUPTED, os_error
 from .run import run_cmd, scenarios_cmd, show_cmd, validate_cmd
 from .studies import montecarlo_cmd, study_group, sweep_cmd
 from .tools import bench_cmd, excite_cmd, tune_cmd
@@ -18,7 +18,8 @@ from .tools import bench_cmd, excite_cmd, tune_cmd
 __all__ = ["main"]
 
 _EXIT_HELP = ("Exit status: 0 done, 1 a simulation diverged, 2 bad input (nothing run), 3 an environment or I/O "
-              "failure during the work, 130 interrupted, 143 terminated.")
+              "failure during the work, 4 an unexpected error (a bug, of dualadapt or of a plugin: one line, the "
+              "traceback saved to the file it names), 130 interrupted, 143 terminated.")
 
 
 class _Commands(click.Group):
@@ -39,6 +40,29 @@ class _Commands(click.Group):
         except OSError as exc:
             click.echo(f"error: {os_error(exc)}", err=True)
             sys.exit(EXIT_ENVIRONMENT)
+        except (click.exceptions.ClickException, click.exceptions.Abort, click.exceptions.Exit):
+            raise
+        except Exception as exc:  # (not the input's fault, and not a divergence: its own status)
+            click.echo(f"error: unexpected {type(exc).__name__}: {exc} (not a fault of the input: a bug, of "
+                       f"dualadapt or of a plugin; {_saved_traceback()})", err=True)
+            sys.exit(EXIT_INTERNAL)
+
+
+def _saved_traceback() -> str:
+    """Write the traceback being handled to a file of its own; say where (or show it, where no
+    file can be written)."""
+    import tempfile
+    import time
+    import traceback
+
+    text = traceback.format_exc()
+    try:
+        fd, path = tempfile.mkstemp(prefix=time.strftime("dualadapt-error-%Y%m%d-%H%M%S-"), suffix=".txt")
+        with open(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+        return f"the traceback is in {path}"
+    except OSError:
+        return "traceback:\n" + text
 
 
 @click.group(cls=_Commands, context_settings={"help_option_names": ["-h", "--help"]}, epilog=_EXIT_HELP)

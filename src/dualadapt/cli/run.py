@@ -94,7 +94,7 @@ def run_cmd(scenario, out, controllers, sets, overwrite, no_figures, max_memory,
     once complete.  Prints the metrics table and the report's path.
 
     Exit status: 0 done, 1 a simulation diverged, 2 bad input (nothing run), 3 the results could
-    not be written (the metrics are printed), 130 interrupted.
+    not be written (the metrics are printed), 4 an unexpected error, 130 interrupted.
     """
     from ..report.output import prepare as prepare_output
     from ..report.output import write_run
