@@ -293,6 +293,7 @@ def test_a_run_reports_compiling_apart_from_simulating(tmp_path):
     (["excite", "paper", "--period", "nan"], "'nan' is not a finite number"),
     (["excite", "paper", "--q-range", "inf"], "'inf' is not a finite number"),
     (["tune", "paper", "--trials", "1000000000000"], "is not in the range 1<=x<=1000000"),
+    (["excite", "paper", "--dq-max", "1e-9", "--out", "x.toml"], "no exciting reference found within the limits"),
     (None, "terms: empty; a controller without a preset kind needs"),
 ])
 def test_numbers_that_are_not_numbers_and_empty_lists_are_bad_input(args, message, tmp_path):

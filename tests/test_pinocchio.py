@@ -381,3 +381,14 @@ def test_computed_torques_regressor_is_one_pinocchio_call_with_the_same_answer(m
     np.testing.assert_array_equal(Y, two)
     Y2, _ = pm.regressor(q, dq, dq + 0.1, a)  # dq_r != dq: both calls
     assert len(calls) == 5 and not np.array_equal(Y2, Y)
+
+
+def test_a_urdf_without_a_movable_joint_is_refused_by_name(tmp_path):
+    from dualadapt.models.pinocchio_model import PinocchioModel
+
+    inertial = '<inertial><mass value="1"/><inertia ixx="0.1" iyy="0.1" izz="0.1" ixy="0" ixz="0" iyz="0"/></inertial>'
+    path = tmp_path / "fixed.urdf"
+    path.write_text(f'<robot name="fixed"><link name="base">{inertial}</link><link name="tip">{inertial}</link>'
+                    '<joint name="j" type="fixed"><parent link="base"/><child link="tip"/></joint></robot>')
+    with pytest.raises(ValueError, match="the robot has no movable joint"):
+        PinocchioModel.from_urdf(path)

@@ -136,8 +136,11 @@ def excite_cmd(scenario, out, harmonics, period, q_range, dq_max, ddq_max, frict
     limits = ExcitationLimits(centre=centre, q_range=q_range, dq_max=dq_max, ddq_max=ddq_max)
     before = condition_number(model, sc.reference, period=horizon, samples=samples, friction=friction)
     click.echo(f"optimising {2 * model.n_joints * harmonics} Fourier coefficients ...", err=True)
-    ref, _ = exciting_reference(model, limits=limits, harmonics=harmonics, period=period, friction=friction,
-                                seed=seed)
+    try:
+        ref, _ = exciting_reference(model, limits=limits, harmonics=harmonics, period=period, friction=friction,
+                                    seed=seed)
+    except ValueError as exc:  # (limits no reference meets)
+        bad_input(str(exc))
     after = condition_number(model, ref, period=horizon, samples=samples, friction=friction)
     q, dq, _ = ref(0.0)
     doc = dict(doc, name=f"{doc['name']}-exciting",

@@ -166,6 +166,9 @@ def exciting_reference(model, *, limits: ExcitationLimits = ExcitationLimits(), 
         if best is None or value < best[0]:
             best = (value, x)
     if best is None:
-        raise RuntimeError("no start found an exciting reference within the limits")
+        shown = lambda x: f"{x[0]:g}" if np.all(x == x[0]) else "[" + ", ".join(f"{v:g}" for v in x) + "]"  # noqa: E731
+        raise ValueError(f"no exciting reference found within the limits (|q - centre| <= {shown(q_range)} rad, "
+                         f"|dq| <= {shown(dq_max)} rad/s, |ddq| <= {shown(ddq_max)} rad/s^2 over a {period:g} s "
+                         "period): widen them, or lengthen the period")
     ref = _as_sines(best[1], centre, n, harmonics, w)
     return ref, condition_number(model, ref, period=period, samples=samples, friction=friction)

@@ -415,6 +415,9 @@ class PinocchioModel(RobotModel):
         pin = _pin()
         if not isinstance(model, pin.Model):
             raise TypeError(f"PinocchioModel needs a pinocchio.Model, got {type(model).__name__}")
+        if model.nv == 0:
+            raise ValueError(f"{name}: the robot has no movable joint (only fixed ones, or all of them locked); "
+                             "an arm to control needs at least one revolute or prismatic joint")
         if model.nq != model.nv:
             raise ValueError(f"{name}: joints with nq != nv (continuous or free joints) are not supported "
                              f"(nq = {model.nq}, nv = {model.nv}); lock or replace them")
