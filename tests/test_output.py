@@ -163,3 +163,18 @@ def test_partial_folders_of_writers_that_are_gone_are_removed(tmp_path):
         assert tmp.name.startswith(f".run.partial-{_HOST}-{os.getpid()}-")
         (tmp / "metrics.json").write_text("new")
     assert _hidden(tmp_path) == sorted([mine, other])
+
+
+def test_a_killed_run_of_another_name_leaves_no_partial_folder_behind(tmp_path):
+    """The default --out is a new timestamped name each time: a later run into the same parent
+    removes a dead writer's .partial of any name there."""
+    import subprocess
+
+    from dualadapt.report.output import _HOST
+
+    done = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    gone = f".paper-20261222-010101.partial-{_HOST}-{int(done.stdout)}-dddddddd"
+    _folder(tmp_path / gone, "partial")
+    with staged_folder(tmp_path / "paper-20261222-020202") as tmp:
+        (tmp / "metrics.json").write_text("new")
+    assert _hidden(tmp_path) == []

@@ -204,11 +204,13 @@ def _recover_interrupted(out: Path) -> None:
     results sit in the ``.old``: they are put back (the replacement is rolled back).  Killed
     after, the ``.old`` is a replaced folder: it goes, as do ``.trash`` leftovers.  A
     ``.partial`` folder goes when the process that was writing it (its name says which) no longer
-    runs on this machine; one of a live process, or of an unknown one, stays."""
+    runs on this machine; one of a live process, or of an unknown one, stays.  That holds for every
+    ``.partial`` beside ``out``, not only ``out``'s own: a killed run with the default ``--out``
+    (a new timestamped name each time) leaves one no later run would otherwise meet."""
     name = glob.escape(out.name)
     for trash in out.parent.glob(f".{name}.trash-*"):
         shutil.rmtree(trash, ignore_errors=True)
-    for partial in out.parent.glob(f".{name}.partial-*"):
+    for partial in out.parent.glob(".*.partial-*"):
         if _writer_is_gone(partial.name.rsplit(".partial-", 1)[1]):
             shutil.rmtree(partial, ignore_errors=True)
     olds = []
