@@ -192,3 +192,13 @@ def test_trials_run_on_a_dask_cluster_by_ask_and_tell(tmp_path):
 
     m = compute_metrics(sc.simulate("ctc"))
     assert [j.rms_torque for j in m.joints] == summary["chosen"]["joints"]["rms_torque"]
+
+
+def test_a_corrupt_study_file_is_bad_input_and_left_as_it_was(tmp_path):
+    (tmp_path / "study.db").write_bytes(b"not a database at all")
+    r = subprocess.run([sys.executable, "-m", "dualadapt", "tune", "paper", "--controller", "dual", "--trials", "2",
+                        "--out", str(tmp_path)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2, r.stderr
+    assert "study.db is not a study this command can open (file is not a database)" in r.stderr
+    assert "Traceback" not in r.stderr
+    assert (tmp_path / "study.db").read_bytes() == b"not a database at all"

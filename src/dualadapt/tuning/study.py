@@ -104,12 +104,17 @@ def _open_study(out: Path, setup: TuneSetup, seed: int):
     """Create the study, or reopen it for the same definition; unfinished trials of a killed run
     are marked failed and queued again (once)."""
     import optuna
+    from sqlalchemy.exc import DatabaseError
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    storage = _storage(out)
     definition = json.dumps(setup.definition(), sort_keys=True)
-    study = optuna.create_study(study_name=STUDY_NAME, storage=storage, load_if_exists=True,
-                                directions=["minimize"] * len(setup.objectives), sampler=_sampler(setup, seed))
+    try:
+        storage = _storage(out)
+        study = optuna.create_study(study_name=STUDY_NAME, storage=storage, load_if_exists=True,
+                                    directions=["minimize"] * len(setup.objectives), sampler=_sampler(setup, seed))
+    except DatabaseError as exc:  # (not a database, or one of another program: nothing was changed)
+        raise TuneError(f"{out / 'study.db'} is not a study this command can open ({getattr(exc, 'orig', exc)}); "
+                        "move it away, or choose another --out") from None
     held = study.user_attrs.get("definition")
     if held is None:
         study.set_user_attr("definition", definition)
