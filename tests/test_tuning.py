@@ -202,3 +202,21 @@ def test_a_corrupt_study_file_is_bad_input_and_left_as_it_was(tmp_path):
     assert "study.db is not a study this command can open (file is not a database)" in r.stderr
     assert "Traceback" not in r.stderr
     assert (tmp_path / "study.db").read_bytes() == b"not a database at all"
+
+
+def test_ctrl_c_of_a_tune_with_workers_is_one_line_and_130(tmp_path):
+    """Ctrl-C reaches the whole process group: the workers leave it to the parent, which stops
+    them and says "interrupted" (no worker's traceback)."""
+    p = subprocess.Popen([sys.executable, "-m", "dualadapt", "tune", "paper", "--controller", "dual", "--trials",
+                          "400", "--workers", "2", "--out", str(tmp_path / "tune")], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True, start_new_session=True)
+    seen = []
+    for line in p.stderr:  # (until the workers run trials)
+        seen.append(line)
+        if "trials; best so far" in line and not line.startswith("[ "):
+            break
+    os.killpg(p.pid, signal.SIGINT)
+    _, rest = p.communicate(timeout=120)
+    err = "".join(seen) + rest
+    assert p.returncode == 130, err[-3000:]
+    assert "Traceback" not in err and "interrupted" in err, err[-3000:]

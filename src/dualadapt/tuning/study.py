@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import multiprocessing as mp
 import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -187,8 +188,13 @@ def run_tuning(out, setup: TuneSetup, *, trials: int, workers: int = 1, seed: in
         ctx = mp.get_context("fork")
         procs = [ctx.Process(target=_worker_main, args=(out, setup, trials, seed, k), daemon=True)
                  for k in range(workers)]
-        for p in procs:
-            p.start()
+        # SIGINT held while forking: a Ctrl-C then reaches the parent once the workers ignore it
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            for p in procs:
+                p.start()
+        finally:
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
         try:
             last = ""
             while any(p.is_alive() for p in procs):
@@ -214,6 +220,11 @@ def run_tuning(out, setup: TuneSetup, *, trials: int, workers: int = 1, seed: in
 def _worker_main(out, setup, trials, seed, worker):
     from .._forked import _die_with_parent
 
+    # Ctrl-C reaches the whole process group: the parent alone answers it (it stops the workers
+    # and says "interrupted"), so no worker prints a traceback of its own (SIGINT is held from
+    # the fork until here)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     _die_with_parent(os.getppid())
     _worker(out, setup, trials, seed, worker)
 
