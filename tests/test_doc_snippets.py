@@ -4,7 +4,10 @@ that docs/architecture.md writes a term and a friction model with is the plugin 
 
 from __future__ import annotations
 
+import os
 import re
+import subprocess
+import sys
 import tomllib
 from pathlib import Path
 
@@ -37,9 +40,22 @@ def test_there_are_snippets_to_check():
     assert len(SNIPPETS) >= 4, [name for name, _ in SNIPPETS]
 
 
+_CHECK = """
+import sys
+from dualadapt.config import dumps, load_scenario
+sc, resolved = load_scenario(sys.argv[1])
+assert sc.controllers
+with open(sys.argv[2], "w") as f:
+    f.write(dumps(resolved))
+_, again = load_scenario(sys.argv[2])
+assert again == resolved, (again, resolved)
+print("ok")
+"""
+
+
 @pytest.mark.parametrize("name, text", SNIPPETS, ids=[n for n, _ in SNIPPETS])
 def test_a_documented_snippet_validates_builds_and_round_trips(name, text, tmp_path):
-    from dualadapt.config import dumps, load_document, load_scenario
+    from dualadapt.config import dumps, load_document
 
     snippet = tomllib.loads(text)
     if "robot" in snippet and "initial" in snippet:
@@ -51,9 +67,7 @@ def test_a_documented_snippet_validates_builds_and_round_trips(name, text, tmp_p
         _plugin_from_architecture(tmp_path)
     path = tmp_path / "snippet.toml"
     path.write_text(dumps(doc))
-    sc, resolved = load_scenario(str(path))
-    assert sc.controllers, name
-    again = tmp_path / "again.toml"
-    again.write_text(dumps(resolved))
-    _, resolved_again = load_scenario(str(again))
-    assert resolved_again == resolved, name
+    # (a fresh process: its plugin registers the docs' kinds, which the test suite's own may hold)
+    r = subprocess.run([sys.executable, "-c", _CHECK, str(path), str(tmp_path / "again.toml")], capture_output=True,
+                       text=True, timeout=300, env={**os.environ, "PYTHONPATH": str(ROOT / "src")})
+    assert r.returncode == 0 and r.stdout.strip() == "ok", (name, r.stderr[-3000:])

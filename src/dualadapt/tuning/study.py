@@ -222,7 +222,9 @@ def _worker_main(out, setup, trials, seed, worker):
 
     # Ctrl-C reaches the whole process group: the parent alone answers it (it stops the workers
     # and says "interrupted"), so no worker prints a traceback of its own (SIGINT is held from
-    # the fork until here)
+    # the fork until here); the parent stops a worker with SIGTERM, which ends it at once (not
+    # the command's own handler, inherited through the fork, which raises SystemExit)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     _die_with_parent(os.getppid())
