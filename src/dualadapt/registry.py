@@ -11,11 +11,20 @@ one.
 
 from __future__ import annotations
 
-from typing import Any, Generic, TypeVar
+from typing import Any, Callable, Generic, NamedTuple, TypeVar
 
 from ._validate import unknown_name
 
-__all__ = ["Registry"]
+__all__ = ["Registry", "Entry"]
+
+
+class Entry(NamedTuple):
+    """A registered kind a scenario table names: its keys' pydantic ``schema`` and the ``build``
+    that makes the object from the validated keys."""
+
+    kind: str
+    schema: type
+    build: Callable
 
 T = TypeVar("T")
 

@@ -27,7 +27,7 @@ from pydantic import BaseModel, ConfigDict
 from ._jit import kernel
 from ._schema import PerJoint
 from ._validate import as_vector
-from .registry import Registry
+from .registry import Entry, Registry
 
 __all__ = ["Trajectory", "SumOfSines", "Sinusoid", "Quintic", "register_reference", "reference_kinds",
            "reference_builder"]
@@ -220,12 +220,7 @@ class Quintic(Trajectory):
 
 
 # -- scenario files ------------------------------------------------------------------------------
-class _Entry:
-    def __init__(self, kind, schema, build):
-        self.kind, self.schema, self.build = kind, schema, build
-
-
-_REGISTRY: Registry[_Entry] = Registry("reference")
+_REGISTRY: Registry[Entry] = Registry("reference")
 
 
 def register_reference(cls=None, *, kind: str | None = None, schema: type | None = None,
@@ -245,7 +240,7 @@ def register_reference(cls=None, *, kind: str | None = None, schema: type | None
             schema = field_schema(cls, exclude=("n",))
         names = {f.name for f in dataclasses.fields(cls)} if dataclasses.is_dataclass(cls) else set()
         build = (lambda keys, n: cls(**keys, n=n)) if "n" in names else (lambda keys, n: cls(**keys))
-    _REGISTRY.add(name, _Entry(name, schema, build), identity=cls if cls is not None else build)
+    _REGISTRY.add(name, Entry(name, schema, build), identity=cls if cls is not None else build)
     return cls
 
 

@@ -392,46 +392,34 @@ def term_spec(entry, where: tuple) -> tuple[type, dict]:
     return cls, _validated(_schema_of(cls), rest, where, f"term {kind!r}")
 
 
-def friction_spec(table, where: tuple) -> tuple[str, dict]:
-    """``(model kind, its validated coefficients)`` of a friction table."""
+def _kind_spec(table, where: tuple, what: str, field: str, default: str, builder) -> tuple[str, dict]:
+    """``(kind, its validated keys)`` of a table naming a registered ``what`` in ``field``
+    (``default`` when absent); ``builder(kind)`` gives its ``(schema, build)``."""
     key = _loc(where)
     if not isinstance(table, dict):
-        raise ValueError(f"{key}: a friction table, got {table!r}")
-    kind = table.get("model", "viscous_coulomb")
+        raise ValueError(f"{key}: a {what.split()[0]} table, got {table!r}")
+    kind = table.get(field, default)
     try:
-        schema, _ = friction_builder(kind)
+        schema, _ = builder(kind)
     except (KeyError, TypeError) as exc:
-        raise ValueError(f"{key}.model: {exc.args[0] if isinstance(exc, KeyError) else exc}") from None
-    rest = {k: v for k, v in table.items() if k != "model"}
-    return kind, _validated(schema, rest, where, f"friction model {kind!r}")
+        raise ValueError(f"{key}.{field}: {exc.args[0] if isinstance(exc, KeyError) else exc}") from None
+    rest = {k: v for k, v in table.items() if k != field}
+    return kind, _validated(schema, rest, where, f"{what} {kind!r}")
+
+
+def friction_spec(table, where: tuple) -> tuple[str, dict]:
+    """``(model kind, its validated coefficients)`` of a friction table."""
+    return _kind_spec(table, where, "friction model", "model", "viscous_coulomb", friction_builder)
 
 
 def robot_spec(table, where: tuple = ("robot",)) -> tuple[str, dict]:
     """``(robot model kind, its validated keys)`` of a ``[robot]`` table."""
-    key = _loc(where)
-    if not isinstance(table, dict):
-        raise ValueError(f"{key}: a robot table, got {table!r}")
-    kind = table.get("model", "two_link")
-    try:
-        schema, _ = robot_builder(kind)
-    except (KeyError, TypeError) as exc:
-        raise ValueError(f"{key}.model: {exc.args[0] if isinstance(exc, KeyError) else exc}") from None
-    rest = {k: v for k, v in table.items() if k != "model"}
-    return kind, _validated(schema, rest, where, f"robot model {kind!r}")
+    return _kind_spec(table, where, "robot model", "model", "two_link", robot_builder)
 
 
 def reference_spec(table, where: tuple = ("reference",)) -> tuple[str, dict]:
     """``(reference kind, its validated keys)`` of a ``[reference]`` table."""
-    key = _loc(where)
-    if not isinstance(table, dict):
-        raise ValueError(f"{key}: a reference table, got {table!r}")
-    kind = table.get("kind", "sinusoid")
-    try:
-        schema, _ = reference_builder(kind)
-    except (KeyError, TypeError) as exc:
-        raise ValueError(f"{key}.kind: {exc.args[0] if isinstance(exc, KeyError) else exc}") from None
-    rest = {k: v for k, v in table.items() if k != "kind"}
-    return kind, _validated(schema, rest, where, f"reference {kind!r}")
+    return _kind_spec(table, where, "reference", "kind", "sinusoid", reference_builder)
 
 
 def validate(doc: dict, source: str = "scenario") -> ScenarioSpec:

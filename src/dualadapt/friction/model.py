@@ -33,7 +33,7 @@ import numpy as np
 from .._linalg import as_matrix  # noqa: F401  (the views of a generated friction_call)
 from .._schema import field_schema
 from ..layout import BlockLayout, StateSpec
-from ..registry import Registry
+from ..registry import Entry, Registry
 from ..views import python_views, state_blocks
 
 __all__ = ["FrictionModel", "register_friction", "friction_kinds", "friction_builder", "flat_kernel"]
@@ -159,12 +159,7 @@ def flat_kernel(model: FrictionModel):
                         kind)
 
 
-class _Entry:
-    def __init__(self, kind, schema, build):
-        self.kind, self.schema, self.build = kind, schema, build
-
-
-_REGISTRY: Registry[_Entry] = Registry("friction model")
+_REGISTRY: Registry[Entry] = Registry("friction model")
 
 
 def register_friction(cls=None, *, kind: str | None = None, schema: type | None = None,
@@ -180,7 +175,7 @@ def register_friction(cls=None, *, kind: str | None = None, schema: type | None 
         if schema is None:
             schema = field_schema(cls, exclude=("n",))
         build = cls.from_spec
-    _REGISTRY.add(name, _Entry(name, schema, build), identity=cls if cls is not None else build)
+    _REGISTRY.add(name, Entry(name, schema, build), identity=cls if cls is not None else build)
     return cls
 
 

@@ -27,7 +27,7 @@ from typing import Callable, NamedTuple
 import numpy as np
 
 from .._validate import as_vector
-from ..registry import Registry
+from ..registry import Entry, Registry
 
 __all__ = ["ModelKernels", "RobotModel", "register_robot", "robot_kinds", "robot_builder"]
 
@@ -169,13 +169,7 @@ class RobotModel(ABC):
 
 
 # -- scenario files ------------------------------------------------------------------------------
-class _Entry(NamedTuple):
-    kind: str
-    schema: type
-    build: Callable
-
-
-_ROBOTS: Registry[_Entry] = Registry("robot model")
+_ROBOTS: Registry[Entry] = Registry("robot model")
 
 
 def register_robot(cls=None, *, kind: str | None = None, schema: type | None = None,
@@ -193,7 +187,7 @@ def register_robot(cls=None, *, kind: str | None = None, schema: type | None = N
 
         schema = field_schema(cls) if schema is None else schema
         build = lambda keys: cls(**keys)  # noqa: E731
-    _ROBOTS.add(name, _Entry(name, schema, build), identity=cls if cls is not None else build)
+    _ROBOTS.add(name, Entry(name, schema, build), identity=cls if cls is not None else build)
     return cls
 
 
