@@ -8,12 +8,13 @@ or with one worker, the jobs run in this process, one after the other, with the 
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import sys
 import traceback
 
-__all__ = ["run_jobs", "available_cpus", "usable_workers"]
+__all__ = ["run_jobs", "available_cpus", "usable_workers", "signals_held"]
 
 #: in a worker: the jobs it inherited from the run_jobs call that forked it; the one of them that
 #: waits for the gate (a multiprocessing Event), if any
@@ -29,6 +30,32 @@ def available_cpus() -> int:
         return len(os.sched_getaffinity(0))
     except AttributeError:  # pragma: no cover - not Linux
         return os.cpu_count() or 1
+
+
+#: the signals that end a command (Ctrl-C, ``kill``), held while a pool forks its workers
+_ENDING = (signal.SIGINT, signal.SIGTERM)
+
+
+@contextlib.contextmanager
+def signals_held():
+    """Hold Ctrl-C and SIGTERM in this thread while the block forks worker processes; one that
+    came meanwhile is raised when the block ends.
+
+    An interrupt raised while a process pool starts leaves the pool half made (its workers
+    forked, its manager thread not), and shutting it down then waits for good; one raised inside
+    ``os.fork``'s own handlers is reported and dropped.  Held, it waits for the pool to be whole,
+    and the pool then stops as on any interrupt.  (The forked workers inherit the held signals
+    and set their own handling: :func:`worker_of`.)"""
+    import threading
+
+    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    before = signal.pthread_sigmask(signal.SIG_BLOCK, _ENDING)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, before)
 
 
 def _die_with_parent(parent: int) -> None:
@@ -47,6 +74,10 @@ def worker_of(parent: int) -> None:
     workers, and says so in one line), and a killed parent leaves no orphan."""
     try:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
+        # the parent stops its workers with SIGTERM: it ends them at once (not the command's
+        # handler, inherited through the fork, which would unwind the worker with a traceback)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM})  # (held by the fork: signals_held)
     except ValueError:  # pragma: no cover - not this process's main thread
         pass
     _die_with_parent(parent)
@@ -64,6 +95,10 @@ def _run(index: int):
         _GATE.wait()
     try:
         return fn(*args)
+    except OSError as exc:  # (a full disk, say: the caller's environment failure, as it would be here)
+        raise OSError(exc.errno, f"{label}: {exc.strerror or exc}", exc.filename) from None
+    except MemoryError:
+        raise MemoryError(label) from None
     except BaseException as exc:  # noqa: BLE001 - sent back whole, whatever it is
         # (as text: some exceptions do not survive pickling, and the label says which job failed)
         raise RuntimeError(f"{label}: {type(exc).__name__}: {exc}\n{traceback.format_exc()}") from None
@@ -92,8 +127,10 @@ def run_jobs(jobs: list, workers: int, meanwhile=None) -> list:
 
     ``workers`` is capped by :func:`available_cpus` and the number of jobs.  A job that raises
     fails the call with a RuntimeError naming its ``label`` (the remaining jobs are cancelled);
-    workers ignore Ctrl-C (the parent stops the pool) and die with the parent.  Each call has its
-    own pool and job list, so concurrent calls from several threads do not mix."""
+    a job's OSError or MemoryError is raised as such (the caller's environment failure, as it
+    would be in this process); workers ignore Ctrl-C (the parent stops the pool) and die with the
+    parent.  Each call has its own pool and job list, so concurrent calls from several threads do
+    not mix."""
     workers = usable_workers(workers, len(jobs))
     if workers <= 1:
         if meanwhile is not None:
@@ -109,7 +146,8 @@ def run_jobs(jobs: list, workers: int, meanwhile=None) -> list:
     # the jobs reach the workers as the initializer's arguments: with fork, inherited, not pickled
     with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init,
                              initargs=(jobs, os.getpid(), held, gate)) as ex:
-        futures = [ex.submit(_run, i) for i in range(len(jobs))]
+        with signals_held():  # (submit forks the workers)
+            futures = [ex.submit(_run, i) for i in range(len(jobs))]
         out = []
         try:
             if meanwhile is not None:  # (every worker is forked by now: submit forks them)
@@ -124,6 +162,10 @@ def run_jobs(jobs: list, workers: int, meanwhile=None) -> list:
                 except BrokenProcessPool as exc:
                     raise RuntimeError(f"{label}: a worker process died ({exc})") from None
         except BaseException:
+            # (an interrupt, or a job that failed: the others are not waited for; _processes is
+            # the executor's own table of its workers, which it has no public call to stop)
+            for proc in list((getattr(ex, "_processes", None) or {}).values()):
+                proc.terminate()
             ex.shutdown(wait=True, cancel_futures=True)
             raise
         return out

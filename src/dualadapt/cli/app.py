@@ -75,7 +75,7 @@ def _saved_traceback() -> str:
 def main(ctx, imports):
     """Dual adaptive control of robot manipulators: run the paper's study, compare controllers,
     benchmark the simulator."""
-    _exit_cleanly_on_sigterm(ctx)
+    _signals_end_the_command(ctx)
     if imports:
         from ..plugins import PluginError, canonical, load_plugin
 
@@ -91,16 +91,40 @@ def _terminated(signum, frame):
     raise SystemExit(128 + signum)
 
 
-def _exit_cleanly_on_sigterm(ctx) -> None:
+def _signals_end_the_command(ctx) -> None:
     """``kill <pid>`` (SIGTERM) ends a command as Ctrl-C does: the result folder being written is
-    removed, a study's finished rows are kept (exit status 143).  Restored when the command ends."""
+    removed, a study's finished rows are kept (exit status 143).  And neither is lost where it
+    lands in code that cannot raise it (Python reports such an exception and drops it: a handler
+    of ``os.fork``, a callback from C such as the compiler's): it is delivered again, to stop the
+    command at its next step.  Both restored when the command ends."""
     import signal
     import threading
 
     if threading.current_thread() is not threading.main_thread():
         return
     previous = signal.signal(signal.SIGTERM, _terminated)
-    ctx.call_on_close(lambda: signal.signal(signal.SIGTERM, previous))
+    hook = sys.unraisablehook
+
+    main_thread = threading.main_thread().ident
+
+    def deliver_again(unraisable):
+        # (sent from another thread, a moment later: raised in here, it would be dropped once
+        # more; should it land in such code again, it comes back here)
+        exc = unraisable.exc_value
+        if isinstance(exc, KeyboardInterrupt):
+            threading.Timer(0.01, signal.pthread_kill, (main_thread, signal.SIGINT)).start()
+        elif isinstance(exc, SystemExit) and exc.code == 128 + signal.SIGTERM:
+            threading.Timer(0.01, signal.pthread_kill, (main_thread, signal.SIGTERM)).start()
+        else:
+            hook(unraisable)
+
+    sys.unraisablehook = deliver_again
+
+    def restore():
+        signal.signal(signal.SIGTERM, previous)
+        sys.unraisablehook = hook
+
+    ctx.call_on_close(restore)
 
 
 for _command in (scenarios_cmd, show_cmd, validate_cmd, run_cmd, montecarlo_cmd, sweep_cmd, study_group, tune_cmd,

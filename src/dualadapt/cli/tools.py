@@ -62,7 +62,7 @@ def tune_cmd(scenario, controller, trials, out, workers, robust, objectives, see
         out = default_folder("tune", sc.name, controller)
     if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not (out / "study.db").exists())):
         bad_input(f"--out {out} exists and holds no tuning study; choose another folder")
-    check_out(out)
+    check_out(out, need_bytes=300_000 + 10_000 * trials)  # (the study, ~10 kB a trial, its figures and report)
     click.echo(f"tuning {controller} on {sc.name}: " + ", ".join(f"{g.name} in [{g.low:.3g}, {g.high:.3g}]"
                                                            + (" (x the scenario's)" if g.factor else "")
                                                            for g in setup.gains), err=True)
@@ -84,9 +84,9 @@ def tune_cmd(scenario, controller, trials, out, workers, robust, objectives, see
     except TuneError as exc:
         bad_input(str(exc))
     finally:
+        click.echo("", err=True)  # (ends the progress line, also before an error)
         if pool is not None:
             pool.close()
-    click.echo("", err=True)
     click.echo(format_summary(summary))
     click.echo(f"wrote {out / 'best.toml'} and {out / 'report.html'}")
 
@@ -177,10 +177,13 @@ def excite_cmd(scenario, out, harmonics, period, q_range, dq_max, ddq_max, frict
                    "warm runs, step API, Panda and the cold first `run paper`, in fresh processes, alternated.")
 @click.option("--rounds", type=click.IntRange(1, 100), default=3, show_default=True,
               help="With --baseline: fresh processes per side (the best of each is compared).")
+@click.option("--ab-montecarlo", "ab_samples", type=click.IntRange(0, 100_000), default=1000, show_default=True,
+              help="With --baseline: also time the whole `dualadapt montecarlo paper --n N --controllers dual,ctc` "
+                   "(figures included) on each side, alternated, with the machine's load; 0 skips.")
 @click.option("--studies", is_flag=True,
               help="Also time `dualadapt study learning` (with an empty compilation cache and a filled one) and "
                    "`dualadapt tune paper --controller dual --trials 200` in fresh processes (a few minutes).")
-def bench_cmd(repeat, json_path, no_cold, mc_samples, baseline, rounds, studies):
+def bench_cmd(repeat, json_path, no_cold, mc_samples, baseline, rounds, ab_samples, studies):
     """Time the simulator against a NumPy loop, solve_ivp and two hand-written numba loops (the
     calibration loop and the fused dual law), measured in the same run."""
     from ..bench.compare import check_checkout, compare_checkouts, format_comparison
@@ -197,7 +200,8 @@ def bench_cmd(repeat, json_path, no_cold, mc_samples, baseline, rounds, studies)
     data = run_benchmarks(repeat=repeat, cold=not no_cold, mc_samples=mc_samples, studies=studies)
     click.echo(format_report(data))  # first: a failed write below does not lose the figures
     if baseline is not None:
-        data["comparison"] = compare_checkouts(baseline, rounds=rounds, repeat=repeat, cold=not no_cold)
+        data["comparison"] = compare_checkouts(baseline, rounds=rounds, repeat=repeat, cold=not no_cold,
+                                               montecarlo=ab_samples)
         click.echo("\n" + format_comparison(data["comparison"]))
     if json_path is not None:
         click.echo(f"wrote {write_json(data, json_path)}")

@@ -76,9 +76,12 @@ class LocalPool:
                                           initargs=(os.getpid(),)) if workers > 1 else None
 
     def submit(self, fn, *args):
+        from .._forked import signals_held
+
         if self._ex is None:  # one worker: run here, when as_completed asks for it
             return (fn, args)
-        return self._ex.submit(fn, *args)
+        with signals_held():  # (a submit may fork a worker)
+            return self._ex.submit(fn, *args)
 
     def as_completed(self, futures):
         if self._ex is not None:

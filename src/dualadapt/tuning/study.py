@@ -4,7 +4,9 @@ number has finished; then the outputs (:mod:`~dualadapt.tuning.report`)."""
 
 from __future__ import annotations
 
+import errno
 import json
+import logging
 import multiprocessing as mp
 import os
 import signal
@@ -63,6 +65,7 @@ def _objective(setup: TuneSetup, n_trials: int):
         if len(ahead) >= n_trials:
             trial.study.stop()
             raise optuna.TrialPruned("the study has its trials")
+        trial.set_user_attr("owner", _OWNER)  # (a trial of a live command is not requeued by another)
         values = {g.name: trial.suggest_float(g.name, g.low, g.high, log=g.log) for g in setup.gains}
         r = setup.evaluate(values)
         trial.set_constraint("feasible", 0.0 if r["feasible"] else 1.0)
@@ -101,20 +104,42 @@ def _stop_at(n_trials: int):
                                                             optuna.trial.TrialState.RUNNING))
 
 
+#: the command whose trials these are: the process that opened the study (its workers are forked)
+_OWNER = os.getpid()
+
+
+def _alive(pid) -> bool:
+    try:
+        os.kill(int(pid), 0)
+    except (OSError, ValueError, TypeError):
+        return False
+    return True
+
+
 def _open_study(out: Path, setup: TuneSetup, seed: int):
     """Create the study, or reopen it for the same definition; unfinished trials of a killed run
-    are marked failed and queued again (once)."""
+    are marked failed and queued again (once).  Another command at work on the same folder is
+    joined: its running trials are left to it, and the trials are shared until there are enough."""
     import optuna
     from sqlalchemy.exc import DatabaseError
 
+    from ..report.output import folder_lock
+
+    global _OWNER
+    _OWNER = os.getpid()
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     definition = json.dumps(setup.definition(), sort_keys=True)
     try:
-        storage = _storage(out)
-        study = optuna.create_study(study_name=STUDY_NAME, storage=storage, load_if_exists=True,
-                                    directions=["minimize"] * len(setup.objectives), sampler=_sampler(setup, seed))
+        with folder_lock(out):  # (two commands starting at once: one creates the study, the other opens it)
+            storage = _storage(out)
+            study = optuna.create_study(study_name=STUDY_NAME, storage=storage, load_if_exists=True,
+                                        directions=["minimize"] * len(setup.objectives),
+                                        sampler=_sampler(setup, seed))
     except DatabaseError as exc:  # (not a database, or one of another program: nothing was changed)
-        raise TuneError(f"{out / 'study.db'} is not a study this command can open ({getattr(exc, 'orig', exc)}); "
+        reason = str(getattr(exc, "orig", exc))
+        if "disk is full" in reason or "disk I/O" in reason:
+            raise OSError(errno.ENOSPC, f"the disk of {out} is full ({reason})") from None
+        raise TuneError(f"{out / 'study.db'} is not a study this command can open ({reason}); "
                         "move it away, or choose another --out") from None
     held = study.user_attrs.get("definition")
     if held is None:
@@ -124,6 +149,8 @@ def _open_study(out: Path, setup: TuneSetup, seed: int):
         raise TuneError(f"{out} holds a study of another scenario, controller or search space; choose another "
                         f"--out")
     for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
+        if _alive(t.user_attrs.get("owner")):
+            continue  # (another command's, at work)
         storage.set_trial_state_values(t._trial_id, optuna.trial.TrialState.FAIL)
         if set(t.params) == {g.name for g in setup.gains}:  # (one killed before it drew its gains never ran)
             study.enqueue_trial(t.params, user_attrs={"default": bool(t.user_attrs.get("default")),
@@ -168,12 +195,52 @@ def run_tuning(out, setup: TuneSetup, *, trials: int, workers: int = 1, seed: in
     """Run (or resume) the study in ``out`` until ``trials`` trials have finished, then write the
     outputs (``best.toml`` from the scenario document ``original``, every controller kept; default
     the tuned one alone); returns the summary (``tune.json``).  With ``pool`` (a
-    :class:`~dualadapt.studies.pools.DaskPool`) the trials run on it, ``workers`` at a time."""
-    import optuna
-
+    :class:`~dualadapt.studies.pools.DaskPool`) the trials run on it, ``workers`` at a time.  A
+    full disk raises OSError (ENOSPC), the trials finished kept."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     study = _open_study(out, setup, seed)
+    try:
+        _run_trials(out, study, setup, trials=trials, workers=workers, seed=seed, progress=progress, pool=pool)
+    except Exception as exc:
+        if _disk_full(exc):
+            raise _DiskFull(out) from None
+        raise
+    from ..report.output import folder_lock
+    from .report import write_outputs
+
+    with folder_lock(out):  # (two commands ending on one folder write one after the other)
+        return write_outputs(out, setup, study, original=original)
+
+
+#: a tuning worker's exit status where the study's disk is full (ENOSPC)
+_EXIT_DISK_FULL = 28
+
+
+def _disk_full(exc: BaseException) -> bool:
+    """Whether ``exc`` (or an exception it was raised from: Optuna wraps SQLite's) is a full disk."""
+    while exc is not None:
+        if (isinstance(exc, OSError) and exc.errno == errno.ENOSPC) or "database or disk is full" in str(exc):
+            return True
+        exc = exc.__cause__ or exc.__context__
+    return False
+
+
+def _end_on_disk_full(record: logging.LogRecord) -> bool:
+    """A worker's log filter: a record of a full disk ends the worker (its parent says it once)."""
+    if record.exc_info and _disk_full(record.exc_info[1]):
+        os._exit(_EXIT_DISK_FULL)
+    return True
+
+
+def _DiskFull(out: Path) -> OSError:  # noqa: N802 - builds the exception, as a class would
+    return OSError(errno.ENOSPC, "the disk is full; the trials finished are kept in study.db: free some space and "
+                                 "run the same command again to go on", str(out))
+
+
+def _run_trials(out: Path, study, setup: TuneSetup, *, trials: int, workers: int, seed: int, progress, pool) -> None:
+    import optuna
+
     done = optuna.trial.TrialState.COMPLETE
     workers = max(1, min(int(workers), trials))
     if pool is not None:
@@ -210,11 +277,10 @@ def run_tuning(out, setup: TuneSetup, *, trials: int, workers: int = 1, seed: in
                     p.terminate()
                 p.join()
         failed = [p.exitcode for p in procs if p.exitcode not in (0, None)]
+        if failed and all(code == _EXIT_DISK_FULL for code in failed):
+            raise _DiskFull(out)
         if failed:
             raise RuntimeError(f"a tuning worker failed (exit {failed[0]}); rerun the command to resume the study")
-    from .report import write_outputs
-
-    return write_outputs(out, setup, study, original=original)
 
 
 def _worker_main(out, setup, trials, seed, worker):
@@ -228,7 +294,14 @@ def _worker_main(out, setup, trials, seed, worker):
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     _die_with_parent(os.getppid())
-    _worker(out, setup, trials, seed, worker)
+    for handler in logging.getLogger("optuna").handlers:  # (before Optuna logs it with its traceback)
+        handler.addFilter(_end_on_disk_full)
+    try:
+        _worker(out, setup, trials, seed, worker)
+    except Exception as exc:
+        if _disk_full(exc):  # (said once, by the parent, from this exit status)
+            os._exit(_EXIT_DISK_FULL)
+        raise
 
 
 def _progress_line(study, trials: int, setup: TuneSetup) -> str:
