@@ -312,14 +312,19 @@ def test_a_run_too_large_for_memory_is_refused_before_it_starts(tmp_path):
     assert r.exit_code == 0, r.output
 
 
-def test_a_study_too_large_for_its_workers_memory_is_refused_and_told_what_fits(tmp_path):
+def test_a_study_too_large_for_its_workers_memory_is_refused_and_a_long_one_is_not(tmp_path):
+    """A study's sample keeps its metrics, not its series: a horizon that a `run` could not hold
+    in 1 GB (t_final = 1000 s) is no reason to refuse it; more workers than the memory allows are."""
     out = tmp_path / "study"
-    r = CliRunner().invoke(main, ["montecarlo", "paper", "--n", "4", "--workers", "2", "--max-memory", "1",
+    r = CliRunner().invoke(main, ["montecarlo", "paper", "--n", "4", "--workers", "2", "--max-memory", "0.2",
                                   "--set", "t_final=1000", "--out", str(out)])
     assert r.exit_code == 2 and "this study's 2 workers would hold about" in r.output
-    assert "the limit is 1.0 GB" in r.output and not out.exists()
-    k = int(re.search(r"--set record_every=(\d+)", r.output).group(1))
-    assert k > 1 and 1_000_000 % k == 0
+    assert "the limit is 200.0 MB" in r.output and "use fewer --workers" in r.output and not out.exists()
+    from dualadapt.cli.studies import _check_study_memory
+    from dualadapt.config import load_scenario
+
+    sc, _ = load_scenario("paper", ["t_final=1000"])
+    _check_study_memory(sc, 2, 1.0)  # (no SystemExit: two workers of metrics fit in 1 GB)
 
 
 def test_a_study_that_records_every_kth_step_has_the_full_records_table(tmp_path):

@@ -458,3 +458,25 @@ def test_the_table_is_exported_as_parquet_with_the_csvs_values(tmp_path):
         for k, v in a.items():
             if k.startswith("rms_error") or k == "diverged_at":
                 assert b[k] == (None if v == "" else float(v)), k
+
+
+@pytest.mark.parametrize("sets", [SHORT, SHORT + ["control.period=0.002", "sensor.q_noise=1e-4"]],
+                         ids=["continuous", "sampled"])
+def test_a_samples_rows_are_the_metrics_of_its_full_record(sets):
+    """A sample keeps no series (its metrics are taken over every step in the loop): its row holds
+    the numbers a full record's metrics give."""
+    from dualadapt.config import build, validate
+    from dualadapt.metrics import METRIC_NAMES, compute_metrics
+
+    s = spec(n=3, sets=sets)
+    rows = {r["controller"]: r for r in mc.run_sample(mc._spec_json(s), 2)}
+    sc = build(validate(s.sample_document(2)[0]))
+    for c in sc.controllers:
+        full = compute_metrics(sc.simulate(c.name, record_every=1))
+        for j, jm in enumerate(full.joints):
+            for k in METRIC_NAMES:
+                want, got = getattr(jm, k), rows[c.name][f"{k}_{j + 1}"]
+                if want is None:
+                    assert got == "", (c.name, k)
+                else:
+                    assert float(got) == pytest.approx(want, rel=1e-9, abs=1e-15), (c.name, k, j)

@@ -77,6 +77,12 @@ class Scenario:
                              f"kg m^2, speeds up to {speed:.3g} rad/s); the scenario has dt = {dt:g} s")
 
     @property
+    def n_steps(self) -> int:
+        """A run's steps of ``dt``, or its control samples for a digital controller: the rows a
+        full record holds, less the first (``record_every`` divides it)."""
+        return int(round(self.t_final / (self.dt if self.control_period is None else self.control_period)))
+
+    @property
     def record_step(self) -> float:
         """The time between a run's recorded rows: the control period of a digital controller,
         else the step ``dt``, times ``record_every``."""

@@ -24,6 +24,8 @@ def main(argv=None) -> int:
     ap.add_argument("--baseline", type=Path, help="also compare with this checkout of another commit (a git worktree)")
     ap.add_argument("--rounds", type=int, default=3,
                     help="alternated fresh processes per side with --baseline (default 3)")
+    ap.add_argument("--ab-montecarlo", type=int, default=1000,
+                    help="with --baseline, also the whole montecarlo command of N samples on each side (0: skip)")
     args = ap.parse_args(argv)
     if args.repeat < 1:
         ap.error(f"--repeat must be at least 1, got {args.repeat}")
@@ -42,7 +44,7 @@ def main(argv=None) -> int:
     print(format_report(data), flush=True)  # first: a failed write below does not lose the figures
     if args.baseline is not None:
         data["comparison"] = compare_checkouts(args.baseline, rounds=args.rounds, repeat=args.repeat,
-                                               cold=not args.no_cold)
+                                               cold=not args.no_cold, montecarlo=max(0, args.ab_montecarlo))
         print("\n" + format_comparison(data["comparison"]), flush=True)
     if args.json is not None:
         print(f"wrote {write_json(data, args.json)}")

@@ -62,7 +62,11 @@ _AB_ROWS = (("warm_dual", "warm paper run, dual", 1e3, "ms"),
             ("warm_fuzzy", "warm paper run, fuzzy", 1e3, "ms"), ("warm_ctc", "warm paper run, ctc", 1e3, "ms"),
             ("step_api_two_link_dual", "step API, two-link dual", 1e6, "us"),
             ("panda_dual", "panda 20 s run, dual", 1.0, "s"),
-            ("cold_run_paper", "cold `dualadapt run paper`", 1.0, "s"))
+            ("cold_run_paper", "cold `dualadapt run paper`", 1.0, "s"),
+            ("montecarlo_command", "`dualadapt montecarlo paper`", 1.0, "s"))
+
+#: the Monte-Carlo command timed whole (start-up, samples, table, figures, report), as a user runs it
+MONTECARLO_ARGS = ("montecarlo", "paper", "--controllers", "dual,ctc", "--quiet")
 
 
 def _this_checkout() -> Path:
@@ -100,11 +104,15 @@ def _in_checkout(src: Path, args: list, env: dict | None = None) -> str:
     return out.stdout
 
 
-def compare_checkouts(baseline, *, rounds: int = 3, repeat: int = 7, cold: bool = True, panda: bool = True) -> dict:
+def compare_checkouts(baseline, *, rounds: int = 3, repeat: int = 7, cold: bool = True, panda: bool = True,
+                      montecarlo: int = 1000) -> dict:
     """The same measurements of this checkout and of ``baseline`` (another checkout, e.g. a git
     worktree of an earlier commit), each in fresh processes, the two alternated ``rounds``
-    times; the best of each.  Returns ``{"baseline": label, "this": label, "rows": {key:
-    {"baseline": s, "this": s, "ratio": this / baseline}}}``."""
+    times; the best of each.  With ``montecarlo`` (samples; 0: not) also the whole command
+    ``dualadapt montecarlo paper --n N --controllers dual,ctc`` with its figures, each side's loops
+    loaded from its own cache (filled by a short study first), and the machine's load (1-minute
+    average) read before each of them.  Returns ``{"baseline": label, "this": label, "rows": {key:
+    {"baseline": s, "this": s, "ratio": this / baseline}}, "load_1min": [min, max]}``."""
     base_root = check_checkout(baseline)
     this_root = _this_checkout()
     try:
@@ -113,7 +121,13 @@ def compare_checkouts(baseline, *, rounds: int = 3, repeat: int = 7, cold: bool 
         panda = False
     snippet = _AB_SNIPPET.replace("REPEAT", str(int(repeat))).replace("PANDA", str(bool(panda)))
     best: dict = {"baseline": {}, "this": {}}
+    loads = []
     with tempfile.TemporaryDirectory(prefix="dualadapt-bench-ab-") as tmp:
+        if montecarlo:  # (each side compiles the loops its studies run, untimed)
+            for side, root in (("baseline", base_root), ("this", this_root)):
+                _in_checkout(root / "src", ["-m", "dualadapt", *MONTECARLO_ARGS, "--n", "4", "--out",
+                                            str(Path(tmp) / f"mc-warm-{side}")],
+                             dict(os.environ, NUMBA_CACHE_DIR=str(Path(tmp) / f"cache-{side}")))
         for r in range(rounds):
             for side, root in (("baseline", base_root), ("this", this_root)):
                 src = root / "src"
@@ -126,12 +140,19 @@ def compare_checkouts(baseline, *, rounds: int = 3, repeat: int = 7, cold: bool 
                     _in_checkout(src, ["-m", "dualadapt", "run", "paper", "--quiet", "--out", str(cache / "run")],
                                  dict(os.environ, NUMBA_CACHE_DIR=str(cache / "numba")))
                     values["cold_run_paper"] = time.perf_counter() - t0
+                if montecarlo:
+                    loads.append(os.getloadavg()[0])
+                    t0 = time.perf_counter()
+                    _in_checkout(src, ["-m", "dualadapt", *MONTECARLO_ARGS, "--n", str(int(montecarlo)), "--out",
+                                       str(Path(tmp) / f"mc-{side}-{r}")], env)
+                    values["montecarlo_command"] = time.perf_counter() - t0
                 for k, v in values.items():
                     best[side][k] = min(v, best[side].get(k, math.inf))
     rows = {k: {"baseline": best["baseline"][k], "this": best["this"][k],
                 "ratio": best["this"][k] / best["baseline"][k]}
             for k, *_ in _AB_ROWS if k in best["baseline"] and k in best["this"]}
-    return {"baseline": _checkout_label(base_root), "this": _checkout_label(this_root), "rounds": rounds, "rows": rows}
+    return {"baseline": _checkout_label(base_root), "this": _checkout_label(this_root), "rounds": rounds, "rows": rows,
+            "montecarlo_samples": int(montecarlo), "load_1min": [min(loads), max(loads)] if loads else None}
 
 
 def format_comparison(ab: dict) -> str:
@@ -143,6 +164,10 @@ def format_comparison(ab: dict) -> str:
             r = ab["rows"][key]
             lines.append(f"  {label:<30} {r['baseline'] * scale:>8.2f} {unit:<2} {r['this'] * scale:>8.2f} {unit:<2} "
                          f"{r['ratio']:>13.3f}x")
+    if ab.get("load_1min"):
+        lo, hi = ab["load_1min"]
+        lines.append(f"  (montecarlo: --n {ab['montecarlo_samples']} --controllers dual,ctc, figures included; machine "
+                     f"load {lo:.2f}-{hi:.2f} before those runs, 1-minute average, on {os.cpu_count()} CPUs)")
     return "\n".join(lines)
 
 

@@ -14,6 +14,10 @@ from .mujoco import format_mujoco
 __all__ = ["format_report", "check_json_path", "write_json"]
 
 
+def _met(ok: bool) -> str:
+    return ": met" if ok else ": NOT MET"
+
+
 def format_report(data: dict) -> str:
     """The benchmark table as text."""
     lines = [f"dualadapt benchmark: {data['scenario']}  (python {data['machine']['python']}, "
@@ -46,14 +50,22 @@ def format_report(data: dict) -> str:
                              f"(target: + 15 us)")
     m = data.get("montecarlo")
     if m:
+        tg = data["targets"]
         lines += ["", f"Monte-Carlo, paper, dual + ctc, {m['samples']} samples "
-                      f"({m['simulations']} simulations of 20 s):"]
+                      f"({m['simulations']} simulations of 20 s), 1 and 2 workers alternated, best of "
+                      f"{m.get('rounds', 1)} (machine load {m['load_1min'][0]:.2f}-{m['load_1min'][1]:.2f}, "
+                      f"1-minute average, on {os.cpu_count()} CPUs):"]
         for w in (1, 2):
             w_key = w if w in m["seconds"] else str(w)
             lines.append(f"  {w} worker{'s' if w > 1 else ' '}: {m['seconds'][w_key]:.1f} s "
                          f"(1000 samples: {m['projected_1000_samples_s'][w_key]:.0f} s)")
-        lines.append(f"  speed-up with 2 workers: {m['speedup_2_workers']:.2f}x "
-                     f"(target: 1000 samples in {data['targets']['montecarlo_1000_samples_2_workers_s']:.0f} s)")
+        speedup, want = m["speedup_2_workers"], tg["montecarlo_speedup_2_workers"]
+        lines.append(f"  speed-up with 2 workers: {speedup:.2f}x (target: {want:.1f}x{_met(speedup >= want)}; "
+                     f"1000 samples in {tg['montecarlo_1000_samples_2_workers_s']:.0f} s)")
+        lines.append(f"  a sample: {m['sample_s'] * 1e3:.1f} ms, its two simulations alone "
+                     f"{m['sample_simulations_s'] * 1e3:.1f} ms: {100 * m['sample_overhead']:+.1f} % around them "
+                     f"(target: at most {100 * tg['montecarlo_sample_overhead']:.0f} %"
+                     f"{_met(m['sample_overhead'] <= tg['montecarlo_sample_overhead'])})")
     st = data.get("studies")
     if st:
         tg = data["targets"]

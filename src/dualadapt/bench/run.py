@@ -4,6 +4,7 @@ the same answer.  Its figures are printed by :mod:`~dualadapt.bench.report`."""
 
 from __future__ import annotations
 
+import math
 import os
 import statistics
 import subprocess
@@ -274,24 +275,45 @@ def _panda_rows(base: float) -> list:
     return rows
 
 
-def _montecarlo(samples: int) -> dict:
-    """``samples`` Monte-Carlo samples of the paper (dual and ctc) on 1 and on 2 workers."""
-    from ..config import load_scenario
+def _montecarlo(samples: int, rounds: int = 3) -> dict:
+    """``samples`` Monte-Carlo samples of the paper (dual and ctc) on 1 and on 2 workers, the two
+    alternated ``rounds`` times (the best of each, so that a busy moment of the machine does not
+    pass for the pool's cost), with the machine's load beside them; and a sample's own cost against
+    that of its simulations alone (the per-sample overhead: scenario, table row, metrics)."""
+    from ..config import build, load_scenario, validate
     from ..studies import montecarlo as mc
 
     _, doc = load_scenario("paper")
     doc["controllers"] = [c for c in doc["controllers"] if c["name"] in ("dual", "ctc")]
     spec = mc.make_spec(doc, seed=0, n=samples, perturb=doc["montecarlo"]["perturb"])
     mc.keep_freed_memory()  # as the command line does: the one-worker runs happen in this process
-    out = {}
-    for workers in (1, 2):
-        with tempfile.TemporaryDirectory(prefix="dualadapt-bench-mc-") as d:
-            t0 = time.perf_counter()
-            mc.run_study(spec, Path(d) / "study", workers=workers)
-            out[workers] = time.perf_counter() - t0
-    return {"samples": samples, "simulations": 2 * samples, "seconds": out,
-            "projected_1000_samples_s": {w: t * 1000 / samples for w, t in out.items()},
-            "speedup_2_workers": out[1] / out[2]}
+    best = {1: math.inf, 2: math.inf}
+    loads = []
+    for _ in range(rounds):
+        for workers in (1, 2):
+            loads.append(os.getloadavg()[0])
+            with tempfile.TemporaryDirectory(prefix="dualadapt-bench-mc-") as d:
+                t0 = time.perf_counter()
+                mc.run_study(spec, Path(d) / "study", workers=workers)
+                best[workers] = min(best[workers], time.perf_counter() - t0)
+    # a sample against its simulations alone, alternated sample by sample, in this process
+    sj = mc._spec_json(spec)
+    whole, sims = [], []
+    for i in range(min(samples, 40)):
+        t0 = time.perf_counter()
+        mc.run_sample(sj, i)
+        whole.append(time.perf_counter() - t0)
+        sc = build(validate(spec.sample_document(i)[0]))
+        t0 = time.perf_counter()
+        for c in sc.controllers:
+            sc.simulate(c.name, record_every=sc.n_steps)
+        sims.append(time.perf_counter() - t0)
+    overhead = statistics.median(whole) / statistics.median(sims) - 1.0
+    return {"samples": samples, "simulations": 2 * samples, "seconds": best, "rounds": rounds,
+            "load_1min": [min(loads), max(loads)],
+            "projected_1000_samples_s": {w: t * 1000 / samples for w, t in best.items()},
+            "speedup_2_workers": best[1] / best[2], "sample_overhead": overhead,
+            "sample_s": statistics.median(whole), "sample_simulations_s": statistics.median(sims)}
 
 
 def _studies() -> dict:
@@ -395,7 +417,8 @@ def run_benchmarks(*, repeat: int = 7, numpy_seconds: float = 2.0, cold: bool = 
         "studies": studies_info,
         "mujoco": mujoco_info,
         "targets": {"warm_dual_s": 0.020, "cold_first_call_s": 3.0, "step_api_us": 20.0, "panda_run_s": 3.0,
-                    "montecarlo_1000_samples_2_workers_s": 30.0, "learning_study_s": 120.0,
+                    "montecarlo_1000_samples_2_workers_s": 30.0, "montecarlo_speedup_2_workers": 1.8,
+                    "montecarlo_sample_overhead": 0.10, "learning_study_s": 120.0,
                     "tune_200_trials_s": 60.0},
         "reference": reference,
         "fused_dual": fused,

@@ -11,7 +11,7 @@ import click
 
 from .._forked import available_cpus
 from ..report.output import default_folder
-from .common import SET_HELP, FiniteRange, bad_input, check_out, fewer_rows, load
+from .common import SET_HELP, FiniteRange, bad_input, check_out, load
 
 __all__ = ["montecarlo_cmd", "sweep_cmd", "study_group"]
 
@@ -41,9 +41,12 @@ def _study_options(fn):
 
 def _check_study_memory(sc, workers: int, max_memory: float | None) -> None:
     """Refuse (exit 2) a study on local workers that would hold more than the limit: each worker
-    holds one run at a time (the largest controller's, about as a ``run`` of it would)."""
+    holds one run at a time (the largest controller's), which keeps its metrics and two rows."""
+    import dataclasses
+
     from ..report.output import memory_limit, run_memory_estimate, size_text
 
+    sc = dataclasses.replace(sc, record_every=sc.n_steps)  # (as a sample runs it: run_sample)
     names = [c.name for c in sc.controllers]
     largest = max(names, key=lambda name: run_memory_estimate(sc, [name]))
     each = run_memory_estimate(sc, [largest])
@@ -51,10 +54,8 @@ def _check_study_memory(sc, workers: int, max_memory: float | None) -> None:
     if workers * each <= limit:
         return
     bad_input(f"this study's {workers} workers would hold about {size_text(workers * each)} in memory (each runs "
-               f"one sample at a time, {largest} the largest: about {size_text(each)}, T = {sc.t_final:g} s, a row "
-               f"every {sc.record_step:g} s); the limit is {size_text(limit)}: "
-               f"{fewer_rows(sc, [largest], limit / workers)}use fewer --workers, shorten t_final, or raise "
-               f"--max-memory")
+               f"one sample at a time, {largest} the largest: about {size_text(each)}, T = {sc.t_final:g} s, its "
+               f"metrics kept); the limit is {size_text(limit)}: use fewer --workers, or raise --max-memory")
 
 
 def _run_study(kind, scenario, sets, controllers, out, workers, scheduler, dask_local, no_figures, quiet, make,
@@ -86,7 +87,7 @@ def _run_study(kind, scenario, sets, controllers, out, workers, scheduler, dask_
 
         _check_study_memory(build(validate(spec.document)), min(workers or available_cpus(), spec.n_samples),
                             max_memory)
-    check_out(out)
+    check_out(out, need_bytes=mc.study_size_estimate(spec, sc.plant.n_joints, figures=not no_figures))
     pool = None
     try:
         if scheduler or dask_local:
@@ -133,7 +134,7 @@ def _run_study(kind, scenario, sets, controllers, out, workers, scheduler, dask_
             from ..studies.report import write_study_report
 
             with folder_lock(out):  # (two commands ending on one folder draw one after the other)
-                figs = write_study_figures(out, table, spec, n_joints)
+                figs = write_study_figures(out, table, spec, n_joints, workers=available_cpus())
                 write_study_report(out, spec, summary, figs, n_joints, elapsed, table)
     if not quiet:
         if spec.grid:

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import copy
 import csv
+import errno
 import functools
 import hashlib
 import itertools
@@ -61,7 +62,8 @@ from .pools import DaskPool, LocalPool, PoolError, keep_freed_memory
 from .table import StudyTable
 
 __all__ = ["Perturbation", "parse_perturbation", "parse_sweep", "StudySpec", "make_spec", "run_study", "run_sample",
-           "summarize", "format_summary", "StudyError", "LocalPool", "DaskPool", "PoolError", "keep_freed_memory"]
+           "summarize", "format_summary", "study_size_estimate", "StudyError", "LocalPool", "DaskPool", "PoolError",
+           "keep_freed_memory"]
 
 
 
@@ -180,6 +182,15 @@ class StudySpec:
 MAX_SAMPLES = 1_000_000
 
 
+def study_size_estimate(spec: StudySpec, n_joints: int, *, figures: bool = True) -> int:
+    """Bytes a study writes into its folder, about: a row per sample and controller in its table
+    (SQLite, CSV and Parquet together, ~0.4 kB and ~1.8 kB a joint: measured on the paper's
+    study, 9.2 MB for 1000 samples of two controllers) and, with figures, ~0.12 MB a figure and
+    the report."""
+    rows = spec.n_samples * len(spec.document["controllers"])
+    return rows * (400 + 1800 * n_joints) + (14 * 120_000 + 100_000) * bool(figures)
+
+
 def make_spec(document: dict, *, seed: int = 0, n: int = 0, perturb: Iterable[str] = (),
               vary: Iterable[str] = ()) -> StudySpec:
     """Check the perturbations / sweep against the document; raises :class:`StudyError`."""
@@ -252,7 +263,7 @@ def run_sample(spec_json: str, index: int) -> list[dict]:
     for c in sc.controllers:
         if c.name not in run:
             continue
-        m = compute_metrics(sc.simulate(c.name))
+        m = compute_metrics(sc.simulate(c.name, record_every=sc.n_steps))  # (metrics only: see _warm_up)
         row = dict(row_base, controller=c.name, status=m.status,
                    diverged_at="" if m.diverged_at is None else repr(m.diverged_at))
         for j, jm in enumerate(m.joints):
@@ -311,8 +322,27 @@ def run_study(spec: StudySpec, out, *, pool=None, workers: int | None = None,
     except ValueError as exc:
         raise StudyError(f"{exc}; use another --out") from None
     except sqlite3.Error as exc:
+        _raise_if_disk_full(exc, out)
         raise StudyError(f"{out / 'study.sqlite'} cannot be opened as a study's table ({exc}); use another --out") \
             from None
+    try:
+        return _run_on_table(spec, out, table, fields, numeric, n_joints, pool, workers, progress, max_new)
+    except sqlite3.OperationalError as exc:
+        _raise_if_disk_full(exc, out)
+        raise
+
+
+def _raise_if_disk_full(exc: sqlite3.Error, out: Path) -> None:
+    """A full disk (SQLite's own words for it) as the OSError it is: the command's environment
+    failure, the samples already in the table kept."""
+    if "full" in str(exc) or "disk I/O" in str(exc):
+        raise OSError(errno.ENOSPC, f"the disk is full ({exc}); the samples finished are kept in study.sqlite: "
+                                    f"free some space and run the same command again to go on",
+                      str(out)) from None
+
+
+def _run_on_table(spec: StudySpec, out: Path, table: StudyTable, fields, numeric, n_joints: int, pool, workers,
+                  progress, max_new) -> list[dict]:
     total = spec.n_samples
     own_pool = pool is None
     with table:
@@ -381,24 +411,28 @@ def _set_up_folder(out: Path, spec: StudySpec) -> None:
             raise StudyError(f"{out} holds another study (different scenario, perturbations, seed or n); "
                              f"use another --out")
     else:
-        tmp = out / f".study.json.{os.getpid()}.part"
-        tmp.write_text(json.dumps({"fingerprint": spec.fingerprint(), **spec.definition()}, indent=2))
-        tmp.replace(definition)
+        text = json.dumps({"fingerprint": spec.fingerprint(), **spec.definition()}, indent=2)
+        _written_whole(definition, lambda tmp: tmp.write_text(text))
 
 
 def _warm_up(spec: StudySpec) -> None:
     """Compile (or load) every controller's closed loop in this process, so that forked workers
     inherit them.  With an empty cache the loops are first compiled side by side in forked
-    processes (each writes its own to the disk cache), then loaded here."""
+    processes (each writes its own to the disk cache), then loaded here.
+
+    A sample keeps its runs' metrics and nothing else, so it runs the loop that accumulates the
+    metrics over every step and records one row in ``record_every`` (here every step but the
+    first and last: :func:`run_sample`), the loop a two-step run with ``record_every=2`` compiles.
+    """
     from .._forked import available_cpus
 
     sc = build(validate(spec.document))
-    step = sc.record_step
+    short = dict(t_final=2 * (sc.dt if sc.control_period is None else sc.control_period), record_every=2)
     names = [c.name for c in sc.controllers]
     if len(names) > 1:
-        sc.run(names, workers=available_cpus(), share_loops=False, t_final=step)
+        sc.run(names, workers=available_cpus(), share_loops=False, **short)
     for name in names:
-        sc.simulate(name, t_final=step)
+        sc.simulate(name, **short)
 
 
 def _table_rows(spec: StudySpec, done: dict[int, dict[str, dict]], fields) -> list[dict]:
@@ -422,13 +456,26 @@ def _table_rows(spec: StudySpec, done: dict[int, dict[str, dict]], fields) -> li
     return rows
 
 
-def _write_csv(path: Path, fields, rows):
+def _written_whole(path: Path, write) -> None:
+    """``write(tmp)`` into a temporary file beside ``path``, which then takes ``path``'s place: a
+    failed write (a full disk) leaves neither a half-written file nor its temporary."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.part")
-    with open(tmp, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=fields, lineterminator="\n")
-        w.writeheader()
-        w.writerows(rows)
-    tmp.replace(path)
+    try:
+        write(tmp)
+        tmp.replace(path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def _write_csv(path: Path, fields, rows):
+    def write(tmp):
+        with open(tmp, "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=fields, lineterminator="\n")
+            w.writeheader()
+            w.writerows(rows)
+
+    _written_whole(path, write)
 
 
 def _write_parquet(path: Path, fields, rows, *, numeric) -> bool:
@@ -448,9 +495,7 @@ def _write_parquet(path: Path, fields, rows, *, numeric) -> bool:
             cols[f] = pa.array([None if v == "" else float(v) for v in vals], pa.float64())
         else:
             cols[f] = pa.array(vals, pa.string())
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.part")
-    pq.write_table(pa.table(cols), tmp)
-    tmp.replace(path)
+    _written_whole(path, lambda tmp: pq.write_table(pa.table(cols), tmp))
     return True
 
 
