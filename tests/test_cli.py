@@ -281,8 +281,11 @@ def test_a_run_reports_compiling_apart_from_simulating(tmp_path):
     out = tmp_path / "run"
     r = invoke("run", "paper", "--controllers", "dual,ctc", "--set", "t_final=1", "--out", str(out), "--no-figures")
     assert r.exit_code == 0, r.output
-    assert re.search(r"simulating [\d.]+ s, after [\d.]+ s compiling or loading the closed loops; summed over the "
-                     r"controllers, [\d.]+ s on the clock", r.output)
+    m = re.search(r"in ([\d.]+) s on the clock; the runs took ([\d.]+) s of it \(2 controllers (side by side in 2 "
+                  r"processes|one after the other): compiling or loading their closed loops ([\d.]+) s and simulating "
+                  r"([\d.]+) s, each summed over the controllers\)", r.output)
+    assert m, r.output
+    assert float(m.group(2)) <= float(m.group(1))
     timings = json.loads((out / "metrics.json").read_text())["timings_s"]
     assert set(timings) == {"dual", "ctc"}
     assert all(t["prepare_s"] > 0 and t["simulate_s"] > 0 for t in timings.values())

@@ -162,10 +162,15 @@ def run_cmd(scenario, out, controllers, sets, overwrite, no_figures, max_memory,
         sys.exit(EXIT_ENVIRONMENT)
     echo("")
     echo(summary.table)
+    from .._forked import usable_workers
     from ..report.output import folder_size
 
-    echo(f"\nwrote {out}, {size_text(folder_size(out))}  (simulating {simulate_s:.2f} s, after {prepare_s:.2f} s "
-         f"compiling or loading the closed loops; summed over the controllers, {elapsed:.2f} s on the clock)")
+    side = usable_workers(WORKERS, len(names))
+    how = f"{len(names)} controllers side by side in {side} processes" if side > 1 else \
+        (f"{len(names)} controllers one after the other" if len(names) > 1 else "1 controller")
+    echo(f"\nwrote {out}, {size_text(folder_size(out))} in {time.perf_counter() - t0:.1f} s on the clock; the runs "
+         f"took {elapsed:.1f} s of it ({how}: compiling or loading their closed loops {prepare_s:.2f} s and "
+         f"simulating {simulate_s:.2f} s, each summed over the controllers)")
     if summary.skipped:
         echo(summary.skipped)
     elif summary.report is not None:

@@ -47,18 +47,23 @@ def _figures(tmp: Path, runs: dict) -> list[tuple[str, str]]:
 
     made = []
     fig, axes = plt.subplots(len(runs), 1, figsize=(8, 2.3 * len(runs) + 0.8), sharex=True)
+    # each axis down to a third of the smallest error its curves reach (the table's numbers are
+    # on the figure); an error of exactly zero, should one occur, is drawn at that bottom
+    errors = [np.asarray(r["param_error"], dtype=float) for by_name in runs.values() for r in by_name.values()]
+    reached = [float(e[e > 0].min()) for e in errors if np.any(e > 0)]
+    bottom = max(min(reached) / 3.0, 1e-16) if reached else 1e-16
     for ax, (cn, by_name) in zip(axes, runs.items()):
         for k, (name, r) in enumerate(by_name.items()):
-            err = np.maximum(np.asarray(r["param_error"]), 1e-7)
+            err = np.maximum(np.asarray(r["param_error"], dtype=float), bottom)
             ax.semilogy(r["t"], err, color=f"C{k}", lw=1.2, label=_LABELS[name])
         ax.set_title(_CASE_TITLES[cn], fontsize=9, loc="left")
-        ax.set_ylabel("|a^ - a| / |a|")
-        ax.set_ylim(1e-7, 2.0)
+        ax.set_ylabel(r"$\|\hat a - a\|\,/\,\|a\|$")
+        ax.set_ylim(bottom, 2.0)
         ax.grid(alpha=0.3, which="both")
-    axes[-1].set_xlabel("t [s]")
+    axes[-1].set_xlabel("$t$ [s]")
     _publish(fig, axes[0], tmp, "parameter-error", 0.5)
     made.append(("parameter-error.png", "Relative error of the inertial estimates against time, per case (log "
-                                        "scale; 1e-7 is the floor drawn)."))
+                                        f"scale, down to {bottom:.1e}: a third of the smallest error reached)."))
 
     shown = [cn for cn in ("sin_friction", "exciting_friction", "realistic") if cn in runs]
     fig, axes = plt.subplots(len(shown), 2, figsize=(9, 2.8 * len(shown) + 0.8), squeeze=False)

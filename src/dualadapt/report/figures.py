@@ -134,21 +134,24 @@ def _per_controller(folder, name, r: SimulationResult, key: str) -> Path:
     t = r.t[k]
     diverged = _diverged(r)
     title, series, unit = {
-        "position": ("position tracking", [(r.q, "q (measured)", "-"), (r.q_d, "q_d (desired)", "--")], "rad"),
-        "position-error": ("position error e = q - q_d", [(r.e, "e", "-")], "rad"),
-        "velocity": ("velocity tracking", [(r.dq, "dq (measured)", "-"), (r.dq_d, "dq_d (desired)", "--")],
-                     "rad/s"),
-        "velocity-error": ("velocity error de = dq - dq_d", [(r.de, "de", "-")], "rad/s"),
-        "torque": ("control input", [(r.tau, "tau", "-")], "N m"),
+        "position": ("position tracking", [(r.q, "$q$ (measured)", "-"), (r.q_d, r"$q_d$ (desired)", "--")],
+                     "rad"),
+        "position-error": (r"position error $e = q - q_d$", [(r.e, "e", "-")], "rad"),
+        "velocity": ("velocity tracking", [(r.dq, r"$\dot q$ (measured)", "-"),
+                                           (r.dq_d, r"$\dot q_d$ (desired)", "--")], "rad/s"),
+        "velocity-error": (r"velocity error $\dot e = \dot q - \dot q_d$", [(r.de, r"\dot e", "-")], "rad/s"),
+        "torque": (r"control input $\tau$", [(r.tau, r"\tau", "-")], "N m"),
     }[key]
-    zoom = key == "velocity-error"
+    # the errors get a second column, after the transient on their own scale: the 0.5 rad start
+    # would flatten the steady error the paper is about
+    zoom = key in ("position-error", "velocity-error")
     fig, axes = _joint_axes(n, f"[{name}] {title}{diverged}", ncols=2 if zoom else 1)
     if zoom:  # right: the same after the transient, on its own scale
         t_end = float(r.t[-1])
         t_zoom = ZOOM_AFTER if t_end > 4.0 * ZOOM_AFTER / 3.0 else t_end / 4.0
         late = t >= t_zoom
         axes[0, 0].set_title("whole run", fontsize=9)
-        axes[0, 1].set_title(f"t >= {t_zoom:g} s, own y scale", fontsize=9)
+        axes[0, 1].set_title(f"$t \\geq {t_zoom:g}$ s, own y scale", fontsize=9)
     for i in range(n):
         for ax, cut in ([(axes[i, 0], slice(None)), (axes[i, 1], late)] if zoom else [(axes[i], slice(None))]):
             for arr, label, ls in series:
@@ -157,9 +160,9 @@ def _per_controller(folder, name, r: SimulationResult, key: str) -> Path:
             _mark_events(ax, r)
             _mark_divergence(ax, r)
         left = axes[i, 0] if zoom else axes[i]
-        left.set_ylabel(f"joint {i + 1} [{unit}]" if len(series) > 1 else f"{series[0][1]}{i + 1} [{unit}]")
+        left.set_ylabel(f"joint {i + 1} [{unit}]" if len(series) > 1 else f"${series[0][1]}_{i + 1}$ [{unit}]")
     for ax in (axes[-1] if zoom else axes[-1:]):
-        ax.set_xlabel("t [s]")
+        ax.set_xlabel("$t$ [s]")
     if len(series) > 1:
         _legend_below(fig, axes[0])
     return save_figure(fig, folder, f"{name}-{key}")
@@ -172,34 +175,34 @@ def _memberships(folder, basis: FuzzyBasis, v_span: float) -> Path:
     for i, ax in enumerate(axes):
         mu = basis.memberships(i, v)
         for k in range(basis.n_sets):
-            ax.plot(v, mu[:, k], lw=1.2, label=f"set {k + 1} (c = {basis.centres[i, k]:.3g})")
-        ax.plot(v, basis(i, v).max(axis=1), "k:", lw=0.8, label="largest normalised xi")
-        ax.set_ylabel(f"joint {i + 1}")
+            ax.plot(v, mu[:, k], lw=1.2, label=f"set {k + 1} ($c$ = {basis.centres[i, k]:.3g})")
+        ax.plot(v, basis(i, v).max(axis=1), "k:", lw=0.8, label=r"largest normalised $\xi_k$")
+        ax.set_ylabel(f"membership $\\mu_k(\\dot q_{i + 1})$, joint {i + 1}", fontsize=8)
         ax.grid(alpha=0.3)
         if not same:  # each joint's own centres, beside its axes
             ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
     if same:
         fig.legend(*axes[0].get_legend_handles_labels(), loc="outside right center", fontsize=7)
-    axes[-1].set_xlabel("dq [rad/s]")
+    axes[-1].set_xlabel(r"joint velocity $\dot q$ [rad/s]")
     return save_figure(fig, folder, "memberships")
 
 
 def _errors(folder, results) -> Path:
     n = next(iter(results.values())).n_joints
-    fig, axes = _joint_axes(n, "tracking error |e| of every controller")
+    fig, axes = _joint_axes(n, "tracking error $|e|$ of every controller")
     colors = _colors(results)
     for i, ax in enumerate(axes):
         for name, r in results.items():
             k = _every(len(r.t))
             ax.semilogy(r.t[k], np.maximum(np.abs(r.e[k, i]), 1e-12), lw=0.9, color=colors[name],
                         label=name + ("" if r.ok else f" (diverged at {r.diverged_at:.3g} s)"))
-        ax.set_ylabel(f"joint {i + 1} [rad]")
+        ax.set_ylabel(f"$|e_{i + 1}|$ [rad]")
         _mark_events(ax, next(iter(results.values())))
         diverged = [(name, r) for name, r in results.items() if not r.ok]
         for row, (name, r) in enumerate(diverged):
             _mark_divergence(ax, r, color=colors[name], label=f"{name} ", row=row)
         ax.grid(alpha=0.3, which="both")
-    axes[-1].set_xlabel("t [s]")
+    axes[-1].set_xlabel("$t$ [s]")
     _legend_below(fig, axes[0], ncols=min(len(results), 6))
     return save_figure(fig, folder, "errors")
 
@@ -213,8 +216,8 @@ def _estimates_many(folder, name, r: SimulationResult) -> Path:
     ratio = r.a_hat[k][:, shown] / truth[shown]
     ax.plot(r.t[k], ratio, lw=0.6, alpha=0.7)
     ax.axhline(1.0, color="k", ls="--", lw=0.9)
-    ax.set_ylabel("a^ / a (true)")
-    ax.set_xlabel("t [s]")
+    ax.set_ylabel(r"$\hat a_j(t)\,/\,a_j$ (estimate over the true value)")
+    ax.set_xlabel("$t$ [s]")
     ax.set_title(f"[{name}] {int(shown.sum())} parameter estimates relative to the truth "
                  f"({r.a_hat.shape[1] - int(shown.sum())} zero parameters not shown)"
                  + _diverged(r), fontsize=9)
@@ -224,26 +227,38 @@ def _estimates_many(folder, name, r: SimulationResult) -> Path:
     return save_figure(fig, folder, f"estimates-{name}")
 
 
+#: units of the two-link arm's parameters (its module docstring): alpha, beta, eps, eta are
+#: inertias [kg m^2]; the parameters of a URDF robot are named ``<body>.<quantity>``
+_PARAMETER_UNITS = {"alpha": r"$\alpha$ [kg m$^2$]", "beta": r"$\beta$ [kg m$^2$]",
+                    "eps": r"$\varepsilon$ [kg m$^2$]", "eta": r"$\eta$ [kg m$^2$]"}
+
+
+def _parameter_label(name: str) -> str:
+    """An estimate's axis label: the symbol and unit of a known parameter, else its name."""
+    return _PARAMETER_UNITS.get(name, name.replace("_", r"\_"))
+
+
 def _estimates(folder, name, r: SimulationResult) -> Path:
     p = r.a_hat.shape[1]
     if p > 8:
         return _estimates_many(folder, name, r)
     fig, axes = plt.subplots(p, 1, figsize=(WIDTH, 1.6 + 1.2 * p), sharex=True, squeeze=False,
                              layout="constrained")
-    fig.suptitle(f"[{name}] parameter estimates a^(t)" + ("" if r.a_true is not None else " (true values unknown)")
+    fig.suptitle(f"[{name}] parameter estimates $\\hat a(t)$"
+                 + ("" if r.a_true is not None else " (true values unknown)")
                  + _diverged(r))
     for j, ax in enumerate(axes[:, 0]):
         k = _every(len(r.t))
-        ax.plot(r.t[k], r.a_hat[k, j], lw=1.1, label="estimate a^(t)")
+        ax.plot(r.t[k], r.a_hat[k, j], lw=1.1, label=r"estimate $\hat a(t)$")
         if r.a_true_history:
             ts = [t for t, _ in r.a_true_history] + [float(r.t[-1])]
             vs = [a[j] for _, a in r.a_true_history]
             ax.step(ts, vs + vs[-1:], where="post", color="k", ls="--", lw=0.9, label="true value")
-        ax.set_ylabel(r.param_names[j])
+        ax.set_ylabel(_parameter_label(r.param_names[j]), fontsize=8)
         _mark_events(ax, r)
         _mark_divergence(ax, r)
         ax.grid(alpha=0.3)
-    axes[-1, 0].set_xlabel("t [s]")
+    axes[-1, 0].set_xlabel("$t$ [s]")
     _legend_below(fig, axes[0, 0])
     return save_figure(fig, folder, f"estimates-{name}")
 
@@ -252,20 +267,21 @@ def _friction(folder, name, r: SimulationResult, basis: FuzzyBasis, friction) ->
     n = r.n_joints
     v_span = max(1.2 * float(np.abs(r.dq).max()), float(np.abs(basis.centres).max()) * 1.5)
     v = np.linspace(-v_span, v_span, 601)
-    when = "t = T" if r.ok else f"t = {float(r.t[-1]):.3g} s, the last finite state"
-    fig, axes = _joint_axes(n, f"[{name}] learnt F^(dq) = Theta^T xi(dq) at {when} against the true friction")
+    when = "$t = T$" if r.ok else f"$t$ = {float(r.t[-1]):.3g} s, the last finite state"
+    fig, axes = _joint_axes(n, f"[{name}] learnt $\\hat F(\\dot q) = \\Theta^T \\xi(\\dot q)$ at {when} against "
+                               "the true friction")
     for i, ax in enumerate(axes):
         est = basis(i, v) @ r.theta[-1, i]
         dq = np.zeros((v.shape[0], n))
         dq[:, i] = v
         true = np.array([friction.steady_state(row)[i] for row in dq]) if friction is not None else 0 * v
-        ax.plot(v, true, "k--", lw=1.0, label="true F(dq)")
-        ax.plot(v, est, lw=1.2, label=f"learnt F^(dq), {'t = T' if r.ok else 'last finite state'}")
+        ax.plot(v, true, "k--", lw=1.0, label=r"true $F(\dot q)$")
+        ax.plot(v, est, lw=1.2, label=r"learnt $\hat F(\dot q)$, " + ("$t = T$" if r.ok else "last finite state"))
         hi = np.abs(r.dq[:, i]).max()
         ax.axvspan(-hi, hi, color="C1", alpha=0.08, label="velocities visited")
-        ax.set_ylabel(f"joint {i + 1} [N m]")
+        ax.set_ylabel(f"friction $F_{i + 1}$ [N m]")
         ax.grid(alpha=0.3)
-    axes[-1].set_xlabel("dq [rad/s]")
+    axes[-1].set_xlabel(r"joint velocity $\dot q$ [rad/s]")
     _legend_below(fig, axes[0])
     return save_figure(fig, folder, f"friction-{name}")
 

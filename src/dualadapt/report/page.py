@@ -122,7 +122,9 @@ _PAPER_FIGURES = {"dual": {"position": 3, "position-error": 4, "velocity": 5, "t
 
 _SHOWS = {
     "position": "Joint positions q (solid) and the desired q_d (dashed) of each joint under {c}.",
-    "position-error": "Position tracking error e = q - q_d of each joint under {c}.",
+    "position-error": ("Position tracking error e = q - q_d of each joint under {c}: left the whole run, right the "
+                       "same after the initial transient (the time range in its title) on its own y scale, where the "
+                       "steady error can be read."),
     "velocity": "Joint velocities dq (solid) and the desired dq_d (dashed) of each joint under {c}.",
     "velocity-error": ("Velocity tracking error de = dq - dq_d of each joint under {c}: left the whole run, right "
                        "the same after the initial transient (the time range in its title) on its own y scale."),

@@ -45,6 +45,22 @@ _UNITS = {"rms_error": "rad", "rms_error_second_half": "rad", "max_error_after_5
           "rms_velocity_error": "rad/s", "rms_torque": "N m", "peak_torque": "N m", "torque_variation_per_s": "N m/s"}
 
 
+#: each objective as an axis names it
+_NAMES = {"rms_error": "RMS error $e$", "rms_error_second_half": "RMS error $e$, second half",
+          "max_error_after_5s": r"$\max\,|e|$, $t > 5$ s", "settling_time": "settling time",
+          "rms_velocity_error": r"RMS velocity error $\dot e$", "rms_torque": r"RMS torque $\tau$",
+          "peak_torque": r"peak torque $|\tau|$", "torque_variation_per_s": r"torque variation $\sum|\Delta\tau|/T$"}
+
+
+def _limits(values: np.ndarray) -> tuple[float, float]:
+    """A log axis around ``values`` (the front and the default): a factor of 1.6 beyond them."""
+    v = values[np.isfinite(values) & (values > 0)]
+    if v.size == 0:
+        return 1e-3, 1.0
+    lo, hi = float(v.min()), float(v.max())
+    return lo / 1.6, hi * 1.6
+
+
 def _figure(out: Path, setup: TuneSetup, feasible: list[dict], front: np.ndarray, chosen: int | None,
             default: dict | None) -> str:
     import matplotlib
@@ -56,22 +72,36 @@ def _figure(out: Path, setup: TuneSetup, feasible: list[dict], front: np.ndarray
     if vals.shape[1] == 1:  # one objective: the trials in order, the best marked
         vals = np.column_stack([[r["number"] + 1 for r in feasible], vals[:, 0]])
         default = None if default is None else dict(default, values=[default["number"] + 1, default["values"][0]])
-    fig, ax = plt.subplots(figsize=(7, 5))
-    ax.loglog(vals[:, 0], vals[:, 1], "o", color="0.7", ms=4, label="feasible trials")
+    from matplotlib import ticker
+
+    fig, ax = plt.subplots(figsize=(9, 5), layout="constrained")
     fr = vals[front][np.argsort(vals[front][:, 0])]
+    marked = [fr] + ([np.atleast_2d(np.asarray(default["values"][:2], dtype=float))] if default is not None else [])
+    (x0, x1), (y0, y1) = _limits(np.vstack(marked)[:, 0]), _limits(np.vstack(marked)[:, 1])
+    inside = (vals[:, 0] >= x0) & (vals[:, 0] <= x1) & (vals[:, 1] >= y0) & (vals[:, 1] <= y1)
+    ax.loglog(vals[inside, 0], vals[inside, 1], "o", color="0.7", ms=4, label="feasible trials")
+    if not inside.all():  # the trials beyond the front's neighbourhood, at the edge they lie past
+        edge = np.column_stack([np.clip(vals[~inside, 0], x0, x1), np.clip(vals[~inside, 1], y0, y1)])
+        ax.loglog(edge[:, 0], edge[:, 1], "x", color="0.5", ms=5, clip_on=False,
+                  label=f"{int((~inside).sum())} trials off the axes (at the edge they lie past)")
     ax.loglog(fr[:, 0], fr[:, 1], "o-", color="C0", ms=5, lw=1.2, label="Pareto front")
     if default is not None:
         ax.loglog(*default["values"][:2], "s", color="C3", ms=9, label="default gains")
     if chosen is not None:
         ax.loglog(*vals[chosen][:2], "*", color="C2", ms=16, label="chosen (best.toml)")
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
+    for axis in (ax.xaxis, ax.yaxis):  # (plain numbers at 1, 2, 5: the axes often span less than a decade)
+        axis.set_major_locator(ticker.LogLocator(base=10.0, subs=(1.0, 2.0, 5.0)))
+        axis.set_major_formatter(ticker.FuncFormatter(lambda v, _: f"{v:g}"))
+        axis.set_minor_formatter(ticker.NullFormatter())
     what = f"{setup.quantile:.0%} quantile over the arms, " if setup.robust else ""
     axes = setup.objectives[:2] if len(setup.objectives) > 1 else ("trial",) + setup.objectives
     for axis, o in ((ax.set_xlabel, axes[0]), (ax.set_ylabel, axes[1])):
-        axis(o if o == "trial" else f"{o} [{_UNITS.get(o, '')}] ({what}worst joint)")
+        axis("trial" if o == "trial" else f"{_NAMES.get(o, o)} [{_UNITS.get(o, '')}] ({what}worst joint)")
     ax.set_title(f"tuning {setup.controller}: {len(vals)} feasible trials", fontsize=10)
     ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=8, loc="best")
-    fig.tight_layout()
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     for ext in ("png", "svg"):
         fig.savefig(out / f"pareto.{ext}", dpi=100)
     plt.close(fig)
