@@ -19,11 +19,11 @@ _LABELS = {
     "slotine_li_friction": "Slotine-Li + friction columns",
 }
 _CASE_TITLES = {
-    "sin": "sin t, frictionless",
-    "sin_friction": "sin t, the paper's friction (the paper's study)",
+    "sin": r"$q_d = \sin t$, frictionless",
+    "sin_friction": r"$q_d = \sin t$, the paper's friction (the paper's study)",
     "exciting": "exciting reference, frictionless",
     "exciting_friction": "exciting reference, the paper's friction",
-    "realistic": "realistic: 1 kHz, noise, K_D = 10 I, LuGre friction",
+    "realistic": r"realistic: 1 kHz, noise, $K_D = 10\,I$, LuGre friction",
 }
 
 
