@@ -71,3 +71,54 @@ def test_a_documented_snippet_validates_builds_and_round_trips(name, text, tmp_p
     r = subprocess.run([sys.executable, "-c", _CHECK, str(path), str(tmp_path / "again.toml")], capture_output=True,
                        text=True, timeout=300, env={**os.environ, "PYTHONPATH": str(ROOT / "src")})
     assert r.returncode == 0 and r.stdout.strip() == "ok", (name, r.stderr[-3000:])
+
+
+def _docstring_layout() -> str:
+    """The scenario layout that :mod:`dualadapt.config.schema`'s docstring writes out (its
+    literal block), as TOML."""
+    import textwrap
+
+    import dualadapt.config.schema as schema
+
+    block = schema.__doc__.split("::\n", 1)[1]
+    lines = []
+    for line in block.splitlines():
+        if line.strip() and not line.startswith("    "):
+            break  # (the end of the literal block)
+        lines.append(line)
+    return textwrap.dedent("\n".join(lines))
+
+
+def test_the_schema_docstring_s_layout_is_a_scenario_that_builds_and_round_trips(tmp_path):
+    from dualadapt.config import build, dumps, load_scenario, resolve, validate
+
+    text = _docstring_layout()
+    doc = tomllib.loads(text)
+    assert doc["plugins"] == ["mine", "terms.py"]  # (modules the reader has: none here)
+    del doc["plugins"]
+    assert {c["name"] for c in doc["controllers"]} >= {"dual", "dual_i", "mine"}
+    doc["controllers"] = [c for c in doc["controllers"] if c["name"] != "dual_i"]  # (a plugin's term)
+    spec = validate(doc)
+    sc = build(spec)
+    assert [c.name for c in sc.controllers] == [c["name"] for c in doc["controllers"]]
+    path = tmp_path / "layout.toml"
+    path.write_text(dumps(resolve(spec)))
+    _, again = load_scenario(str(path))
+    assert again == resolve(spec)
+
+
+def test_every_term_the_schema_docstring_suggests_in_a_comment_builds():
+    """The docstring's ``# e.g. {kind = ...}`` terms (a composite adaptation with friction columns
+    among them) as the terms of a controller of the paper's scenario, run for a few steps."""
+    from dualadapt.config import build, load_document, validate
+
+    suggested = re.findall(r"# e\.g\. (\{kind = .*\})", _docstring_layout())
+    assert suggested
+    for text in suggested:
+        term = tomllib.loads(f"t = {text}")["t"]
+        doc, _ = load_document("paper")
+        doc["controllers"] = [{"name": "suggested", "model_scale": 0.7,
+                               "terms": [term, {"kind": "sliding_feedback", "kd": 50.0}]}]
+        sc = build(validate(doc))
+        r = sc.simulate("suggested", t_final=0.01)
+        assert r.ok, (text, r.message)

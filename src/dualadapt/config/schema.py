@@ -40,7 +40,7 @@ allowed, no other)::
     model_scale = 0.7              # the controller's model: model_scale * the true params,
     # model_params = {...}         # or stated outright by the model's parameter names,
     # model_perturbation = {spread = 0.2, seed = 1}    # or a consistent wrong one (URDF robots)
-    gains = {lam = 5.0, kd = 50.0, gamma = 2.0, fuzzy_rate = 20.0, w = 0.5, phi = 0.05, kp = 25.0, kv = 10.0}
+    gains = {lam = 5.0, kd = 50.0, gamma = 2.0, fuzzy_rate = 20.0, w = 0.5, phi = 0.05}   # ctc: kp, kv
     fuzzy = {centres = [-0.5236, -0.2618, 0.0, 0.2618, 0.5236], width = 0.1309}
     # fuzzy = {sets = "fitted", n_sets = 5, margin = 0.2}   # spread over the reference's velocities
     # anti_windup = true; [controllers.safeguards] sigma, dead_zone, lower, upper (by parameter
