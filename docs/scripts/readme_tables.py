@@ -6,8 +6,10 @@
 
 Tables: ``paper`` (the paper's study, every metric), ``paper-realistic`` (second-half error over
 the sensor seeds 0-9, a range where the outcome is chaotic: ``paper_realistic_table.py``),
-``montecarlo`` (``dualadapt montecarlo paper --n 1000``'s summary; about a minute on two cores)
-and ``panda`` (the Panda's second-half error per joint; needs the robots extra).  The test suite
+``montecarlo`` (``dualadapt montecarlo paper --n 1000``'s summary; about a minute on two cores),
+``panda`` (the Panda's second-half error per joint; needs the robots extra) and ``timings`` (the
+README's timing claims: the first ``run paper`` on a fresh cache, a cached one and the Monte-Carlo
+command, each in a fresh process with the machine's load beside it; printed, not checked).  The test suite
 checks the ``paper`` table on every run.
 """
 
@@ -81,7 +83,38 @@ def panda() -> str:
     return "\n".join(lines)
 
 
-TABLES = {"paper": paper, "paper-realistic": paper_realistic, "montecarlo": montecarlo, "panda": panda}
+def timings() -> str:
+    """The README's timing claims, each command in a fresh process as a user runs it: the first
+    ``dualadapt run paper`` on a fresh machine (an empty compilation cache), the same once the cache
+    is filled, a first short study (which compiles the loops its samples run) and the Monte-Carlo
+    command of the performance section (figures included), with the machine's load (1-minute
+    average) before each."""
+    import os
+    import subprocess
+    import time
+
+    rows = [("`dualadapt run paper`, first run (empty compilation cache)", ["run", "paper", "--quiet"], "fresh"),
+            ("`dualadapt run paper`, cache filled", ["run", "paper", "--quiet"], "cache"),
+            ("`dualadapt montecarlo paper --n 4 --controllers dual,ctc`, first study (compiles the loops a "
+             "sample runs)", ["montecarlo", "paper", "--n", "4", "--controllers", "dual,ctc", "--quiet"], "cache"),
+            ("`dualadapt montecarlo paper --n 1000 --controllers dual,ctc` (figures included)",
+             ["montecarlo", "paper", "--n", "1000", "--controllers", "dual,ctc", "--quiet"], "cache")]
+    lines = [f"| command ({os.cpu_count()} CPUs) | wall time | load before it |", "|---|---|---|"]
+    with tempfile.TemporaryDirectory() as tmp:
+        for k, (label, args, cache) in enumerate(rows):
+            env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(tmp) / "cache"))
+            load = os.getloadavg()[0]
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, "-m", "dualadapt", *args, "--out", str(Path(tmp) / f"out-{k}")], env=env,
+                           check=True, capture_output=True)
+            lines.append(f"| {label} | {time.perf_counter() - t0:.1f} s | {load:.2f} |")
+    return "\n".join(lines)
+
+
+TABLES = {"paper": paper, "paper-realistic": paper_realistic, "montecarlo": montecarlo, "panda": panda,
+          "timings": timings}
+#: tables of measured times: printed, never checked verbatim (no two runs give the same figures)
+MEASURED = {"timings"}
 
 
 def main(argv=None) -> int:
@@ -89,13 +122,15 @@ def main(argv=None) -> int:
     parser.add_argument("tables", nargs="*", choices=[[], *TABLES], help="which tables (default: all)")
     parser.add_argument("--check", metavar="FILE", type=Path, help="check that FILE holds each table verbatim")
     args = parser.parse_args(argv)
-    names = args.tables or list(TABLES)
+    names = args.tables or [t for t in TABLES if not (args.check and t in MEASURED)]
     text = args.check.read_text() if args.check else None
     missing = []
     for name in names:
         table = TABLES[name]()
         if text is None:
             print(f"{name}:\n{table}\n")
+        elif name in MEASURED:
+            print(f"{name} (measured, not checked):\n{table}\n")
         elif table not in text:
             missing.append(name)
             print(f"{args.check} lacks the {name} table as the runs give it:\n{table}\n", file=sys.stderr)
