@@ -48,11 +48,14 @@ def test_an_interrupt_python_drops_is_delivered_again_and_ends_the_command(tmp_p
 
 
 def _interrupt_at(args, delay, env):
+    """Ctrl-C ``delay`` seconds after the command's first line (once Python has imported the
+    package: an interrupt during that import is Python's own, docs/reliability.md)."""
     p = subprocess.Popen(_command(*args), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    first = p.stdout.readline()
     time.sleep(delay)
     p.send_signal(signal.SIGINT)
     out, err = p.communicate(timeout=120)
-    return p.returncode, out + err
+    return p.returncode, first + out + err
 
 
 def test_ctrl_c_ends_a_run_with_130_at_every_moment(tmp_path):
@@ -65,7 +68,7 @@ def test_ctrl_c_ends_a_run_with_130_at_every_moment(tmp_path):
     whole = time.perf_counter() - t0
     assert done.returncode == 0, done.stderr
     for k in range(10):
-        delay = whole * (0.1 + 0.8 * k / 9)
+        delay = whole * 0.8 * k / 9
         out = tmp_path / f"run-{k}"
         code, text = _interrupt_at([*args, "--out", str(out)], delay, env)
         if code == 0:  # (finished before the signal came: a machine faster than the first run)
@@ -83,7 +86,7 @@ def test_ctrl_c_ends_a_run_that_compiles_with_130(tmp_path):
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
     out = tmp_path / "run"
     code, text = _interrupt_at(["run", "paper", "--controllers", "dual,ctc", "--set", "t_final=1", "--out", str(out)],
-                               4.0, env)
+                               2.0, env)
     assert code == 130, text
     assert "Traceback" not in text and not out.exists()
 
