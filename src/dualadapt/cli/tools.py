@@ -171,7 +171,8 @@ def excite_cmd(scenario, out, harmonics, period, q_range, dq_max, ddq_max, frict
               help="Also write the figures as JSON to this file.")
 @click.option("--no-cold", is_flag=True, help="Skip the fresh-process (cold start) measurements.")
 @click.option("--montecarlo", "mc_samples", type=click.IntRange(min=0), default=200, show_default=True,
-              help="Monte-Carlo samples of the paper (dual + ctc) timed on 1 and 2 workers; 0 skips.")
+              help="Monte-Carlo samples of the paper (dual + ctc) timed on 1 and 2 workers (alternated, best of "
+                   "3, with the machine's load), and a sample's cost against its simulations'; 0 skips.")
 @click.option("--baseline", type=click.Path(path_type=Path), default=None, metavar="DIR",
               help="Also time this checkout against another one (e.g. `git worktree add ../baseline <commit>`): "
                    "warm runs, step API, Panda and the cold first `run paper`, in fresh processes, alternated.")
