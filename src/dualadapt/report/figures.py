@@ -56,6 +56,16 @@ def _every(n_samples: int) -> slice:
     return slice(None, None, max(1, -(-n_samples // MAX_POINTS)))
 
 
+def plain_log_ticks(axis) -> None:
+    """A log axis ticked at 1, 2, 5 times the powers of ten with plain numbers (such axes often
+    span less than a decade, where matplotlib labels its minor ticks as 6 x 10^1)."""
+    from matplotlib import ticker
+
+    axis.set_major_locator(ticker.LogLocator(base=10.0, subs=(1.0, 2.0, 5.0)))
+    axis.set_major_formatter(ticker.FuncFormatter(lambda v, _: f"{v:g}"))
+    axis.set_minor_formatter(ticker.NullFormatter())
+
+
 def save_figure(fig, folder: Path, name: str) -> Path:
     """Write ``fig`` as ``<name>.png`` and ``.svg`` in ``folder`` and close it; returns the PNG."""
     engine = fig.get_layout_engine()

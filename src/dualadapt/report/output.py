@@ -21,6 +21,7 @@ only when asked, and only after the new one is complete.
 from __future__ import annotations
 
 import csv
+import errno
 import glob
 import json
 import math
@@ -86,6 +87,29 @@ def check_destination(path, *, need_bytes: int = 0) -> None:
     if need_bytes and free < need_bytes:
         raise DestinationError(f"--out {path}: {size_text(free)} free on its disk, and this needs about "
                                f"{size_text(need_bytes)}; free some space or choose another folder")
+
+
+def write_whole(path: Path, write) -> None:
+    """``write(tmp)`` into a temporary file beside ``path``, which then takes ``path``'s place: a
+    failed write (a full disk) leaves neither a half-written file nor its temporary."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.part")
+    try:
+        write(tmp)
+        tmp.replace(path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def disk_full(exc: BaseException | None) -> bool:
+    """Whether ``exc``, or an exception it was raised from (Optuna and SQLAlchemy wrap SQLite's),
+    is a full disk: ENOSPC, or SQLite's own words for it."""
+    while exc is not None:
+        if (isinstance(exc, OSError) and exc.errno == errno.ENOSPC) or any(
+                words in str(exc) for words in ("database or disk is full", "disk I/O error")):
+            return True
+        exc = exc.__cause__ or exc.__context__
+    return False
 
 
 def size_text(nbytes: float) -> str:

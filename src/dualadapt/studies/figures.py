@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..report.figures import _colors, plt, save_figure
+from ..report.figures import _colors, plain_log_ticks, plt, save_figure
 from .montecarlo import StudySpec
 from .sweeps import ControllerSweep, short_keys, sweep_rows
 
@@ -70,7 +70,7 @@ def _distribution(folder: Path, k: str, names, ok, n_samples: int, n_joints: int
         ax.boxplot([d if d else [np.nan] for d in data], tick_labels=names, whis=(5, 95), showfliers=True)
         if k != "torque_variation_per_s" and all(d for d in data) and min(min(d) for d in data) > 0:
             ax.set_yscale("log")
-            _plain_log(ax.yaxis)
+            plain_log_ticks(ax.yaxis)
         ax.set_title(f"joint {j + 1}", fontsize=9)
         ax.set_ylabel(METRIC_LABELS[k], fontsize=8)
         ax.grid(alpha=0.3)
@@ -97,16 +97,6 @@ def _against(folder: Path, key: str, names, ok, n_joints: int) -> Path:
         ax.grid(alpha=0.3)
     axes[0][0].legend(fontsize=7)
     return save_figure(fig, folder, f"against-{key}")
-
-
-def _plain_log(axis) -> None:
-    """A log axis ticked at 1, 2, 5 times the powers of ten with plain numbers (such axes often
-    span less than a decade, where matplotlib labels its minor ticks as 6 x 10^1)."""
-    from matplotlib import ticker
-
-    axis.set_major_locator(ticker.LogLocator(base=10.0, subs=(1.0, 2.0, 5.0)))
-    axis.set_major_formatter(ticker.FuncFormatter(lambda v, _: f"{v:g}"))
-    axis.set_minor_formatter(ticker.NullFormatter())
 
 
 def _axis(ax, values) -> list:

@@ -47,7 +47,7 @@ import numpy as np
 
 from ..config import ScenarioError, apply_set, build, validate
 from ..metrics import METRIC_NAMES, compute_metrics
-from ..report.output import folder_lock
+from ..report.output import disk_full, folder_lock, write_whole
 from .perturbations import (
     Perturbation,
     StudyError,
@@ -335,7 +335,7 @@ def run_study(spec: StudySpec, out, *, pool=None, workers: int | None = None,
 def _raise_if_disk_full(exc: sqlite3.Error, out: Path) -> None:
     """A full disk (SQLite's own words for it) as the OSError it is: the command's environment
     failure, the samples already in the table kept."""
-    if "full" in str(exc) or "disk I/O" in str(exc):
+    if disk_full(exc):
         raise OSError(errno.ENOSPC, f"the disk is full ({exc}); the samples finished are kept in study.sqlite: "
                                     f"free some space and run the same command again to go on",
                       str(out)) from None
@@ -412,7 +412,7 @@ def _set_up_folder(out: Path, spec: StudySpec) -> None:
                              f"use another --out")
     else:
         text = json.dumps({"fingerprint": spec.fingerprint(), **spec.definition()}, indent=2)
-        _written_whole(definition, lambda tmp: tmp.write_text(text))
+        write_whole(definition, lambda tmp: tmp.write_text(text))
 
 
 def _warm_up(spec: StudySpec) -> None:
@@ -456,18 +456,6 @@ def _table_rows(spec: StudySpec, done: dict[int, dict[str, dict]], fields) -> li
     return rows
 
 
-def _written_whole(path: Path, write) -> None:
-    """``write(tmp)`` into a temporary file beside ``path``, which then takes ``path``'s place: a
-    failed write (a full disk) leaves neither a half-written file nor its temporary."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.part")
-    try:
-        write(tmp)
-        tmp.replace(path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-
-
 def _write_csv(path: Path, fields, rows):
     def write(tmp):
         with open(tmp, "w", newline="") as fh:
@@ -475,7 +463,7 @@ def _write_csv(path: Path, fields, rows):
             w.writeheader()
             w.writerows(rows)
 
-    _written_whole(path, write)
+    write_whole(path, write)
 
 
 def _write_parquet(path: Path, fields, rows, *, numeric) -> bool:
@@ -495,7 +483,7 @@ def _write_parquet(path: Path, fields, rows, *, numeric) -> bool:
             cols[f] = pa.array([None if v == "" else float(v) for v in vals], pa.float64())
         else:
             cols[f] = pa.array(vals, pa.string())
-    _written_whole(path, lambda tmp: pq.write_table(pa.table(cols), tmp))
+    write_whole(path, lambda tmp: pq.write_table(pa.table(cols), tmp))
     return True
 
 

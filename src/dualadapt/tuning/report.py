@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..report.output import write_whole
 from .front import best_document, choose, pareto_front
 from .setup import TuneSetup
 
@@ -72,7 +73,7 @@ def _figure(out: Path, setup: TuneSetup, feasible: list[dict], front: np.ndarray
     if vals.shape[1] == 1:  # one objective: the trials in order, the best marked
         vals = np.column_stack([[r["number"] + 1 for r in feasible], vals[:, 0]])
         default = None if default is None else dict(default, values=[default["number"] + 1, default["values"][0]])
-    from matplotlib import ticker
+    from ..report.figures import plain_log_ticks
 
     fig, ax = plt.subplots(figsize=(9, 5), layout="constrained")
     fr = vals[front][np.argsort(vals[front][:, 0])]
@@ -91,10 +92,8 @@ def _figure(out: Path, setup: TuneSetup, feasible: list[dict], front: np.ndarray
         ax.loglog(*vals[chosen][:2], "*", color="C2", ms=16, label="chosen (best.toml)")
     ax.set_xlim(x0, x1)
     ax.set_ylim(y0, y1)
-    for axis in (ax.xaxis, ax.yaxis):  # (plain numbers at 1, 2, 5: the axes often span less than a decade)
-        axis.set_major_locator(ticker.LogLocator(base=10.0, subs=(1.0, 2.0, 5.0)))
-        axis.set_major_formatter(ticker.FuncFormatter(lambda v, _: f"{v:g}"))
-        axis.set_minor_formatter(ticker.NullFormatter())
+    for axis in (ax.xaxis, ax.yaxis):
+        plain_log_ticks(axis)
     what = f"{setup.quantile:.0%} quantile over the arms, " if setup.robust else ""
     axes = setup.objectives[:2] if len(setup.objectives) > 1 else ("trial",) + setup.objectives
     for axis, o in ((ax.set_xlabel, axes[0]), (ax.set_ylabel, axes[1])):
@@ -113,7 +112,7 @@ def write_outputs(out: Path, setup: TuneSetup, study, *, original: dict | None =
     return the summary."""
     rows, default = _rows(study)
     feasible = [r for r in rows if r["feasible"]]
-    _atomic(out / "trials.csv", lambda p: _write_csv(p, setup, rows))
+    write_whole(out / "trials.csv", lambda p: _write_csv(p, setup, rows))
     summary = {"controller": setup.controller, "objectives": list(setup.objectives), "robust": setup.robust,
                "quantile": setup.quantile if setup.robust else None, "trials": len(rows),
                "feasible": len(feasible), "gains": {g.name: [g.low, g.high] for g in setup.gains},
@@ -121,7 +120,7 @@ def write_outputs(out: Path, setup: TuneSetup, study, *, original: dict | None =
                                                          "feasible": default["feasible"], "why": default["why"]},
                "chosen": None, "rule": None, "front": []}
     if not feasible:
-        _atomic(out / "tune.json", lambda p: p.write_text(json.dumps(summary, indent=1)))
+        write_whole(out / "tune.json", lambda p: p.write_text(json.dumps(summary, indent=1)))
         return summary
     vals = np.array([r["values"] for r in feasible], dtype=float)
     front = pareto_front(vals)
@@ -132,21 +131,15 @@ def write_outputs(out: Path, setup: TuneSetup, study, *, original: dict | None =
                    front=[{"trial": feasible[i]["number"], "params": feasible[i]["params"],
                            "values": feasible[i]["values"]} for i in front])
     doc = setup.document if original is None else original
-    _atomic(out / "best.toml", lambda p: p.write_text(
+    write_whole(out / "best.toml", lambda p: p.write_text(
         f"# dualadapt tune: {setup.controller}'s gains of trial {best['number']} ({rule})\n"
         + best_document(setup, doc, best["params"]), encoding="utf-8"))
     with_front = [dict(feasible[i], on_front=True) for i in front]
-    _atomic(out / "pareto.csv", lambda p: _write_csv(p, setup, with_front))
+    write_whole(out / "pareto.csv", lambda p: _write_csv(p, setup, with_front))
     figure = _figure(out, setup, feasible, front, k, default)
-    _atomic(out / "tune.json", lambda p: p.write_text(json.dumps(summary, indent=1)))
-    _atomic(out / "report.html", lambda p: p.write_text(_page(setup, summary, figure), encoding="utf-8"))
+    write_whole(out / "tune.json", lambda p: p.write_text(json.dumps(summary, indent=1)))
+    write_whole(out / "report.html", lambda p: p.write_text(_page(setup, summary, figure), encoding="utf-8"))
     return summary
-
-
-def _atomic(path: Path, write) -> None:
-    tmp = path.with_name(f".{path.name}.partial")
-    write(tmp)
-    tmp.replace(path)
 
 
 def format_summary(summary: dict) -> str:

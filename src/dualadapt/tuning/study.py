@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..report.output import disk_full, folder_lock
 from .setup import TuneError, TuneSetup
 
 __all__ = ["run_tuning", "STUDY_NAME"]
@@ -123,8 +124,6 @@ def _open_study(out: Path, setup: TuneSetup, seed: int):
     import optuna
     from sqlalchemy.exc import DatabaseError
 
-    from ..report.output import folder_lock
-
     global _OWNER
     _OWNER = os.getpid()
     optuna.logging.set_verbosity(optuna.logging.WARNING)
@@ -137,7 +136,7 @@ def _open_study(out: Path, setup: TuneSetup, seed: int):
                                         sampler=_sampler(setup, seed))
     except DatabaseError as exc:  # (not a database, or one of another program: nothing was changed)
         reason = str(getattr(exc, "orig", exc))
-        if "disk is full" in reason or "disk I/O" in reason:
+        if disk_full(exc):
             raise OSError(errno.ENOSPC, f"the disk of {out} is full ({reason})") from None
         raise TuneError(f"{out / 'study.db'} is not a study this command can open ({reason}); "
                         "move it away, or choose another --out") from None
@@ -203,10 +202,9 @@ def run_tuning(out, setup: TuneSetup, *, trials: int, workers: int = 1, seed: in
     try:
         _run_trials(out, study, setup, trials=trials, workers=workers, seed=seed, progress=progress, pool=pool)
     except Exception as exc:
-        if _disk_full(exc):
+        if disk_full(exc):
             raise _DiskFull(out) from None
         raise
-    from ..report.output import folder_lock
     from .report import write_outputs
 
     with folder_lock(out):  # (two commands ending on one folder write one after the other)
@@ -217,18 +215,9 @@ def run_tuning(out, setup: TuneSetup, *, trials: int, workers: int = 1, seed: in
 _EXIT_DISK_FULL = 28
 
 
-def _disk_full(exc: BaseException) -> bool:
-    """Whether ``exc`` (or an exception it was raised from: Optuna wraps SQLite's) is a full disk."""
-    while exc is not None:
-        if (isinstance(exc, OSError) and exc.errno == errno.ENOSPC) or "database or disk is full" in str(exc):
-            return True
-        exc = exc.__cause__ or exc.__context__
-    return False
-
-
 def _end_on_disk_full(record: logging.LogRecord) -> bool:
     """A worker's log filter: a record of a full disk ends the worker (its parent says it once)."""
-    if record.exc_info and _disk_full(record.exc_info[1]):
+    if record.exc_info and disk_full(record.exc_info[1]):
         os._exit(_EXIT_DISK_FULL)
     return True
 
@@ -299,7 +288,7 @@ def _worker_main(out, setup, trials, seed, worker):
     try:
         _worker(out, setup, trials, seed, worker)
     except Exception as exc:
-        if _disk_full(exc):  # (said once, by the parent, from this exit status)
+        if disk_full(exc):  # (said once, by the parent, from this exit status)
             os._exit(_EXIT_DISK_FULL)
         raise
 
