@@ -26,8 +26,18 @@ def panda():
 
 
 @pytest.fixture(scope="module")
+def panda_callbacks():
+    return PinocchioModel.from_example_robot("panda", locked_joints=FINGERS, dynamics="pinocchio")
+
+
+@pytest.fixture(scope="module")
 def ur5():
     return PinocchioModel.from_example_robot("ur5")
+
+
+@pytest.fixture(scope="module")
+def ur5_callbacks():
+    return PinocchioModel.from_example_robot("ur5", dynamics="pinocchio")
 
 
 def _states(model, seed, count=10):
@@ -51,10 +61,11 @@ def _christoffel(model, q, dq, h=1e-6):
     return gamma @ dq
 
 
-@pytest.mark.parametrize("robot", ["panda", "ur5"])
+@pytest.mark.parametrize("robot", ["panda", "ur5", "panda_callbacks", "ur5_callbacks"])
 def test_regressor_identity_with_the_christoffel_matrix(robot, request):
     model = request.getfixturevalue(robot)
-    assert model.n_joints == (7 if robot == "panda" else 6)
+    assert model.dynamics == ("pinocchio" if robot.endswith("_callbacks") else "compiled")
+    assert model.n_joints == (7 if robot.startswith("panda") else 6)
     assert model.n_params == 10 * model.n_joints
     m, d = model.pinocchio_model, model.pinocchio_model.createData()
     for q, dq, dq_r, ddq_r in _states(model, 1):
@@ -129,7 +140,7 @@ def test_controllers_run_on_a_urdf_model():
 def test_a_failure_inside_pinocchio_is_raised_not_returned_as_nan(monkeypatch):
     """The compiled loop reaches Pinocchio through C callbacks; an exception there fills the
     output with NaN inside the loop and is raised by simulate (and by Controller.output) once."""
-    pm = PinocchioModel.paper_arm()
+    pm = PinocchioModel.paper_arm(dynamics="pinocchio")
     c = da.dual_adaptive(pm.with_params(0.7 * pm.params))
     plant = da.Plant(pm, da.ViscousCoulomb(0.5, 0.2, n=2))
 
@@ -159,7 +170,7 @@ def test_a_failure_inside_pinocchio_is_raised_not_returned_as_nan(monkeypatch):
 ])
 def test_every_kernel_failure_is_raised_where_it_happens(monkeypatch, kernel, call):
     """Not left pending for a later, unrelated call (the models of one URDF share kernels)."""
-    pm = PinocchioModel.paper_arm()
+    pm = PinocchioModel.paper_arm(dynamics="pinocchio")
     other = pm.with_params(pm.params)  # same structure: the same compiled kernels
 
     def broken(*args):
@@ -174,7 +185,7 @@ def test_every_kernel_failure_is_raised_where_it_happens(monkeypatch, kernel, ca
 
 def test_an_interrupt_inside_pinocchio_is_raised_as_it_is(monkeypatch):
     """Ctrl-C cannot cross the C callback; it is raised unchanged once the call returns."""
-    pm = PinocchioModel.paper_arm()
+    pm = PinocchioModel.paper_arm(dynamics="pinocchio")
 
     def interrupted(*args):
         raise KeyboardInterrupt
@@ -184,9 +195,10 @@ def test_an_interrupt_inside_pinocchio_is_raised_as_it_is(monkeypatch):
         pm.mass_matrix(np.zeros(2))
 
 
-def test_compiled_and_python_kernels_agree(panda):
+def test_compiled_and_python_kernels_agree(panda_callbacks):
     """The compiled kernels (callbacks on addresses, (dq +- dq_r)/2 staged in Y's memory) and the
     Python ones (used when numba is disabled) compute the same D, C, G, regressor and ABA."""
+    panda = panda_callbacks
     py, k = panda._py, panda.kernels
     a, c = panda.params, panda.constants
     for q, dq, v, w in _states(panda, 3, count=4):
@@ -208,7 +220,7 @@ def test_compiled_and_python_kernels_agree(panda):
 
 def test_compiled_kernels_refuse_arrays_of_the_wrong_size_or_layout():
     """The callbacks read memory by address: a kernel checks sizes and contiguity first."""
-    pm = PinocchioModel.paper_arm()
+    pm = PinocchioModel.paper_arm(dynamics="pinocchio")
     k, a, c = pm.kernels, pm.params, pm.constants
     D = np.empty((2, 2))
     k.mass(np.zeros(2), a, c, D)
@@ -233,7 +245,7 @@ def test_compiled_kernels_refuse_arrays_of_the_wrong_size_or_layout():
 
 
 def test_models_of_one_structure_share_their_callbacks_and_constants():
-    pm = PinocchioModel.paper_arm()
+    pm = PinocchioModel.paper_arm(dynamics="pinocchio")
     other = pm.with_params(pm.params * 1.1)
     assert other.constants is pm.constants and other.kernels is pm.kernels
     c = pm.constants
@@ -248,7 +260,7 @@ def test_constants_never_dangle_here_and_never_reach_another_process():
     import gc
     import pickle
 
-    pm = PinocchioModel(PinocchioModel.paper_arm().pinocchio_model)  # a model of its own, not shared
+    pm = PinocchioModel(PinocchioModel.paper_arm().pinocchio_model, dynamics="pinocchio")  # of its own, not shared
     q = np.array([0.3, -0.4])
     D_ref, a = pm.mass_matrix(q), pm.params.copy()
     copies = (pm.constants.copy(), np.array(pm.constants))
@@ -266,17 +278,18 @@ def test_constants_never_dangle_here_and_never_reach_another_process():
                 pickle.dumps(obj, protocol=protocol)
 
 
-def test_a_second_process_loads_the_urdf_closed_loop_from_the_cache(tmp_path):
-    """The machine code holds no address of this process (the kernels read the callbacks'
-    addresses from the model's constants), so the loop is cached on disk like the two-link
-    arm's, and the next process loads it instead of compiling it again (~10 s)."""
+@pytest.mark.parametrize("dynamics", ["compiled", "pinocchio"])
+def test_a_second_process_loads_the_urdf_closed_loop_from_the_cache(tmp_path, dynamics):
+    """The machine code holds no address of this process (the tree's arrays, or the callbacks'
+    addresses, are read from the model's constants), so the loop is cached on disk like the
+    two-link arm's, and the next process loads it instead of compiling it again (~10 s)."""
     import os
 
     snippet = (
         "import dualadapt as da\n"
         "from dualadapt.models.pinocchio_model import PinocchioModel\n"
         "from dualadapt.simulate import loop_function\n"
-        "arm = PinocchioModel.paper_arm()\n"
+        f"arm = PinocchioModel.paper_arm(dynamics={dynamics!r})\n"
         "sc = da.paper_scenario(controllers=('dual',), t_final=0.05)\n"
         "plant = da.Plant(arm, sc.plant.friction)\n"
         "c = da.dual_adaptive(arm.with_params(0.7 * arm.params))\n"
@@ -367,7 +380,8 @@ def test_computed_torques_regressor_is_one_pinocchio_call_with_the_same_answer(m
     Pinocchio call gives it, equal to the two-call difference to the bit."""
     import pinocchio as pin
 
-    pm = PinocchioModel.from_example_robot("panda", locked_joints=("panda_finger_joint1", "panda_finger_joint2"))
+    pm = PinocchioModel.from_example_robot("panda", locked_joints=("panda_finger_joint1", "panda_finger_joint2"),
+                                           dynamics="pinocchio")
     rng = np.random.default_rng(3)
     q, dq, a = rng.uniform(-1, 1, (3, 7))
     calls = []

@@ -18,6 +18,8 @@ coriolis       ``coriolis(q, dq, a, c, C)``: ``C <- C(q, dq)``, shape ``(n, n)``
 gravity        ``gravity(q, a, c, G)``: ``G <- G(q)``, shape ``(n,)``
 regressor      ``regressor(q, dq, dq_r, ddq_r, c, Y, y0)``: ``Y (n, p)`` and ``y0 (n,)`` with
                ``D ddq_r + C(q, dq) dq_r + G = Y a + y0``
+forward        (optional) ``forward(q, dq, f, a, c, ddq) -> bool``: ``ddq <- D^-1 (f - C dq - G)``
+inverse        (optional) ``inverse(q, dq, ddq, a, c, tau)``: ``tau <- D ddq + C dq + G``
 friction       ``friction(dq, f, F)``: ``F <- F(dq)`` from the per-joint parameter rows ``f``
 reference      ``reference(t, r, q_d, dq_d, ddq_d)``: desired motion at time ``t``
 =============  ==========================================================================

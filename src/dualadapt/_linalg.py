@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba.core import cgutils, types
 from numba.core.imputils import impl_ret_borrowed
 from numba.extending import intrinsic, overload
@@ -16,7 +17,7 @@ from numba.np.arrayobj import make_array, populate_array
 
 from ._jit import helper
 
-__all__ = ["cholesky_solve", "matvec_add", "all_finite", "all_finite_rows", "tanh", "as_matrix"]
+__all__ = ["cholesky_solve", "matvec_add", "all_finite", "all_finite_rows", "tanh", "as_matrix", "stack_array"]
 
 
 def as_matrix(a, rows, cols):
@@ -56,6 +57,47 @@ def _matrix_view(typingctx, a, rows, cols):
 def _as_matrix_compiled(a, rows, cols):
     def impl(a, rows, cols):
         return _matrix_view(a, rows, cols)
+
+    return impl
+
+
+def stack_array(size):
+    """A float64 work array of ``size`` entries (a compile-time constant) on the stack of the
+    compiled function that calls it: no allocation, no reference counting, freed on return.
+    Its entries are undefined until written.  In Python (``NUMBA_DISABLE_JIT=1``) a NumPy array.
+
+    For kernels whose signature has no work array (a model's dynamics), whose every caller,
+    the real-time step among them, must not allocate."""
+    return np.empty(size)
+
+
+@intrinsic(prefer_literal=True)
+def _stack_doubles(typingctx, size):
+    if not isinstance(size, types.IntegerLiteral):
+        return None
+    count = int(size.literal_value)
+    ret = types.Array(types.float64, 1, "C")
+
+    def codegen(context, builder, sig, args):
+        # in the function's entry block: one frame slot, however often the call is reached
+        data = cgutils.alloca_once(builder, context.get_value_type(types.float64), size=count)
+        out = make_array(ret)(context, builder)
+        item = context.get_constant(types.intp, 8)
+        populate_array(out, data=data, shape=cgutils.pack_array(builder, [context.get_constant(types.intp, count)]),
+                       strides=cgutils.pack_array(builder, [item]), itemsize=item, meminfo=None)
+        return out._getvalue()
+
+    return ret(size), codegen
+
+
+@overload(stack_array, prefer_literal=True, inline="always", jit_options={"_nrt": True})
+def _stack_array_compiled(size):
+    if not isinstance(size, types.IntegerLiteral):  # (numba then tries the literal)
+        return None
+    count = int(size.literal_value)
+
+    def impl(size):
+        return _stack_doubles(count)
 
     return impl
 

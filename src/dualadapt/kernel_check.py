@@ -331,6 +331,26 @@ def _regressor_for_check(model, owner: str):
     return REGRESSOR
 
 
+def _inverse_for_check(model, owner: str):
+    n, p = model.n_joints, model.n_params
+
+    def INVERSE(q, dq, ddq, a, c, tau):
+        for name, arr, shape in (("a", a, (p,)), ("tau", tau, (n,))):
+            if np.shape(arr) != shape:
+                what = getattr(arr, "_what", "an array")
+                raise KernelError(f"{owner}: its kernel hands INVERSE {what} of shape {np.shape(arr)} as {name}; "
+                                  f"the inverse dynamics take {shape}")
+        was, _Watch.active = _Watch.active, False
+        try:
+            tau[...] = model.with_params(np.array(a, dtype=np.float64)).inverse_dynamics(
+                *(np.array(v, dtype=np.float64) for v in (q, dq, ddq)))
+        finally:
+            _Watch.active = was
+
+    INVERSE._dualadapt_checked_stub = True
+    return INVERSE
+
+
 def check_terms(controller, signals) -> None:
     """Run each term kernel of ``controller`` (and its finishing kernel) once as Python on
     buffers of its declared sizes; :class:`KernelError` where one breaks the contract.
@@ -353,6 +373,8 @@ def check_terms(controller, signals) -> None:
             S, _ = _signals(controller, signals, rng)
         bindings = {name: value for name, value in controller.bindings() if isinstance(value, int)}
         bindings["REGRESSOR"] = _regressor_for_check(model, who)
+        if bindings.get("HAS_INVERSE"):
+            bindings["INVERSE"] = _inverse_for_check(model, who)
         data_blocks = tuple((b.name, b.shape, b.start) for b in lt.data_layout.blocks)
         zb = state_blocks(lt.states)
         wb = tuple((b.name, b.shape, b.start) for b in lt.scratch_layout.blocks)

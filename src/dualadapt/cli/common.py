@@ -51,9 +51,14 @@ def load(source, sets):
     from ..config import ScenarioError, load_scenario
 
     try:
-        return load_scenario(source, sets, (click.get_current_context().find_root().obj or {}).get("imports", ()))
+        sc, doc = load_scenario(source, sets, (click.get_current_context().find_root().obj or {}).get("imports", ()))
     except ScenarioError as exc:
         bad_input(str(exc))
+    models = (sc.plant.model, *(c.model for c in sc.controllers))
+    notes = dict.fromkeys(getattr(m, "dynamics_note", None) for m in models)  # (once each, in order)
+    for note in filter(None, notes):
+        click.echo(f"note: {note}", err=True)
+    return sc, doc
 
 
 SET_HELP = ("Change one value of the scenario, KEY=VALUE with a dotted key and a TOML value, e.g. "

@@ -81,21 +81,23 @@ def build_robot(spec):
         except ImportError as exc:  # pragma: no cover - the module itself imports nothing heavy
             raise ScenarioError(f"robot: {exc}") from None
         locked = tuple(spec.locked_joints or ())
+        dynamics = spec.dynamics or "compiled"
         try:
             if spec.model == "example_robot":
                 if not spec.name or spec.path:
                     raise ScenarioError("robot: model 'example_robot' needs name (e.g. \"panda\") and no path")
-                return PinocchioModel.from_example_robot(spec.name, locked_joints=locked, gravity=spec.gravity)
+                return PinocchioModel.from_example_robot(spec.name, locked_joints=locked, gravity=spec.gravity,
+                                                         dynamics=dynamics)
             if not spec.path or spec.name:
                 raise ScenarioError("robot: model 'urdf' needs path (a URDF file) and no name")
-            return PinocchioModel.from_urdf(spec.path, locked_joints=locked, gravity=spec.gravity)
+            return PinocchioModel.from_urdf(spec.path, locked_joints=locked, gravity=spec.gravity, dynamics=dynamics)
         except ScenarioError:
             raise
         except ImportError as exc:
             raise ScenarioError(f"robot: {exc}") from None
         except (ValueError, OSError, RuntimeError) as exc:
             raise ScenarioError(f"robot: {exc}") from None
-    for k in ("name", "path", "locked_joints", "gravity"):
+    for k in ("name", "path", "locked_joints", "gravity", "dynamics"):
         if getattr(spec, k) is not None:
             raise ScenarioError(f"robot.{k}: applies to URDF robots, not to model 'two_link'")
     form = spec.coriolis_form or "christoffel"

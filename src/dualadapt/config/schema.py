@@ -129,6 +129,9 @@ class RobotKeys(_Strict):
     path: str | None = None
     locked_joints: list[str] | None = None
     gravity: list[float] | None = None
+    #: a URDF robot's dynamics: "compiled" (the default, where the robot fits it) or "pinocchio"
+    #: (Pinocchio's own functions, called back from the compiled loop)
+    dynamics: Literal["compiled", "pinocchio"] | None = None
 
 
 class Robot(RobotKeys):

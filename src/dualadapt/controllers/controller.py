@@ -22,6 +22,7 @@ from ..models.base import RobotModel
 from ..views import block_views, state_blocks
 from .law import (
     LAYOUT_WIDTH,
+    NO_INVERSE,
     LawData,
     LawWork,
     Signals,
@@ -299,11 +300,14 @@ class Controller:
 
     def bindings(self) -> tuple:
         """The kernels the law's templates call, as ``instantiate`` bindings: the terms, the
-        finishing kernels of those that have one, the model's regressor, its sizes."""
+        finishing kernels of those that have one, the model's regressor and inverse dynamics
+        (where it has one; ``HAS_INVERSE`` says), its sizes."""
         lam = self.law.lam
         finish = tuple(c._replace(kernel=lt.finish) for c, lt in zip(self.calls, self.lowered) if lt.finish is not None)
+        kernels = self.model.kernels
         return (("TERMS", term_chain(self.calls)), ("FINISH", term_chain(finish, "finish")),
-                ("REGRESSOR", self.model.kernels.regressor),
+                ("REGRESSOR", kernels.regressor), ("INVERSE", kernels.inverse or NO_INVERSE),
+                ("HAS_INVERSE", int(kernels.inverse is not None)),
                 ("LAM_DIAGONAL", int(np.array_equal(lam, np.diag(np.diag(lam)))))) + size_bindings(self.model)
 
     def step_function(self):

@@ -35,7 +35,7 @@ from ..views import view_class, view_source
 
 __all__ = ["Signals", "LawData", "LawWork", "control_law", "controller_step", "saturate", "project", "freeze",
            "size_bindings", "term_chain", "TermCall", "binding_names", "pack_law", "law_views", "work_views",
-           "LAYOUT_WIDTH"]
+           "LAYOUT_WIDTH", "NO_INVERSE"]
 
 #: bound by instantiate(): the controller's terms (term_chain), the finishing kernels of those
 #: that have one (term_chain again), its model's regressor kernel,
@@ -48,6 +48,11 @@ N_JOINTS = unbound("N_JOINTS")
 N_PARAMS = unbound("N_PARAMS")
 #: 1 where the controller's Lambda is diagonal (a compile-time constant, bound per controller)
 LAM_DIAGONAL = unbound("LAM_DIAGONAL")
+#: the model's inverse-dynamics kernel, and 1 where it has one (else INVERSE is NO_INVERSE, in a
+#: branch that is never compiled)
+INVERSE = unbound("INVERSE")
+HAS_INVERSE = unbound("HAS_INVERSE")
+NO_INVERSE = unbound("INVERSE (the model has no inverse-dynamics kernel)")
 
 #: entries per term in LawData.layout: [data start, data stop, state start, state stop,
 #: scratch start, scratch stop]

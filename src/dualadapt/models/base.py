@@ -33,16 +33,19 @@ __all__ = ["ModelKernels", "RobotModel", "register_robot", "robot_kinds", "robot
 
 
 class ModelKernels(NamedTuple):
-    """The four functions that define a model (signatures in :mod:`dualadapt._jit`), and an
-    optional fifth: ``forward(q, dq, f, a, c, ddq) -> bool``, ``ddq = D^-1 (f - C dq - G)``, for
-    models whose library has a faster forward dynamics than forming and factoring ``D``
-    (Pinocchio's ABA); the plant uses it when given."""
+    """The four functions that define a model (signatures in :mod:`dualadapt._jit`), and two
+    optional ones for models with faster recursions than the matrices (a kinematic tree's):
+    ``forward(q, dq, f, a, c, ddq) -> bool``, ``ddq = D^-1 (f - C dq - G)`` (False where ``D`` is
+    not positive definite), which the plant uses when given; and ``inverse(q, dq, ddq, a, c,
+    tau)``, ``tau = D ddq + C dq + G``, which computed torque uses when given (else its regressor
+    times ``a``)."""
 
     mass: Callable
     coriolis: Callable
     gravity: Callable
     regressor: Callable
     forward: Callable | None = None
+    inverse: Callable | None = None
 
 
 class RobotModel(ABC):
@@ -135,6 +138,12 @@ class RobotModel(ABC):
 
     def inverse_dynamics(self, q, dq, ddq) -> np.ndarray:
         """:math:`\\tau = D \\ddot q + C \\dot q + G` (rigid body, no friction)."""
+        inverse = self.kernels.inverse
+        if inverse is not None:
+            out = np.empty(self.n_joints)
+            inverse(self._q("q", q), self._q("dq", dq), self._q("ddq", ddq), self.params, self.constants, out)
+            self.raise_kernel_error()
+            return out
         return self.mass_matrix(q) @ self._q("ddq", ddq) + self.coriolis(q, dq) @ self._q("dq", dq) + self.gravity(q)
 
     def forward_dynamics(self, q, dq, tau, friction=None) -> np.ndarray:

@@ -5,7 +5,8 @@ r"""Computed torque with the controller's fixed nominal model (the paper's compa
     \tau_{\text{ct}} = \hat D(q)\bigl(\ddot q_d - K_v\dot e - K_p e\bigr) + \hat C(q, \dot q)\dot q + \hat G(q)
                      = Y(q, \dot q, \dot q, v)\,\hat a + y_0,\qquad v = \ddot q_d - K_v\dot e - K_p e,
 
-evaluated through the model's regressor.  No friction compensation unless a
+evaluated by the model's inverse dynamics where it has a kernel for it (a kinematic tree's
+Newton-Euler pass), else through its regressor.  No friction compensation unless a
 :class:`~dualadapt.FrictionFeedforward` term is added; no state.
 """
 
@@ -26,6 +27,8 @@ from ..term import LoweredTerm, Term, format_gain, register_term
 __all__ = ["ComputedTorque"]
 
 REGRESSOR = unbound("REGRESSOR")
+INVERSE = unbound("INVERSE")
+HAS_INVERSE = unbound("HAS_INVERSE")
 N_JOINTS = unbound("N_JOINTS")
 N_PARAMS = unbound("N_PARAMS")
 
@@ -40,10 +43,15 @@ def _computed_torque(S, d, z, dz, w, tau, fhat):
         v[i] = S.ddq_d[i]
     matvec_add(kv, S.de, -1.0, v, n, n)
     matvec_add(kp, S.e, -1.0, v, n, n)
-    REGRESSOR(S.q, S.dq, S.dq, v, S.constants, Y, y0)
-    for i in range(n):
-        tau[i] += y0[i]
-    matvec_add(Y, a, 1.0, tau, n, p)
+    if HAS_INVERSE:
+        INVERSE(S.q, S.dq, v, a, S.constants, y0)
+        for i in range(n):
+            tau[i] += y0[i]
+    else:
+        REGRESSOR(S.q, S.dq, S.dq, v, S.constants, Y, y0)
+        for i in range(n):
+            tau[i] += y0[i]
+        matvec_add(Y, a, 1.0, tau, n, p)
 
 
 class ComputedTorqueSpec(BaseModel):
