@@ -89,6 +89,15 @@ class RealTimeController:
         self._scratch = np.empty(LawWork.size(n, controller.scratch_size) + nz)
         self._refs = [np.zeros(n), np.zeros(n), np.zeros(n)]
 
+    def compiled(self):
+        """This step as a C function (:mod:`dualadapt.c_abi`): ``int32_t step(double t, const
+        double *q, const double *dq, const double *z, double *z_next, double *tau)``, its law,
+        reference, torque limit and work arrays bound, callable from any thread without Python.
+        Needs a reference and compiled dynamics (a ValueError says why not)."""
+        from .c_abi import controller_function
+
+        return controller_function(self)
+
     def reset(self) -> None:
         """Forget the last step's time (a new run of the same loop may start again at t = 0)."""
         self._last_t = -math.inf

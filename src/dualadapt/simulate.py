@@ -41,7 +41,7 @@ from .sensors import Sensor
 from .shared_loop import chosen, shared_bindings
 from .trajectories import Trajectory
 
-__all__ = ["Plant", "simulate"]
+__all__ = ["Plant", "simulate", "plant_period"]
 
 
 # bound by instantiate(): the reference trajectory's kernel, and how a step is recorded
@@ -155,8 +155,7 @@ def sampled_loop(x, t0, dt, nsub, nsamples, bound, PD, r, L, W, P, K, R, S):
     nx = x.shape[0]
     pe = nx - L.z_lo.shape[0]
     period = nsub * dt
-    z_next, k1, k2, k3, k4 = K[0], K[1], K[2], K[3], K[4]
-    xt = K[5]
+    z_next = K[0]
     qm, dqm, qprev, held, dz = S.qm, S.dqm, S.qprev, S.held, S.dz
     delayed = S.flags[1] != 0
     for k in range(nsamples + 1):
@@ -173,32 +172,46 @@ def sampled_loop(x, t0, dt, nsub, nsamples, bound, PD, r, L, W, P, K, R, S):
             return 0, k + 1
         for j in range(pe, nx):
             x[j] = z_next[j - pe]
-        # plant between samples, torque held
-        for sub in range(nsub):
-            ts = t + sub * dt
-            for stage in range(4):
-                if stage == 0:
-                    c = 0.0
-                    for j in range(pe):
-                        xt[j] = x[j]
-                else:
-                    c = dt if stage == 3 else 0.5 * dt
-                    prev = K[stage]
-                    for j in range(pe):
-                        xt[j] = x[j] + c * prev[j]
-                kk = K[stage + 1]
-                for i in range(n):
-                    kk[i] = xt[n + i]
-                if not plant_acceleration(ts + c, xt[:n], xt[n:2 * n], xt[2 * n:pe], P.tau, PD, P, kk[n:2 * n],
-                                          kk[2 * n:pe]):
-                    return (3 if all_finite(xt[:pe]) else 1), k + 1
-            for j in range(pe):
-                x[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-            project(x[2 * n:pe], PD.z_lo, PD.z_hi)
+        code = plant_period(x, pe, t, dt, nsub, P.tau, PD, P, K)  # the plant between samples, torque held
+        if code != 0:
+            return code, k + 1
         code = state_status(x, bound)
         if code != 0:
             return code, k + 1
     return 0, nsamples + 1
+
+
+@higher_order
+def plant_period(x, pe, t, dt, nsub, tau, PD, P, K):
+    """The plant's part ``x[:pe]`` (``q, dq`` and its parts' states) from ``t`` over ``nsub`` RK4
+    steps of ``dt``, the torque ``tau`` held (zero-order hold); ``K[1..5]`` are work vectors of
+    at least ``pe`` entries.  Returns 0, or the status of the stage that failed (1: not finite, 3:
+    ``D(q)`` not positive definite at a finite state)."""
+    n = N_JOINTS
+    k1, k2, k3, k4 = K[1], K[2], K[3], K[4]
+    xt = K[5]
+    for sub in range(nsub):
+        ts = t + sub * dt
+        for stage in range(4):
+            if stage == 0:
+                c = 0.0
+                for j in range(pe):
+                    xt[j] = x[j]
+            else:
+                c = dt if stage == 3 else 0.5 * dt
+                prev = K[stage]
+                for j in range(pe):
+                    xt[j] = x[j] + c * prev[j]
+            kk = K[stage + 1]
+            for i in range(n):
+                kk[i] = xt[n + i]
+            if not plant_acceleration(ts + c, xt[:n], xt[n:2 * n], xt[2 * n:pe], tau, PD, P, kk[n:2 * n],
+                                      kk[2 * n:pe]):
+                return 3 if all_finite(xt[:pe]) else 1
+        for j in range(pe):
+            x[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+        project(x[2 * n:pe], PD.z_lo, PD.z_hi)
+    return 0
 
 
 class SensorData(NamedTuple):
