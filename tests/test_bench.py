@@ -11,7 +11,7 @@ from dualadapt.bench import format_report, run_benchmarks
 
 
 def test_benchmark_baselines_agree_on_the_answer():
-    data = run_benchmarks(repeat=1, numpy_seconds=20.0 / 400, cold=False)
+    data = run_benchmarks(repeat=1, numpy_seconds=20.0 / 400, cold=False, dynamics_states=20, realtime_seconds=0.2)
     rows = {(r["name"], r["controller"]): r for r in data["rows"]}
     assert set(rows) >= {("compiled", c) for c in ("dual", "slotine_li", "fuzzy", "ctc")}
     compiled = rows[("compiled", "dual")]["rms_error_second_half"]
@@ -39,6 +39,20 @@ def test_benchmark_baselines_agree_on_the_answer():
         assert set(native) == {"dual", "slotine_li", "fuzzy", "ctc"}
         assert all(abs(c) < 0.03 for r in native.values() for c in r["rms_error_change"] + r["rms_torque_change"])
         assert "MuJoCo as the plant" in text and "controller's share" in text
+    if ("panda", "dual") in rows:  # (the robots extra): both dynamics paths, the same run, the same answer
+        for ctl in ("dual", "ctc"):
+            np.testing.assert_allclose(rows[("panda", ctl)]["rms_error_second_half"],
+                                       rows[("panda-callbacks", ctl)]["rms_error_second_half"], rtol=1e-9)
+        su = data["step_api_us"]
+        assert su["panda_dual"] > 0 and su["panda_dual_callbacks"] > 0 and su["panda_law"] > 0
+        assert set(data["dynamics_check"]) == {"panda", "ur5", "talos_arm", "z1"}
+        for v in data["dynamics_check"].values():
+            assert v["states"] == 20 and max(v["worst"].values()) <= 1e-12
+        assert "compiled rigid-body dynamics against Pinocchio" in text and "panda 20 s run, dual" in text
+    rt = data["realtime"]  # the harness's runs: every cycle, nothing allocated
+    assert "two_link_dual" in rt and all(v["cycles"] == 200 and v["status"] == 0 and v["allocations_per_step"] == 0
+                                         and v["p50_us"] <= v["max_us"] for v in rt.values())
+    assert set(rt) <= {"two_link_dual", "panda_dual"} and "real-time harness" in text
     assert "long commands" not in text  # (only with studies=True: a few minutes)
     data["studies"] = {"learning_empty_cache_s": 95.2, "learning_warm_cache_s": 47.9, "tune_200_trials_s": 31.0}
     text = format_report(data)

@@ -2,7 +2,8 @@
 controller, beside MuJoCo stepping the same model alone (the same friction callback, the same
 steps, no controller) in the same run: the controller's share of the loop is the run's time less
 MuJoCo's own stepping.  Targets: ``paper-mujoco`` under 1 s, ``panda-mujoco`` under 5 s, and the
-controller's share no larger than MuJoCo's stepping cost."""
+controller's share no larger than MuJoCo's stepping cost (on ``panda-mujoco``, with the compiled
+dynamics, x0.3 of it; the controllers through Pinocchio's callbacks are timed beside them)."""
 
 from __future__ import annotations
 
@@ -12,6 +13,8 @@ __all__ = ["mujoco_benchmarks", "TARGETS_S"]
 
 #: the 20 s run's target per scenario, seconds
 TARGETS_S = {"paper-mujoco": 1.0, "panda-mujoco": 5.0}
+#: the controller's share of a run, at most this times MuJoCo's own stepping
+SHARE_TARGETS = {"paper-mujoco": 1.0, "panda-mujoco": 0.3}
 
 
 def _stepping_alone(scenario, samples: int) -> float:
@@ -55,21 +58,29 @@ def mujoco_benchmarks(repeat: int = 5) -> dict | None:
     for name in TARGETS_S:
         try:
             sc, _ = load_scenario(name)
+            # a URDF robot: its controllers through Pinocchio's callbacks too, beside the compiled ones
+            paths = {"": sc} if sc.plant.model.__class__.__name__ != "PinocchioModel" else \
+                {"": sc, " (callbacks)": load_scenario(name, ['robot.dynamics="pinocchio"'])[0]}
         except ScenarioError:  # (the Panda without the robots extra)
             continue
         samples = round(sc.t_final / sc.control_period)
         _stepping_alone(sc, 10)  # (the callback's kernel loaded, outside the timing)
-        for c in sc.controllers:
-            sc.simulate(c.name, t_final=sc.control_period)  # compile or load from the cache, likewise
-        alone, runs = float("inf"), {c.name: {"seconds": float("inf")} for c in sc.controllers}
+        for s in paths.values():
+            for c in s.controllers:
+                s.simulate(c.name, t_final=s.control_period)  # compile or load from the cache, likewise
+        alone = float("inf")
+        runs = {c.name + suffix: {"seconds": float("inf")} for suffix in paths for c in sc.controllers}
         for _ in range(repeat):
             alone = min(alone, _stepping_alone(sc, samples))
-            for c in sc.controllers:
-                t0 = time.perf_counter()
-                res = sc.simulate(c.name)
-                runs[c.name] = {"seconds": min(runs[c.name]["seconds"], time.perf_counter() - t0),
-                                "status": res.status.name}
-        out[name] = {"stepping_s": alone, "runs": runs, "target_s": TARGETS_S[name]}
+            for suffix, s in paths.items():
+                for c in s.controllers:
+                    t0 = time.perf_counter()
+                    res = s.simulate(c.name)
+                    key = c.name + suffix
+                    runs[key] = {"seconds": min(runs[key]["seconds"], time.perf_counter() - t0),
+                                 "status": res.status.name}
+        out[name] = {"stepping_s": alone, "runs": runs, "target_s": TARGETS_S[name],
+                     "share_target": SHARE_TARGETS[name]}
     if "paper-mujoco" in out:
         out["paper-mujoco"]["native_friction"] = _native_against_exact()
     return out
@@ -103,9 +114,14 @@ def format_mujoco(info: dict) -> list[str]:
         lines.append(f"  {name}: MuJoCo stepping alone {step:.3f} s; target per run < {v['target_s']:.0f} s")
         for c, r in v["runs"].items():
             share = r["seconds"] - step
-            met = r["seconds"] < v["target_s"] and share <= step
-            lines.append(f"    {c:<12} {r['seconds']:.3f} s  controller's share {share:.3f} s = "
-                         f"x{share / step:.2f} MuJoCo's stepping  [{'met' if met else 'NOT met'}]")
+            if c.endswith("(callbacks)"):
+                verdict = "beside"
+            else:
+                cap = v.get("share_target", 1.0)
+                met = r["seconds"] < v["target_s"] and share <= cap * step
+                verdict = f"target x{cap:g}: {'met' if met else 'NOT met'}"
+            lines.append(f"    {c:<16} {r['seconds']:.3f} s  controller's share {share:.3f} s = "
+                         f"x{share / step:.2f} MuJoCo's stepping  [{verdict}]")
         nat = v.get("native_friction")
         if nat:
             lines.append("    native friction (damping + frictionloss) against the exact law, change of RMS error / "

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from .mujoco import format_mujoco
+from .realtime import format_realtime
 
 __all__ = ["format_report", "check_json_path", "write_json"]
 
@@ -38,16 +39,28 @@ def format_report(data: dict) -> str:
         lines += ["", f"real-time step API (RealTimeController.step, two-link dual): "
                   f"{data['step_api_us']['two_link_dual']:.1f} us per step "
                   f"(target {data['targets']['step_api_us']:.0f} us)"]
-        if "panda_dual" in data["step_api_us"]:
-            su = data["step_api_us"]
+        su = data["step_api_us"]
+        if "panda_dual" in su:
+            want = data["targets"]["panda_step_api_us"]
+            lines.append(f"  Panda (7 joints, 70 parameters), compiled dynamics: {su['panda_dual']:.1f} us per step "
+                         f"(target {want:.0f} us{_met(su['panda_dual'] <= want)}); the law alone, called from "
+                         f"compiled code as the closed loop calls it: {su['panda_law']:.1f} us")
+        if "panda_dual_callbacks" in su:
             calls = su.get("panda_regressor_calls", float("nan"))
-            lines.append(f"  Panda (7 joints, 70 parameters, Pinocchio through C callbacks): "
-                         f"{su['panda_dual']:.0f} us per step = the regressor's two Pinocchio calls {calls:.0f} us "
-                         f"+ {su['panda_dual'] - calls:.0f} us")
-            if "panda_law" in su:
-                lines.append(f"  Panda law in compiled code (as the closed loop calls it): {su['panda_law']:.1f} us "
-                             f"per evaluation = the regressor's calls + {su['panda_law'] - calls:.1f} us "
-                             f"(target: + 15 us)")
+            lines.append(f"  Panda through Pinocchio's callbacks: {su['panda_dual_callbacks']:.1f} us per step "
+                         f"(x{su['panda_dual_callbacks'] / su['panda_dual']:.1f}), the law from compiled code "
+                         f"{su['panda_law_callbacks']:.1f} us, of which the regressor's two Pinocchio calls "
+                         f"{calls:.1f} us")
+    dc = data.get("dynamics_check")
+    if dc:
+        tg = data["targets"]["dynamics_check_rel"]
+        lines += ["", "compiled rigid-body dynamics against Pinocchio: worst relative difference over random "
+                      "states and parameters"]
+        for robot, v in dc.items():
+            worst = max(v["worst"].values())
+            lines.append(f"  {robot:<10} ({v['joints']} joints, {v['states']} states): "
+                         + ", ".join(f"{k} {x:.1e}" for k, x in v["worst"].items())
+                         + f"  (target {tg:.0e}{_met(worst <= tg)})")
     m = data.get("montecarlo")
     if m:
         tg = data["targets"]
@@ -76,6 +89,8 @@ def format_report(data: dict) -> str:
                   f"(target: {tg['tune_200_trials_s']:.0f} s)"]
     if data.get("mujoco"):
         lines += format_mujoco(data["mujoco"])
+    if data.get("realtime"):
+        lines += format_realtime(data["realtime"])
     t = data["targets"]
     ref = data.get("reference")
     scaled = ""
@@ -103,10 +118,14 @@ def format_report(data: dict) -> str:
     lines += ["", f"targets: warm dual <= {t['warm_dual_s'] * 1e3:.0f} ms "
               f"(now {data['baseline_s'] * 1e3:.1f} ms{scaled}); cold first call < {t['cold_first_call_s']:.0f} s"
               + (f" (now {c['empty_cache']['first_call_s']:.2f} s)" if c else "")]
-    panda = [r for r in data["rows"] if r["name"] == "panda"]
-    if panda:
-        lines.append(f"         panda 20 s run < {t['panda_run_s']:.0f} s (now "
-                     + ", ".join(f"{r['controller']} {r['seconds']:.2f} s" for r in panda) + ")")
+    panda = {r["controller"]: r["seconds"] for r in data["rows"] if r["name"] == "panda"}
+    callbacks = {r["controller"]: r["seconds"] for r in data["rows"] if r["name"] == "panda-callbacks"}
+    for ctl, seconds in panda.items():
+        want = t["panda_run_s"].get(ctl) if isinstance(t["panda_run_s"], dict) else t["panda_run_s"]
+        beside = f"; through Pinocchio's callbacks {callbacks[ctl]:.2f} s, x{callbacks[ctl] / seconds:.1f}" \
+            if ctl in callbacks else ""
+        lines.append(f"         panda 20 s run, {ctl}: {seconds:.3f} s"
+                     + (f" (target {want:g} s{_met(seconds <= want)})" if want is not None else "") + beside)
     return "\n".join(lines)
 
 

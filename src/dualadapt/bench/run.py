@@ -19,7 +19,10 @@ import numpy as np
 from ..metrics import compute_metrics
 from ..paper import paper_scenario
 from ..simulate import simulate
+from .dynamics import TARGET as DYNAMICS_TARGET
+from .dynamics import dynamics_checks
 from .mujoco import mujoco_benchmarks
+from .realtime import realtime_benchmarks
 from .reference import (
     TARGET_MACHINE,
     cold_snippet,
@@ -153,29 +156,37 @@ def _step_cost(sc, c, steps: int = 20000) -> dict:
         from ..models.pinocchio_model import PinocchioModel
         from ..trajectories import Sinusoid
 
-        panda = PinocchioModel.from_example_robot("panda", locked_joints=("panda_finger_joint1", "panda_finger_joint2"))
+        fingers = ("panda_finger_joint1", "panda_finger_joint2")
+        pandas = {"": PinocchioModel.from_example_robot("panda", locked_joints=fingers),
+                  "_callbacks": PinocchioModel.from_example_robot("panda", locked_joints=fingers, dynamics="pinocchio")}
     except ImportError:
         return result
     q0 = np.array([0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8])
     from ..controllers import dual_adaptive
     from ..fuzzy import FuzzyBasis
 
-    rt = RealTimeController(dual_adaptive(panda.with_params(0.8 * panda.params), basis=FuzzyBasis.spread(7, 5, 1.0)),
-                            1e-3, reference=Sinusoid(7, amplitude=0.1, offset=q0))
-    state = rt.initial_state()
-    rt.step(0.0, q0, np.zeros(7), state)
-    t0 = time.perf_counter()
-    for k in range(2000):
-        rt.step(k * 1e-3, q0, np.zeros(7), state)
-    result["panda_dual"] = (time.perf_counter() - t0) / 2000 * 1e6
-    # what the Panda target allows on top of: the regressor's own Pinocchio calls, as the law makes
-    # them (two joint-torque-regressor calls and their difference, regressor_halves)
-    Y, v = np.empty((7, panda._py.p)), np.full(7, 0.1)
+    for suffix, panda in pandas.items():  # the compiled dynamics, and Pinocchio's callbacks beside them
+        rt = RealTimeController(dual_adaptive(panda.with_params(0.8 * panda.params),
+                                              basis=FuzzyBasis.spread(7, 5, 1.0)),
+                                1e-3, reference=Sinusoid(7, amplitude=0.1, offset=q0))
+        state = rt.initial_state()
+        rt.step(0.0, q0, np.zeros(7), state)
+        best = float("inf")
+        for r in range(3):
+            t0 = time.perf_counter()
+            for k in range(1 + 2000 * r, 2001 + 2000 * r):  # (time only goes forward)
+                rt.step(k * 1e-3, q0, np.zeros(7), state)
+            best = min(best, (time.perf_counter() - t0) / 2000 * 1e6)
+        result[f"panda_dual{suffix}"] = best
+        result[f"panda_law{suffix}"] = _compiled_law_cost(rt.controller, q0)
+    # the callback path's regressor: its own Pinocchio calls, as the law makes them (two
+    # joint-torque-regressor calls and their difference, regressor_halves)
+    py = pandas["_callbacks"]._py
+    Y, v = np.empty((7, py.p)), np.full(7, 0.1)
     t0 = time.perf_counter()
     for _ in range(2000):
-        panda._py.regressor_halves(q0, v, v, v, Y)
+        py.regressor_halves(q0, v, v, v, Y)
     result["panda_regressor_calls"] = (time.perf_counter() - t0) / 2000 * 1e6
-    result["panda_law"] = _compiled_law_cost(rt.controller, q0)
     return result
 
 
@@ -255,23 +266,35 @@ def _fused_dual(sc, repeat: int, rows: list) -> dict:
             "max_abs_state_difference": float(np.abs(rec[:, :x.shape[1]] - x).max())}
 
 
-def _panda_rows(base: float) -> list:
-    """The `panda` scenario (7 joints, Pinocchio), where the robots extra is installed."""
+def _panda_rows(repeat: int = 3) -> list:
+    """The `panda` scenario (7 joints), where the robots extra is installed: each controller's
+    20 s run on the compiled dynamics (row ``panda``) and through Pinocchio's callbacks (row
+    ``panda-callbacks``), the two alternated ``repeat`` times, the best of each."""
     try:
         import pinocchio  # noqa: F401
     except ImportError:
         return []
     from ..config import load_scenario
 
-    sc, _ = load_scenario("panda")
+    paths = {"panda": load_scenario("panda")[0],
+             "panda-callbacks": load_scenario("panda", ['robot.dynamics="pinocchio"'])[0]}
     rows = []
-    for c in sc.controllers:
-        sc.simulate(c.name, t_final=sc.dt)  # compile or load from the cache, outside the timing
-        t0 = time.perf_counter()
-        res = sc.simulate(c.name)
-        m = compute_metrics(res)
-        rows.append(Row("panda", c.name, time.perf_counter() - t0, [j.rms_error_second_half for j in m.joints][:2],
-                        note="7 joints, 20 s; errors of joints 1-2 shown"))
+    for c in paths["panda"].controllers:
+        best, errors = {}, {}
+        for sc in paths.values():
+            sc.simulate(c.name, t_final=sc.dt)  # compile or load from the cache, outside the timing
+        for _ in range(repeat):
+            for name, sc in paths.items():
+                t0 = time.perf_counter()
+                res = sc.simulate(c.name)
+                best[name] = min(best.get(name, float("inf")), time.perf_counter() - t0)
+                errors[name] = [j.rms_error_second_half for j in compute_metrics(res).joints][:2]
+        for name in paths:
+            rows.append(Row(name, c.name, best[name], errors[name],
+                            note=f"7 joints, 20 s, {'compiled dynamics' if name == 'panda' else 'Pinocchio callbacks'}"
+                                 f", best of {repeat}; errors of joints 1-2 shown",
+                            extra={"callbacks_over_compiled": best["panda-callbacks"] / best["panda"]}
+                            if name == "panda-callbacks" else {}))
     return rows
 
 
@@ -337,8 +360,11 @@ def _studies() -> dict:
 
 
 def run_benchmarks(*, repeat: int = 7, numpy_seconds: float = 2.0, cold: bool = True, mc_samples: int = 0,
-                   studies: bool = False, mujoco: bool = True) -> dict:
-    """Run every benchmark; returns a JSON-ready dict (see :func:`format_report`)."""
+                   studies: bool = False, mujoco: bool = True, dynamics_states: int = 10000,
+                   realtime_seconds: float = 60.0) -> dict:
+    """Run every benchmark; returns a JSON-ready dict (see :func:`format_report`).
+    ``dynamics_states``: random states of the compiled dynamics' check against Pinocchio, per
+    robot (0 skips it); ``realtime_seconds``: each real-time harness run (0 skips them)."""
     sc = paper_scenario()
     rows: list[Row] = []
     warm = {}
@@ -389,7 +415,9 @@ def run_benchmarks(*, repeat: int = 7, numpy_seconds: float = 2.0, cold: bool = 
 
     mc_info = _montecarlo(mc_samples) if mc_samples else None
     studies_info = _studies() if studies else None
-    rows += _panda_rows(base)
+    rows += _panda_rows(repeat=max(1, min(3, repeat)))
+    dynamics_info = dynamics_checks(dynamics_states) if dynamics_states else None
+    realtime_info = realtime_benchmarks(realtime_seconds) if realtime_seconds else None
     mujoco_info = mujoco_benchmarks(repeat=max(1, min(5, repeat))) if mujoco else None
 
     cold_info = None
@@ -416,7 +444,10 @@ def run_benchmarks(*, repeat: int = 7, numpy_seconds: float = 2.0, cold: bool = 
         "montecarlo": mc_info,
         "studies": studies_info,
         "mujoco": mujoco_info,
-        "targets": {"warm_dual_s": 0.020, "cold_first_call_s": 3.0, "step_api_us": 20.0, "panda_run_s": 3.0,
+        "dynamics_check": dynamics_info,
+        "realtime": realtime_info,
+        "targets": {"warm_dual_s": 0.020, "cold_first_call_s": 3.0, "step_api_us": 20.0, "panda_step_api_us": 8.0,
+                    "panda_run_s": {"dual": 0.4, "ctc": 0.25}, "dynamics_check_rel": DYNAMICS_TARGET,
                     "montecarlo_1000_samples_2_workers_s": 30.0, "montecarlo_speedup_2_workers": 1.8,
                     "montecarlo_sample_overhead": 0.10, "learning_study_s": 120.0,
                     "tune_200_trials_s": 60.0},

@@ -181,10 +181,13 @@ def excite_cmd(scenario, out, harmonics, period, q_range, dq_max, ddq_max, frict
 @click.option("--ab-montecarlo", "ab_samples", type=click.IntRange(0, 100_000), default=1000, show_default=True,
               help="With --baseline: also time the whole `dualadapt montecarlo paper --n N --controllers dual,ctc` "
                    "(figures included) on each side, alternated, with the machine's load; 0 skips.")
+@click.option("--realtime-seconds", type=click.FloatRange(0, 3600), default=60.0, show_default=True,
+              help="Each run of the real-time harness (the dual controller's C step and the compiled plant at "
+                   "1 kHz in a POSIX thread, on the two-link arm and the Panda); 0 skips them.")
 @click.option("--studies", is_flag=True,
               help="Also time `dualadapt study learning` (with an empty compilation cache and a filled one) and "
                    "`dualadapt tune paper --controller dual --trials 200` in fresh processes (a few minutes).")
-def bench_cmd(repeat, json_path, no_cold, mc_samples, baseline, rounds, ab_samples, studies):
+def bench_cmd(repeat, json_path, no_cold, mc_samples, baseline, rounds, ab_samples, realtime_seconds, studies):
     """Time the simulator against a NumPy loop, solve_ivp and two hand-written numba loops (the
     calibration loop and the fused dual law), measured in the same run."""
     from ..bench.compare import check_checkout, compare_checkouts, format_comparison
@@ -198,7 +201,8 @@ def bench_cmd(repeat, json_path, no_cold, mc_samples, baseline, rounds, ab_sampl
             check_checkout(baseline)
     except ValueError as err:
         bad_input(str(err))
-    data = run_benchmarks(repeat=repeat, cold=not no_cold, mc_samples=mc_samples, studies=studies)
+    data = run_benchmarks(repeat=repeat, cold=not no_cold, mc_samples=mc_samples, studies=studies,
+                          realtime_seconds=realtime_seconds)
     click.echo(format_report(data))  # first: a failed write below does not lose the figures
     if baseline is not None:
         data["comparison"] = compare_checkouts(baseline, rounds=rounds, repeat=repeat, cold=not no_cold,
