@@ -110,8 +110,8 @@ def test_the_two_c_steps_are_the_sampled_data_simulation(built, case):
         z[:] = z_next
         assert plant(k * PERIOD, _ptr(x), _ptr(tau)) == 0
     np.testing.assert_array_equal(x, np.concatenate([res.q[-1], res.dq[-1]]))
-    report = run_realtime(step, plant, n=n, x0=np.concatenate([sc.q0, sc.dq0]), z0=c.initial_state().vector,
-                          period=PERIOD, seconds=T, python_load=True)
+    report = run_realtime(step, plant, x0=np.concatenate([sc.q0, sc.dq0]), z0=c.initial_state().vector,
+                          seconds=T, python_load=True)
     assert report.cycles == samples and report.status == 0 and report.in_c
     assert report.allocations_per_step == 0 and report.collections > 0
     np.testing.assert_array_equal(report.x, x)
@@ -123,24 +123,31 @@ def test_the_two_c_steps_are_the_sampled_data_simulation(built, case):
 
 def test_without_a_c_compiler_the_same_steps_run_from_python_and_it_says_so(built):
     sc, c, rt, step, plant = built["paper", "dual"]
-    report = run_realtime(step, plant, n=2, x0=np.concatenate([sc.q0, sc.dq0]), z0=c.initial_state().vector,
-                          period=PERIOD, seconds=0.05, compiler="/no/such/cc")
+    report = run_realtime(step, plant, x0=np.concatenate([sc.q0, sc.dq0]), z0=c.initial_state().vector,
+                          seconds=0.05, compiler="/no/such/cc")
     assert not report.in_c and report.cycles == 50 and report.status == 0
     assert "no C compiler: '/no/such/cc' is not on PATH" in report.note and "Python thread" in report.note
     res = da.simulate(sc.plant, c, sc.reference, t_final=0.05, q0=sc.q0, control_period=PERIOD)
     np.testing.assert_array_equal(report.x, np.concatenate([res.q[-1], res.dq[-1]]))
 
 
-def test_what_a_c_step_cannot_take_is_refused_by_name():
-    sc, _ = load_scenario("paper")
-    c = sc.controller("dual")
+def test_what_a_c_step_cannot_take_is_refused_by_name(built):
+    sc, c, rt, step, plant = built["paper", "dual"]
     with pytest.raises(ValueError, match="binds its reference"):
         RealTimeController(c, PERIOD).compiled()
     with pytest.raises(ValueError, match="whole number of dt"):
         plant_function(sc.plant, 1e-3, 3e-4)
-    sc, c = None, None
-    with pytest.raises(ValueError, match="at least 10 us"):
-        run_realtime(None, None, n=2, x0=np.zeros(4), z0=np.zeros(1), period=1e-6, seconds=1.0)
+    x0, z0 = np.concatenate([sc.q0, sc.dq0]), c.initial_state().vector
+    with pytest.raises(ValueError, match="x0 must have the plant's 4 states"):
+        run_realtime(step, plant, x0=x0[:3], z0=z0, seconds=0.01)
+    with pytest.raises(ValueError, match=f"z0 the controller's {c.n_states}"):
+        run_realtime(step, plant, x0=x0, z0=z0[:-1], seconds=0.01)
+    with pytest.raises(ValueError, match="the steps do not fit each other"):
+        run_realtime(step, plant_function(sc.plant, 2e-3, sc.dt), x0=x0, z0=z0, seconds=0.01)
+    with pytest.raises(ValueError, match="less than one period"):
+        run_realtime(step, plant, x0=x0, z0=z0, seconds=1e-4)
+    with pytest.raises(TypeError, match="takes a controller step"):
+        run_realtime(plant, step, x0=x0, z0=z0, seconds=0.01)
     pin = pytest.importorskip("pinocchio")
     assert pin
     from dualadapt.models.pinocchio_model import PinocchioModel
@@ -149,6 +156,38 @@ def test_what_a_c_step_cannot_take_is_refused_by_name():
     rt = RealTimeController(da.dual_adaptive(pm), PERIOD, reference=da.Sinusoid(2))
     with pytest.raises(ValueError, match="call Python.*cannot run without the GIL"):
         rt.compiled()
+
+
+def test_a_plant_with_a_state_and_a_run_that_fails_in_the_loop(tmp_path):
+    """LuGre friction's bristles are part of the plant's state the loop advances (the sampled
+    simulation's to the bit); a non-finite measurement stops the loop at its first cycle, and a
+    state beyond the divergence bound at the cycle that reaches it, each with its code."""
+    text = tmp_path / "lugre.toml"
+    text.write_text('name = "lugre"\nt_final = 0.2\ndt = 0.0005\n[robot]\nmodel = "two_link"\n'
+                    'physical = {m1 = 1.0, l1 = 1.0, lc1 = 0.5, I1 = 0.08333333333333333, me = 3.0, lce = 1.0, '
+                    'Ie = 0.4}\n[friction]\nmodel = "lugre"\nsigma0 = 300.0\nsigma1 = 3.0\nsigma2 = 0.5\n'
+                    'coulomb = 0.4\nstatic = 0.6\nstribeck_velocity = 0.1\n[initial]\nq = [0.5, 0.5]\n'
+                    '[[controllers]]\nname = "sl"\nkind = "slotine_li"\nmodel_scale = 0.7\n')
+    sc, _ = load_scenario(str(text))
+    c = sc.controller("sl")
+    rt = RealTimeController(c, PERIOD, reference=sc.reference, torque_limit=sc.plant.data().torque_limit)
+    step, plant = rt.compiled(), plant_function(sc.plant, PERIOD, sc.dt)
+    assert plant.meta["nx"] == 6  # q, dq and two bristle states
+    from dualadapt.layout import stacked
+
+    x0 = np.concatenate([sc.q0, sc.dq0, stacked(sc.plant.state_specs, "initial")])
+    report = run_realtime(step, plant, x0=x0, z0=c.initial_state().vector, seconds=0.2, python_load=False)
+    res = da.simulate(sc.plant, c, sc.reference, t_final=0.2, dt=sc.dt, q0=sc.q0, control_period=PERIOD)
+    assert report.status == 0 and report.cycles == 200
+    np.testing.assert_array_equal(report.x[:4], np.concatenate([res.q[-1], res.dq[-1]]))
+    np.testing.assert_array_equal(report.x[4:], res.states[res.plant_states[0]][-1].reshape(-1))
+    bad = x0.copy()
+    bad[0] = np.nan
+    report = run_realtime(step, plant, x0=bad, z0=c.initial_state().vector, seconds=0.05, python_load=False)
+    assert report.status == -1 and report.cycles == 0
+    report = run_realtime(step, plant, x0=x0, z0=c.initial_state().vector, seconds=0.2, python_load=False,
+                          bound=0.6)  # (the simulated |x| passes 0.6 after 82 samples)
+    assert report.status == 102 and report.cycles == 82
 
 
 def test_the_realtime_command_prints_its_figures_and_refuses_what_it_cannot_run():

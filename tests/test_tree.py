@@ -59,6 +59,7 @@ def _robots():
         yield name, erd.load(name).model
     for seed in (1, 2):
         yield f"random_tree_{seed}", random_tree(seed)
+    yield "random_tree_32", random_tree(3, count=MAX_JOINTS)  # (the most the stack buffers hold)
 
 
 ROBOTS = dict(_robots())
@@ -202,6 +203,9 @@ def test_what_the_compiled_path_cannot_take_falls_back_with_the_reason():
 
 
 def test_the_scenario_key_chooses_the_path_and_the_cli_says_when_it_falls_back(tmp_path):
+    from click.testing import CliRunner
+
+    from dualadapt.cli import main
     from dualadapt.config import ScenarioError, load_scenario
 
     sc, _ = load_scenario("panda", ['robot.dynamics="pinocchio"'])
@@ -212,6 +216,22 @@ def test_the_scenario_key_chooses_the_path_and_the_cli_says_when_it_falls_back(t
         load_scenario("paper", ['robot.dynamics="compiled"'])
     with pytest.raises(ScenarioError, match="dynamics"):
         load_scenario("panda", ['robot.dynamics="fast"'])
+    # a 33-joint chain: more than the compiled path takes; the command line says why, once
+    inertial = '<inertial><mass value="0.5"/><inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/>' \
+               '</inertial>'
+    links = "".join(f'<link name="l{k}">{inertial}</link>' for k in range(MAX_JOINTS + 2))
+    joints = "".join(f'<joint name="j{k}" type="revolute"><parent link="l{k}"/><child link="l{k + 1}"/>'
+                     f'<origin xyz="0 0 0.1"/><axis xyz="0 1 0"/><limit effort="10" velocity="5" lower="-3" '
+                     f'upper="3"/></joint>' for k in range(MAX_JOINTS + 1))
+    (tmp_path / "chain.urdf").write_text(f'<robot name="chain">{links}{joints}</robot>')
+    (tmp_path / "chain.toml").write_text(
+        'name = "chain"\nt_final = 0.01\n[robot]\nmodel = "urdf"\npath = "chain.urdf"\n'
+        f'[initial]\nq = {[0.1] * (MAX_JOINTS + 1)}\n[[controllers]]\nname = "ctc"\nkind = "ctc"\n')
+    r = CliRunner().invoke(main, ["validate", str(tmp_path / "chain.toml")])
+    assert r.exit_code == 0, r.output
+    note = f"note: chain: its dynamics run through Pinocchio's callbacks (slower, and holding the GIL): " \
+           f"{MAX_JOINTS + 1} joints, more than the compiled dynamics' {MAX_JOINTS}"
+    assert r.output.count(note) == 1, r.output
 
 
 def test_the_same_source_runs_as_python_with_the_same_numbers(tmp_path):

@@ -32,9 +32,11 @@ from __future__ import annotations
 
 import hashlib
 import inspect
+import os
 import types as _pytypes
 from contextlib import contextmanager
 from functools import lru_cache
+from pathlib import Path
 
 import numba as nb
 from numba.core.compiler_lock import global_compiler_lock
@@ -301,6 +303,53 @@ def _generated_locator():
 
 
 GeneratedSourceLocator = _generated_locator()
+
+
+def _package_locator():
+    """numba's cache locator for the package's own compiled functions: numba's own, with the
+    package's digest (:func:`package_digest`) in the source stamp.  numba invalidates a cached
+    function when its own file changes, not when a helper it calls (and has inlined) changes in
+    another file; with this stamp, any edit of the package invalidates every cached function of
+    it, as it does the instantiated templates."""
+    from numba.core import caching
+
+    root = str(Path(__file__).resolve().parent)
+
+    class PackageSourceLocator(caching._CacheLocator):
+        def __init__(self, inner):
+            self._inner = inner
+
+        def ensure_cache_path(self):
+            self._inner.ensure_cache_path()
+
+        def get_cache_path(self):
+            return self._inner.get_cache_path()
+
+        def get_source_stamp(self):
+            return (self._inner.get_source_stamp(), package_digest())
+
+        def get_disambiguator(self):
+            return self._inner.get_disambiguator()
+
+        @classmethod
+        def from_function(cls, py_func, py_file):
+            if not str(Path(py_file).resolve()).startswith(root + os.sep):
+                return None
+            for other in caching.CacheImpl._locator_classes:
+                if other.__name__ not in ("PackageSourceLocator", "GeneratedSourceLocator"):
+                    inner = other.from_function(py_func, py_file)
+                    if inner is not None:
+                        return cls(inner)
+            return None
+
+    classes = caching.CacheImpl._locator_classes
+    if not any(c.__name__ == "PackageSourceLocator" for c in classes):
+        at = next((k + 1 for k, c in enumerate(classes) if c.__name__ == "GeneratedSourceLocator"), 0)
+        classes.insert(at, PackageSourceLocator)
+    return PackageSourceLocator
+
+
+PackageSourceLocator = _package_locator()
 
 
 @lru_cache(maxsize=1)

@@ -8,13 +8,14 @@
 
 ``q, dq`` (``n``) measured; ``z`` (the controller's state, ``n_states``) in, ``z_next`` out;
 ``tau`` (``n``) out.  It returns 1 where the torque was clipped to its limit, 0 otherwise, and
-a negative code where an input is not finite (-1 ``q``, -2 ``dq``, -3 ``z``; nothing is written
-then).  The law's data, the reference and the step's work arrays are bound when it is built:
+a negative code where an input is not finite (-1 ``q``, -2 ``dq``, -3 ``z``, -4 to -6 the bound
+reference's position, velocity or acceleration; nothing is written then).  The law's data, the
+reference and the step's work arrays are bound when it is built:
 their addresses are constants of its machine code, the arrays kept alive by the returned
 :class:`CFunction`.  It is the very step of :meth:`~dualadapt.RealTimeController.step` (the same
 compiled function on the same numbers: the same torque to the bit), called without Python: no
-GIL, no allocation (numba's reference counting is off in every compiled function of the
-package), so a real-time thread in C, Rust or C++ can call it through its address.  Like a
+GIL, no allocation (its arrays are views of the bound memory and of the caller's), so a
+real-time thread in C, Rust or C++ can call it through its address.  Like a
 :class:`~dualadapt.RealTimeController`, one function serves one loop (its work arrays are its
 own).
 
@@ -24,7 +25,9 @@ own).
 
 ``x = [q, dq, the plant's parts' states]`` advanced in place over the period by the plant's RK4
 steps with ``tau`` held (:func:`dualadapt.simulate.plant_period`, the sampled-data loop's own);
-0, or 1 (not finite) / 3 (``D(q)`` not positive definite).  :mod:`dualadapt.harness` runs both in
+0, or 1 (not finite) / 3 (``D(q)`` not positive definite).  Each keeps its work on the stack,
+about 64 kB for a URDF robot's kernels: a thread that calls them needs a stack of at least 1 MB
+(the harness gives its loop 8 MB).  :mod:`dualadapt.harness` runs both in
 a POSIX thread.
 """
 
@@ -73,14 +76,16 @@ def _i64_at(typingctx, address):
 @dataclass(frozen=True, eq=False)
 class CFunction:
     """A compiled function with a C ABI: its ``address`` (what a C caller takes), its C
-    ``prototype``, a ``ctypes`` function to call it from Python (tests, the fallback loop), and
-    the arrays its machine code reads by address (kept alive as long as this object)."""
+    ``prototype``, a ``ctypes`` function to call it from Python (tests, the fallback loop), the
+    arrays its machine code reads by address (kept alive as long as this object) and ``meta``,
+    the sizes and period it was built for (``kind``, ``n``, ``nz`` or ``nx``, ``period``)."""
 
     address: int
     prototype: str
     ctypes: Any
     keep: tuple
     cfunc: Any
+    meta: dict
 
     def __call__(self, *args):
         return self.ctypes(*args)
@@ -119,11 +124,11 @@ def _owned(a) -> np.ndarray:
     return np.require(a, requirements=("C", "W", "O"))
 
 
-def _compile(source: str, name: str, signature, glb: dict, prototype: str, keep: tuple) -> CFunction:
+def _compile(source: str, name: str, signature, glb: dict, prototype: str, keep: tuple, meta: dict) -> CFunction:
     ns = dict(glb, carray=carray, _f64_at=_f64_at, _i64_at=_i64_at)
     exec(compile(source, f"<dualadapt c_abi:{name}>", "exec"), ns)
     fn = cfunc(signature, nopython=True, boundscheck=False)(ns[name])  # (carray views own no memory)
-    return CFunction(fn.address, prototype, fn.ctypes, keep, fn)
+    return CFunction(fn.address, prototype, fn.ctypes, keep, fn, meta)
 
 
 _CONTROLLER_SIGNATURE = types.int32(types.float64, *([types.CPointer(types.float64)] * 5))
@@ -173,7 +178,8 @@ def controller_function(rt) -> CFunction:
         "    return code",
     ]) + "\n"
     return _compile(source, "controller_c_step", _CONTROLLER_SIGNATURE, {"STEP": rt._step},
-                    CONTROLLER_PROTOTYPE, tuple(keep))
+                    CONTROLLER_PROTOTYPE, tuple(keep),
+                    {"kind": "controller", "n": n, "nz": nz, "period": float(rt.control_period)})
 
 
 def plant_function(plant, control_period: float, dt: float) -> CFunction:
@@ -201,4 +207,5 @@ def plant_function(plant, control_period: float, dt: float) -> CFunction:
         f"    return STEP(x, {pe}, t, {float(dt)!r}, {nsub}, tau, PD, P, K)",
     ]) + "\n"
     return _compile(source, "plant_c_step", _PLANT_SIGNATURE,
-                    {"STEP": step, "PlantData": PlantData, "PlantWork": PlantWork}, PLANT_PROTOTYPE, tuple(keep))
+                    {"STEP": step, "PlantData": PlantData, "PlantWork": PlantWork}, PLANT_PROTOTYPE, tuple(keep),
+                    {"kind": "plant", "n": n, "nx": pe, "period": float(control_period)})

@@ -11,8 +11,13 @@ collect garbage on purpose (``python_load=True``), to show that the loop does no
 never takes the GIL.
 
 Without a C compiler the harness says so and runs the same two C functions from a Python thread
-(``time.sleep`` to absolute times through ``ctypes``): the numbers then include the interpreter,
-the GIL and the garbage collector, which is the point of the comparison.
+(through ``ctypes``, sleeping until each cycle's start on ``time.perf_counter_ns``): the numbers
+then include the interpreter, the GIL and the garbage collector, which is the point of the
+comparison.
+
+The robot is measured exactly (no sensor noise, no delay) and a run stops, like the simulator's,
+at a plant state that is not finite, beyond ``bound`` or whose ``D(q)`` is not positive definite.
+Ctrl-C ends the loop after its current cycle.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ import ctypes
 import gc
 import hashlib
 import os
+import platform
 import shutil
 import subprocess
 import tempfile
@@ -45,7 +51,8 @@ class _Loop(ctypes.Structure):
                 ("tau", ctypes.c_void_p), ("period_ns", ctypes.c_int64), ("period_s", ctypes.c_double),
                 ("cycles", ctypes.c_int64),
                 ("wake_ns", ctypes.c_void_p), ("controller_ns", ctypes.c_void_p), ("plant_ns", ctypes.c_void_p),
-                ("priority", ctypes.c_int64), ("done", ctypes.c_int64), ("misses", ctypes.c_int64),
+                ("priority", ctypes.c_int64), ("nx", ctypes.c_int64), ("bound", ctypes.c_double),
+                ("stop", ctypes.c_int64), ("done", ctypes.c_int64), ("misses", ctypes.c_int64),
                 ("status", ctypes.c_int64), ("fifo", ctypes.c_int64), ("fifo_error", ctypes.c_int64)]
 
 
@@ -60,40 +67,45 @@ _LIBRARY = None
 def loop_library(compiler: str | None = None):
     """The C loop as a loaded library, built on first use (``cc``, or ``$CC``, or ``compiler``)
     into ``~/.cache/dualadapt`` (a temporary folder where that cannot be written); raises
-    :class:`HarnessUnavailable` naming what is missing."""
+    :class:`HarnessUnavailable` naming what is missing or what failed."""
     global _LIBRARY
     if _LIBRARY is not None and compiler is None:
         return _LIBRARY
     source = (resources.files("dualadapt") / "data" / "realtime_loop.c").read_text()
-    digest = hashlib.sha1(source.encode()).hexdigest()[:12]
+    digest = hashlib.sha1(f"{platform.machine()}|{platform.system()}|{source}".encode()).hexdigest()[:12]
     cc = compiler or os.environ.get("CC") or "cc"
     exe = shutil.which(cc)
     if exe is None:
         raise HarnessUnavailable(f"no C compiler: {cc!r} is not on PATH (install gcc or clang, or set CC)")
+    problems = []
     for folder in (_cache_dir(), Path(tempfile.gettempdir()) / f"dualadapt-{os.getuid()}"):
         lib = folder / f"realtime_loop-{digest}.so"
-        if not lib.exists():
-            try:
+        try:
+            if not lib.exists():
                 folder.mkdir(parents=True, exist_ok=True)
-                src = folder / f"realtime_loop-{digest}.c"
-                src.write_text(source)
-                part = folder / f".realtime_loop-{digest}.{os.getpid()}.so"
-                done = subprocess.run([exe, "-O2", "-shared", "-fPIC", "-pthread", str(src), "-o", str(part)],
-                                      capture_output=True, text=True)
-                if done.returncode != 0:
+                src = folder / f".realtime_loop-{digest}.{os.getpid()}.c"  # (per process: builds may overlap)
+                part = src.with_suffix(".so")
+                try:
+                    src.write_text(source)
+                    done = subprocess.run([exe, "-O2", "-shared", "-fPIC", "-pthread", str(src), "-o", str(part)],
+                                          capture_output=True, text=True)
+                    if done.returncode != 0:
+                        raise HarnessUnavailable(f"the C compiler {exe} failed on the loop's source: "
+                                                 f"{(done.stderr or done.stdout).strip()[-400:]}")
+                    os.replace(part, lib)
+                finally:
+                    src.unlink(missing_ok=True)
                     part.unlink(missing_ok=True)
-                    raise HarnessUnavailable(f"the C compiler {exe} failed on {src}: "
-                                             f"{(done.stderr or done.stdout).strip()[-400:]}")
-                os.replace(part, lib)
-            except OSError:
-                continue  # (an unwritable cache: the next folder)
-        loaded = ctypes.CDLL(str(lib))
+            loaded = ctypes.CDLL(str(lib))
+        except OSError as exc:  # (an unwritable or noexec folder, a broken library: the next folder)
+            problems.append(f"{folder}: {exc.strerror or exc}")
+            continue
         loaded.dualadapt_run_loop.argtypes = [ctypes.POINTER(_Loop)]
         loaded.dualadapt_run_loop.restype = ctypes.c_int64
         if compiler is None:
             _LIBRARY = loaded
         return loaded
-    raise HarnessUnavailable(f"no writable folder to build the C loop in ({_cache_dir()}, {tempfile.gettempdir()})")
+    raise HarnessUnavailable("the C loop could not be built or loaded: " + "; ".join(problems))
 
 
 @dataclass
@@ -156,18 +168,30 @@ def _allocations() -> int:
     return int(nrt.memsys_get_stats_alloc() + nrt.memsys_get_stats_mi_alloc())
 
 
-def run_realtime(controller_step, plant_step, *, n: int, x0, z0, period: float, seconds: float,
-                 python_load: bool = True, priority: int = 80, compiler: str | None = None) -> RealtimeReport:
-    """Run ``controller_step`` and ``plant_step`` (:class:`~dualadapt.c_abi.CFunction`) every
-    ``period`` seconds for ``seconds``, from the plant state ``x0`` and controller state ``z0``;
-    the C loop where it can be built, else a Python thread (``note`` says which and why)."""
-    if not period > 0 or not seconds > 0:
-        raise ValueError(f"period and seconds must be > 0, got {period!r}, {seconds!r}")
+def run_realtime(controller_step, plant_step, *, x0, z0, seconds: float, python_load: bool = True,
+                 priority: int = 80, bound: float = 1e6, compiler: str | None = None) -> RealtimeReport:
+    """Run ``controller_step`` and ``plant_step`` (:class:`~dualadapt.c_abi.CFunction`, built for
+    the same period) every period for ``seconds``, from the plant state ``x0`` and controller
+    state ``z0``; the C loop where it can be built, else a Python thread (``note`` says which and
+    why)."""
+    cm, pm = getattr(controller_step, "meta", {}), getattr(plant_step, "meta", {})
+    if cm.get("kind") != "controller" or pm.get("kind") != "plant":
+        raise TypeError("run_realtime takes a controller step (RealTimeController.compiled()) and a plant step "
+                        "(c_abi.plant_function)")
+    n, period = cm["n"], cm["period"]
+    if pm["n"] != n or pm["period"] != period:
+        raise ValueError(f"the steps do not fit each other: the controller has {n} joints and a period of "
+                         f"{period:g} s, the plant {pm['n']} joints and {pm['period']:g} s")
+    x = np.array(x0, dtype=np.float64).reshape(-1)
+    z = np.array(z0, dtype=np.float64).reshape(-1)
+    if x.shape[0] != pm["nx"] or z.shape[0] != cm["nz"]:
+        raise ValueError(f"x0 must have the plant's {pm['nx']} states ([q, dq, its parts' states]) and z0 the "
+                         f"controller's {cm['nz']}; got {x.shape[0]} and {z.shape[0]}")
     if period < 1e-5:
         raise ValueError(f"a period of {period * 1e6:g} us is shorter than this harness can keep (at least 10 us)")
     cycles = int(round(seconds / period))
-    x = np.array(x0, dtype=np.float64)
-    z = np.array(z0, dtype=np.float64)
+    if cycles < 1:
+        raise ValueError(f"{seconds:g} s is less than one period ({period:g} s)")
     z_next, tau = np.zeros_like(z), np.zeros(n)
     wake, ctl, plant = (np.zeros(cycles, dtype=np.int64) for _ in range(3))
     stop, counter = threading.Event(), [0]
@@ -184,18 +208,17 @@ def run_realtime(controller_step, plant_step, *, n: int, x0, z0, period: float, 
         if lib is not None:
             L = _Loop(controller_step.address, plant_step.address, n, z.shape[0], x.ctypes.data, z.ctypes.data,
                       z_next.ctypes.data, tau.ctypes.data, int(round(period * 1e9)), float(period), cycles,
-                      wake.ctypes.data,
-                      ctl.ctypes.data, plant.ctypes.data, priority)
-            err = lib.dualadapt_run_loop(ctypes.byref(L))  # (ctypes lets go of the GIL for the call)
+                      wake.ctypes.data, ctl.ctypes.data, plant.ctypes.data, priority, x.shape[0], float(bound), 0)
+            err = _run_interruptibly(lib, L)
             if err < 0:
-                raise RuntimeError(f"the real-time loop's thread could not start: {os.strerror(-err)}")
+                raise OSError(-err, f"the real-time loop's thread could not start: {os.strerror(-err)}")
             done, misses, status, fifo = L.done, L.misses, L.status, bool(L.fifo)
             note = ("SCHED_FIFO, priority %d" % priority) if fifo else \
                 (f"normal scheduling (SCHED_FIFO refused: {os.strerror(L.fifo_error)}; run with CAP_SYS_NICE or an "
                  f"rtprio limit to have it)" if priority > 0 else "normal scheduling")
         else:
             done, misses, status = _python_loop(controller_step, plant_step, x, z, z_next, tau, n, period, cycles,
-                                                wake, ctl, plant)
+                                                wake, ctl, plant, bound)
             fifo = False
             note = f"{why}; the loop ran in a Python thread instead (its timings include the interpreter)"
     finally:
@@ -208,7 +231,23 @@ def run_realtime(controller_step, plant_step, *, n: int, x0, z0, period: float, 
                           os.getloadavg()[0], x, z)
 
 
-def _python_loop(controller_step, plant_step, x, z, z_next, tau, n, period, cycles, wake, ctl, plant):
+def _run_interruptibly(lib, L) -> int:
+    """The C loop, called from a helper thread so that this one can take Ctrl-C (or SIGTERM's
+    exception) and stop the loop after its cycle."""
+    out = []
+    worker = threading.Thread(target=lambda: out.append(lib.dualadapt_run_loop(ctypes.byref(L))), daemon=True)
+    worker.start()  # (ctypes lets go of the GIL for the call)
+    try:
+        while worker.is_alive():
+            worker.join(0.05)
+    except BaseException:
+        L.stop = 1
+        worker.join()
+        raise
+    return out[0]
+
+
+def _python_loop(controller_step, plant_step, x, z, z_next, tau, n, period, cycles, wake, ctl, plant, bound):
     ptr = ctypes.POINTER(ctypes.c_double)
     px, pq_dot, pz, pzn, pt = (a.ctypes.data_as(ptr) for a in (x, x[n:], z, z_next, tau))
     misses = status = 0
@@ -229,6 +268,8 @@ def _python_loop(controller_step, plant_step, x, z, z_next, tau, n, period, cycl
         z[:] = z_next
         code = plant_step(k * period, px, pt)
         plant[k] = clock() - b
+        if code == 0 and not np.all(np.abs(x) <= bound):
+            code = 2 if np.all(np.isfinite(x)) else 1
         if code != 0:
             return k + 1, misses, 100 + code
         nxt += period_ns

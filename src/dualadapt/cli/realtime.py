@@ -7,7 +7,7 @@ import sys
 
 import click
 
-from .common import EXIT_DIVERGED, SET_HELP, FiniteRange, bad_input, load
+from .common import EXIT_DIVERGED, EXIT_ENVIRONMENT, SET_HELP, FiniteRange, bad_input, load, os_error
 
 __all__ = ["realtime_cmd"]
 
@@ -37,6 +37,7 @@ def realtime_cmd(scenario, name, seconds, period, no_python_load, sets):
     step's, the wake-up jitter and the missed deadlines."""
     import numpy as np
 
+    from .._forked import signals_held
     from ..c_abi import plant_function
     from ..harness import run_realtime
     from ..layout import stacked
@@ -50,19 +51,26 @@ def realtime_cmd(scenario, name, seconds, period, no_python_load, sets):
     if sc.plant.engine is not None:
         bad_input(f"{sc.name}: the harness simulates the robot with the package's own dynamics, not MuJoCo's; "
                   "run the scenario without [plant] engine")
+    if sc.sensor is not None or sc.delay:
+        click.echo("note: the harness measures q and dq exactly: the scenario's sensor noise, velocity filter and "
+                   "delay are not simulated", err=True)
     period = period or sc.control_period or 1e-3
     dt = min(sc.dt, period)
     c = sc.controller(name)
     try:
         rt = RealTimeController(c, period, reference=sc.reference, torque_limit=sc.plant.data().torque_limit)
         click.echo(f"compiling the C steps of {sc.name} / {name} ...", err=True)
-        step = rt.compiled()
-        plant = plant_function(sc.plant, period, dt)
+        with signals_held():  # (a Ctrl-C here ends the command once the compiler is done, not inside it)
+            step = rt.compiled()
+            plant = plant_function(sc.plant, period, dt)
         x0 = np.concatenate([sc.q0, sc.dq0, stacked(sc.plant.state_specs, "initial")])
-        report = run_realtime(step, plant, n=c.n_joints, x0=x0, z0=c.initial_state().vector, period=period,
-                              seconds=seconds, python_load=not no_python_load)
+        report = run_realtime(step, plant, x0=x0, z0=c.initial_state().vector, seconds=seconds,
+                              python_load=not no_python_load)
     except ValueError as exc:
         bad_input(str(exc))
+    except OSError as exc:
+        click.echo(f"error: {os_error(exc)}", err=True)
+        sys.exit(EXIT_ENVIRONMENT)
     d = report.as_dict()
     click.echo(f"realtime: {sc.name}, controller {name}, period {period * 1e3:g} ms (plant RK4 at {dt * 1e3:g} ms), "
                f"{report.cycles} cycles; {report.note}; machine load {report.load_1min:.2f} (1 min)")
@@ -75,7 +83,13 @@ def realtime_cmd(scenario, name, seconds, period, no_python_load, sets):
                f"  deadline misses: {report.misses} of {report.cycles} cycles; allocations per step: "
                f"{report.allocations_per_step:g}")
     if report.status != 0:
-        what = "the plant" if report.status >= 100 else "the controller's input"
-        click.echo(f"error: the run stopped after {report.cycles} cycles: {what} was not finite (code "
-                   f"{report.status}); it diverged", err=True)
+        why = _STOPS.get(report.status, f"code {report.status}")
+        click.echo(f"error: the run stopped after {report.cycles} cycles: {why}: it diverged", err=True)
         sys.exit(EXIT_DIVERGED)
+
+
+#: why a harness run stopped (RealtimeReport.status)
+_STOPS = {101: "the robot's state was not finite", 102: "the robot's state went beyond the divergence bound",
+          103: "the robot's inertia matrix was not positive definite", -1: "the measured q was not finite",
+          -2: "the measured dq was not finite", -3: "the controller's state was not finite",
+          -4: "the reference was not finite", -5: "the reference was not finite", -6: "the reference was not finite"}

@@ -12,6 +12,7 @@
 
 #define _GNU_SOURCE
 #include <errno.h>
+#include <math.h>
 #include <pthread.h>
 #include <sched.h>
 #include <stdint.h>
@@ -37,12 +38,23 @@ typedef struct {
     int64_t *controller_ns; /* per cycle: the controller step's time */
     int64_t *plant_ns;      /* per cycle: the plant step's time */
     int64_t priority;       /* SCHED_FIFO priority asked for (0: do not ask) */
+    int64_t nx;             /* the plant state's size */
+    double bound;           /* a state beyond this in absolute value has diverged */
+    volatile int64_t stop;  /* in: set to 1 (from another thread) to end the loop after its cycle */
     int64_t done;           /* out: cycles run */
     int64_t misses;         /* out: cycles whose torque came after the cycle's deadline */
     int64_t status;         /* out: 0, or the failing step's code (controller < 0, plant 100 + code) */
     int64_t fifo;           /* out: 1 if the thread ran under SCHED_FIFO */
     int64_t fifo_error;     /* out: errno of the refused SCHED_FIFO request */
 } loop_t;
+
+/* the status of a diverged state (as the simulator's: 2 beyond the bound) */
+static int32_t diverged(const double *x, int64_t nx, double bound) {
+    for (int64_t i = 0; i < nx; i++) {
+        if (!(fabs(x[i]) <= bound)) return isfinite(x[i]) ? 2 : 1;
+    }
+    return 0;
+}
 
 static int64_t stamp(void) {
     struct timespec t;
@@ -61,7 +73,7 @@ static void *run(void *arg) {
     loop_t *L = (loop_t *)arg;
     const int64_t n = L->n;
     int64_t next = stamp() + L->period_ns;
-    for (int64_t k = 0; k < L->cycles; k++) {
+    for (int64_t k = 0; k < L->cycles && !L->stop; k++) {
         struct timespec wake = at(next);
         while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &wake, NULL) == EINTR) {
         }
@@ -82,6 +94,7 @@ static void *run(void *arg) {
         code = L->plant(t, L->x, L->tau);
         L->plant_ns[k] = stamp() - b;
         L->done = k + 1;
+        if (code == 0) code = diverged(L->x, L->nx, L->bound);
         if (code != 0) {
             L->status = 100 + code;
             break;
@@ -91,26 +104,35 @@ static void *run(void *arg) {
     return NULL;
 }
 
-int64_t dualadapt_run_loop(loop_t *L) {
-    pthread_t thread;
+/* the loop's thread: 8 MB of stack (the compiled dynamics keep their work there, about 64 kB a
+   kernel), under SCHED_FIFO at priority L->priority if asked and permitted */
+static int start(pthread_t *thread, loop_t *L, int fifo) {
     pthread_attr_t attr;
-    L->done = L->misses = L->status = L->fifo = L->fifo_error = 0;
-    int err = EPERM;
-    if (L->priority > 0 && pthread_attr_init(&attr) == 0) {
+    int err = pthread_attr_init(&attr);
+    if (err != 0) return err;
+    err = pthread_attr_setstacksize(&attr, (size_t)8 << 20);
+    if (err == 0 && fifo) {
         struct sched_param sp;
         memset(&sp, 0, sizeof sp);
         sp.sched_priority = (int)L->priority;
         err = pthread_attr_setinheritsched(&attr, PTHREAD_EXPLICIT_SCHED);
         if (err == 0) err = pthread_attr_setschedpolicy(&attr, SCHED_FIFO);
         if (err == 0) err = pthread_attr_setschedparam(&attr, &sp);
-        if (err == 0) err = pthread_create(&thread, &attr, run, L);
-        pthread_attr_destroy(&attr);
     }
+    if (err == 0) err = pthread_create(thread, &attr, run, L);
+    pthread_attr_destroy(&attr);
+    return err;
+}
+
+int64_t dualadapt_run_loop(loop_t *L) {
+    pthread_t thread;
+    L->done = L->misses = L->status = L->fifo = L->fifo_error = 0;
+    int err = L->priority > 0 ? start(&thread, L, 1) : EPERM;
     if (err == 0) {
         L->fifo = 1;
     } else {
         L->fifo_error = err;
-        err = pthread_create(&thread, NULL, run, L);
+        err = start(&thread, L, 0);
         if (err != 0) return -err;
     }
     pthread_join(thread, NULL);
