@@ -164,8 +164,18 @@ def run_jobs(jobs: list, workers: int, meanwhile=None) -> list:
         except BaseException:
             # (an interrupt, or a job that failed: the others are not waited for; _processes is
             # the executor's own table of its workers, which it has no public call to stop)
-            for proc in list((getattr(ex, "_processes", None) or {}).values()):
+            procs = list((getattr(ex, "_processes", None) or {}).values())
+            for proc in procs:
                 proc.terminate()
+            for proc in procs:
+                proc.join(5.0)
+            # a worker stopped while it wrote its result leaves half a message in the results pipe,
+            # which the pool's manager thread would wait for the rest of for good (shutdown joins
+            # it); with the workers gone, this process holds the pipe's last writing end, and
+            # closing it gives that read its end of file
+            writer = getattr(getattr(ex, "_result_queue", None), "_writer", None)
+            if writer is not None and all(p.exitcode is not None for p in procs):
+                writer.close()
             ex.shutdown(wait=True, cancel_futures=True)
             raise
         return out
