@@ -207,3 +207,25 @@ def test_the_realtime_command_prints_its_figures_and_refuses_what_it_cannot_run(
         r = runner.invoke(main, args)
         assert r.exit_code == 2 and message in r.output, (args, r.output)
         assert "Traceback" not in r.output
+
+
+@pytest.mark.parametrize("delay", [0.5, 8.0])
+def test_ctrl_c_ends_the_realtime_command_with_130(delay):
+    """While it compiles (held until the compiler is done) and while its loop runs (stopped
+    after the cycle): exit 130, one line, no traceback."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    p = subprocess.Popen([sys.executable, "-m", "dualadapt", "realtime", "paper", "--seconds", "60"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    first = p.stderr.readline()  # "compiling the C steps ..."
+    t0 = time.perf_counter()
+    time.sleep(delay)
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=120)
+    assert "compiling the C steps of paper / dual" in first
+    assert p.returncode == 130, out + err
+    assert err.strip().splitlines()[-1] == "interrupted" and "Traceback" not in err
+    assert time.perf_counter() - t0 < 50  # (not the 60 s the loop was given)
