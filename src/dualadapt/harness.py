@@ -209,7 +209,7 @@ def run_realtime(controller_step, plant_step, *, x0, z0, seconds: float, python_
             L = _Loop(controller_step.address, plant_step.address, n, z.shape[0], x.ctypes.data, z.ctypes.data,
                       z_next.ctypes.data, tau.ctypes.data, int(round(period * 1e9)), float(period), cycles,
                       wake.ctypes.data, ctl.ctypes.data, plant.ctypes.data, priority, x.shape[0], float(bound), 0)
-            err = _run_interruptibly(lib, L)
+            err = _run_interruptibly(lib, L, (x, z, z_next, tau, wake, ctl, plant, controller_step, plant_step))
             if err < 0:
                 raise OSError(-err, f"the real-time loop's thread could not start: {os.strerror(-err)}")
             done, misses, status, fifo = L.done, L.misses, L.status, bool(L.fifo)
@@ -231,18 +231,37 @@ def run_realtime(controller_step, plant_step, *, x0, z0, seconds: float, python_
                           os.getloadavg()[0], x, z)
 
 
-def _run_interruptibly(lib, L) -> int:
+#: the loops running now, with the memory they write (a loop outlives an early return of its caller)
+_RUNNING: list = []
+
+
+def _run_interruptibly(lib, L, memory: tuple) -> int:
     """The C loop, called from a helper thread so that this one can take Ctrl-C (or SIGTERM's
-    exception) and stop the loop after its cycle."""
-    out = []
-    worker = threading.Thread(target=lambda: out.append(lib.dualadapt_run_loop(ctypes.byref(L))), daemon=True)
-    worker.start()  # (ctypes lets go of the GIL for the call)
+    exception) and stop the loop after its cycle.
+
+    It waits on an event, not on ``Thread.join``: an interrupted ``join`` can mark a running
+    thread as stopped (CPython's bpo-45274 handling releases the thread's own lock), and the
+    arrays the loop writes would then be freed under it.  ``memory`` (those arrays and ``L``)
+    is held until the loop has returned, whatever happens here."""
+    finished, out = threading.Event(), []
+
+    def call():
+        try:
+            out.append(lib.dualadapt_run_loop(ctypes.byref(L)))  # (ctypes lets go of the GIL for the call)
+        finally:
+            finished.set()
+            _RUNNING.remove(entry)
+
+    entry = (L, memory, finished)
+    _RUNNING.append(entry)
+    threading.Thread(target=call, daemon=True).start()
     try:
-        while worker.is_alive():
-            worker.join(0.05)
+        while not finished.wait(0.05):
+            pass
     except BaseException:
         L.stop = 1
-        worker.join()
+        while not finished.wait(0.05):
+            pass
         raise
     return out[0]
 
