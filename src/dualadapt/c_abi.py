@@ -47,30 +47,26 @@ from .simulate import plant_period
 __all__ = ["CFunction", "controller_function", "plant_function"]
 
 
-@intrinsic
-def _f64_at(typingctx, address):
-    """The ``double *`` at integer ``address`` (a constant of the generated code)."""
-    if not isinstance(address, types.Integer):
-        return None
-    ptr = types.CPointer(types.float64)
+def _pointer_at(item):
+    """An intrinsic giving the ``item *`` at an integer address (a constant of the generated
+    code)."""
+    ptr = types.CPointer(item)
 
-    def codegen(context, builder, sig, args):
-        return builder.inttoptr(args[0], context.get_value_type(ptr))
+    def typer(typingctx, address):
+        if not isinstance(address, types.Integer):
+            return None
 
-    return ptr(address), codegen
+        def codegen(context, builder, sig, args):
+            return builder.inttoptr(args[0], context.get_value_type(ptr))
+
+        return ptr(address), codegen
+
+    typer.__name__ = f"{item}_at"
+    return intrinsic(typer)
 
 
-@intrinsic
-def _i64_at(typingctx, address):
-    """The ``int64_t *`` at integer ``address``."""
-    if not isinstance(address, types.Integer):
-        return None
-    ptr = types.CPointer(types.int64)
-
-    def codegen(context, builder, sig, args):
-        return builder.inttoptr(args[0], context.get_value_type(ptr))
-
-    return ptr(address), codegen
+_f64_at = _pointer_at(types.float64)  # double *
+_i64_at = _pointer_at(types.int64)  # int64_t *
 
 
 @dataclass(frozen=True, eq=False)
