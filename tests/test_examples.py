@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
-TESTED = {"own_arm.py", "urdf_robot.py", "realtime_loop.py", "montecarlo_pandas.py"}
+TESTED = {"own_arm.py", "urdf_robot.py", "realtime_loop.py", "montecarlo_pandas.py", "franka_torque_loop.py"}
 FLOAT = r"[-+]?\d+(?:\.\d*)?(?:e[-+]?\d+)?"
 
 
@@ -79,6 +79,22 @@ def test_realtime_loop(tmp_path):
     assert len(rms) == 2 and all(math.isfinite(v) and 0 < v < 0.05 for v in rms)
     # the hand-written loop is the simulator's sampled-data loop
     assert numbers(r"max \|q - q of simulate", out)[-1] < 1e-9
+
+
+@pytest.mark.skipif(importlib.util.find_spec("pinocchio") is None
+                    or importlib.util.find_spec("example_robot_data") is None,
+                    reason="the robots extra is not installed: pip install -e '.[robots]'")
+def test_franka_torque_loop(tmp_path):
+    out = run_example("franka_torque_loop.py", tmp_path, timeout=400.0)
+    cycles, rms = numbers("cycles:", out)[0], numbers(r"RMS tracking error over the last second \[rad\]:", out)[0]
+    assert cycles == 2000 and 0 < rms < 0.05
+    command, rate = numbers(r"largest command \[N m\] \(gravity excluded\):", out)[0], \
+        numbers(r"largest rate \[N m/s\]:", out)[0]
+    assert 0 < command < 12  # the Panda's gravity (tens of N m) is the robot's, not in the command
+    assert rate == pytest.approx(1000.0, rel=1e-6)  # the rate limit holds, and binds
+    # the loop of readOnce / step / writeOnce is the sampled-data simulation, to the bit
+    assert numbers(r"max \|q - q_sim\| =", out)[0] == 0.0
+    assert numbers(r"max \|tau - tau_sim\| =", out)[0] == 0.0
 
 
 @pytest.mark.skipif(importlib.util.find_spec("pandas") is None,

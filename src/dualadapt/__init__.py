@@ -40,7 +40,7 @@ from .friction import Friction, FrictionModel, LuGre, NoFriction, Stribeck, Visc
 from .fuzzy import FuzzyBasis
 from .layout import StateSpec
 from .metrics import JointMetrics, Metrics, compute_metrics
-from .models import RobotModel, TwoLinkArm, register_robot
+from .models import RobotModel, TwoLinkArm, VendorGravity, register_robot
 from .paper import paper_scenario
 from .plant import Plant
 from .plant_parts import Actuator, PlantEvent
@@ -53,7 +53,7 @@ from .trajectories import Quintic, Sinusoid, SumOfSines, Trajectory, register_re
 
 __all__ = [
     "__version__",
-    "RobotModel", "TwoLinkArm", "register_robot",
+    "RobotModel", "TwoLinkArm", "VendorGravity", "register_robot",
     "FrictionModel", "register_friction", "Friction", "ViscousCoulomb", "Stribeck", "NoFriction", "LuGre",
     "FuzzyBasis",
     "Trajectory", "SumOfSines", "Sinusoid", "Quintic", "register_reference",

@@ -61,14 +61,15 @@ def _as_matrix_compiled(a, rows, cols):
     return impl
 
 
-def stack_array(size):
-    """A float64 work array of ``size`` entries (a compile-time constant) on the stack of the
-    compiled function that calls it: no allocation, no reference counting, freed on return.
-    Its entries are undefined until written.  In Python (``NUMBA_DISABLE_JIT=1``) a NumPy array.
+def stack_array(size, times=1):
+    """A float64 work array of ``size * times`` entries (both compile-time constants) on the
+    stack of the compiled function that calls it: no allocation, no reference counting, freed on
+    return.  Its entries are undefined until written.  In Python (``NUMBA_DISABLE_JIT=1``) a NumPy
+    array.
 
     For kernels whose signature has no work array (a model's dynamics), whose every caller,
     the real-time step among them, must not allocate."""
-    return np.empty(size)
+    return np.empty(size * times)
 
 
 @intrinsic(prefer_literal=True)
@@ -91,12 +92,18 @@ def _stack_doubles(typingctx, size):
 
 
 @overload(stack_array, prefer_literal=True, inline="always", jit_options={"_nrt": True})
-def _stack_array_compiled(size):
+def _stack_array_compiled(size, times=1):
     if not isinstance(size, types.IntegerLiteral):  # (numba then tries the literal)
         return None
-    count = int(size.literal_value)
+    if isinstance(times, types.IntegerLiteral):
+        factor = int(times.literal_value)
+    elif isinstance(times, (types.Omitted, int)):
+        factor = 1
+    else:
+        return None
+    count = int(size.literal_value) * factor
 
-    def impl(size):
+    def impl(size, times=1):
         return _stack_doubles(count)
 
     return impl

@@ -7,7 +7,9 @@
                  double *z_next, double *tau);
 
 ``q, dq`` (``n``) measured; ``z`` (the controller's state, ``n_states``) in, ``z_next`` out;
-``tau`` (``n``) out.  It returns 1 where the torque was clipped to its limit, 0 otherwise, and
+``tau`` (``n``) out, and in: with a torque-rate limit the torque is kept within its rate of the
+``tau`` it is handed, the torque sent at the previous sample (a loop that keeps one buffer for
+it, as a robot's reports its last command, has it there; zeros at the first).  It returns 1 where the torque was clipped to its limit, 0 otherwise, and
 a negative code where an input is not finite (-1 ``q``, -2 ``dq``, -3 ``z``, -4 to -6 the bound
 reference's position, velocity or acceleration; nothing is written then).  The law's data, the
 reference and the step's work arrays are bound when it is built:
@@ -153,8 +155,7 @@ def controller_function(rt) -> CFunction:
     _refuse_python(rt.controller.model, "RealTimeController.compiled()")
     n, nz = rt._n, rt._nz
     arrays = {"F": rt._law_f, "I": rt._law_i, "r": rt.reference.data, "S": np.zeros_like(rt._scratch),
-              "limit": rt.torque_limit, "buf": np.zeros(3 * n + nz), "q_d": np.zeros(n), "dq_d": np.zeros(n),
-              "ddq_d": np.zeros(n)}
+              "buf": np.zeros(3 * n + nz), "refs": np.zeros(3 * n)}
     lines, keep = _bound(arrays)
     source = "\n".join([
         "def controller_c_step(t, q_p, dq_p, z_p, z_next_p, tau_p):",
@@ -164,7 +165,9 @@ def controller_function(rt) -> CFunction:
         f"    z_next = carray(z_next_p, ({nz},))",
         f"    tau = carray(tau_p, ({n},))",
         *lines,
-        f"    code = STEP(t, True, r, q, dq, z, q_d, dq_d, ddq_d, F, I, S, {rt.control_period!r}, limit, buf)",
+        f"    for i in range({n}):",
+        "        buf[i] = tau[i]",
+        "    code = STEP(t, q, dq, z, r, refs, F, I, S, buf)",
         "    if code < 0:",
         "        return code",
         f"    for i in range({n}):",

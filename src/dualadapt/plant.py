@@ -82,6 +82,11 @@ class Plant:
 
             if not isinstance(self.engine, MujocoEngine):
                 raise TypeError(f"Plant.engine must be None or a MujocoEngine, got {type(self.engine).__name__}")
+            from .models.vendor_gravity import VendorGravity
+
+            if isinstance(self.model, VendorGravity):
+                raise ValueError("a VendorGravity arm runs on the package's own plant (engine=None): MuJoCo computes "
+                                 "the arm from its own model, with no vendor's gravity compensation")
 
     @property
     def n_joints(self) -> int:
@@ -106,7 +111,7 @@ class Plant:
         for ev in self.events:
             params.append(params[-1] if ev.params is None else ev.params)
             frictions.append(frictions[-1] if ev.friction is None else ev.friction.packed_data)
-        limits = (self.actuator or Actuator()).limits(self.n_joints)
+        limits = (self.actuator or Actuator()).packed(self.n_joints)
         specs = self.state_specs
         return PlantData(
             np.ascontiguousarray(np.array(params)), np.ascontiguousarray(np.array(frictions)),
@@ -121,7 +126,7 @@ class PlantData(NamedTuple):
     friction: np.ndarray  # (E + 1, nd): the friction model's data, likewise
     event_times: np.ndarray  # (E,), increasing
     constants: np.ndarray
-    torque_limit: np.ndarray  # (n,)
+    torque_limit: np.ndarray  # (n,) the torque limits, or (2 n,): then the rate limits (Actuator.packed)
     z_lo: np.ndarray  # the plant states' box
     z_hi: np.ndarray
 

@@ -9,7 +9,8 @@
 ...     state = out.state
 
 Each step evaluates the law at the measured ``(q, dq)`` and returns the torque (clipped to
-``torque_limit``) and the next controller state ``z + T dz/dt`` (forward Euler of every term's
+``torque_limit``, and within ``torque_rate_limit * T`` of ``last_torque``, the torque sent at the
+previous sample, where a rate limit is given) and the next controller state ``z + T dz/dt`` (forward Euler of every term's
 law, e.g. eqs. 5 and 12, with the terms' safeguards and anti-windup): the very function the sampled-data simulator
 runs (:func:`dualadapt.controllers.law.controller_step`), so ``simulate(..., control_period=T)``
 and a loop of ``step`` give the same trajectory.  The state is passed in and returned, never
@@ -60,6 +61,11 @@ class RealTimeController:
     torque_limit : float or array, optional
         Per-joint torque limit (default none); the states of terms with anti-windup hold while
         it clips.
+    torque_rate_limit : float or array, optional
+        Per-joint limit of the torque's rate in N m/s (default none; libfranka's is 1000): each
+        torque is kept within ``torque_rate_limit * control_period`` of the one sent at the
+        previous sample, which :meth:`step` then takes as ``last_torque``
+        (:class:`~dualadapt.plant_parts.Actuator` has the equations).
 
     The controller's law is read once, here.  One instance serves one control loop: its scratch
     buffers are reused by every :meth:`step`, so two threads must not step the same instance at
@@ -67,7 +73,7 @@ class RealTimeController:
     """
 
     def __init__(self, controller: Controller, control_period: float, *, reference: Trajectory | None = None,
-                 torque_limit=None):
+                 torque_limit=None, torque_rate_limit=None):
         if not isinstance(controller, Controller):
             raise TypeError(f"controller must be a Controller, got {type(controller).__name__}")
         self.controller = controller
@@ -76,18 +82,29 @@ class RealTimeController:
         if reference is not None and reference.n_joints != n:
             raise ValueError(f"reference has {reference.n_joints} joints, the controller {n}")
         self.reference = reference
-        self.torque_limit = Actuator(math.inf if torque_limit is None else torque_limit).limits(n)
-        self._n, self._nz = n, nz
+        self._own_reference = reference is not None
+        actuator = Actuator(math.inf if torque_limit is None else torque_limit,
+                            math.inf if torque_rate_limit is None else torque_rate_limit)
+        self.torque_limit = actuator.packed(n)  # (the torque limits, then the rate limits where there are)
+        self.rate_limited = actuator.rate_limited
+        self._n, self._nz, self._shape = n, nz, (n,)
         self._layout = controller.state_layout
         self._last_t = -math.inf  # the time of the last step: time runs forward in one control loop
         compiled = controller.model.compiled and jit_enabled()
         ref_kernel = _no_reference if reference is None else reference.kernel
         self._ref_data = np.zeros(1) if reference is None else reference.data
-        self._step = instantiate(realtime_step, controller.bindings() + (("REFERENCE", ref_kernel),), compiled)
-        # the law and the scratch arrays packed: a few arrays to unbox per call instead of dozens
-        self._law_f, self._law_i = pack_law(controller.law)
+        self._step = instantiate(realtime_step, controller.bindings() + (
+            ("REFERENCE", ref_kernel), ("OWN_REFERENCE", int(reference is not None))), compiled)
+        # the law, the period and the limits packed in one float and one integer array, and the
+        # work arrays in one: a few arrays to unbox per call instead of dozens
+        law_f, self._law_i = pack_law(controller.law)
+        self._law_f = np.ascontiguousarray(np.concatenate([law_f, [self.control_period], self.torque_limit]))
         self._scratch = np.empty(LawWork.size(n, controller.scratch_size) + nz)
-        self._refs = [np.zeros(n), np.zeros(n), np.zeros(n)]
+        self._refs = np.zeros(3 * n)
+        # (only kernels that call Python keep an error for after the call: Pinocchio's callbacks)
+        kernels = controller.model.kernels
+        calls_python = any(getattr(k, "_dualadapt_calls_python", False) for k in kernels if k is not None)
+        self._kernel_errors = controller.model.raise_kernel_error if calls_python or not compiled else None
 
     def compiled(self):
         """This step as a C function (:mod:`dualadapt.c_abi`): ``int32_t step(double t, const
@@ -117,8 +134,12 @@ class RealTimeController:
             raise MeasurementError(f"{name} must have shape ({size},), got {v.shape}")
         return v
 
-    def step(self, t: float, q, dq, state: ControllerState, q_d=None, dq_d=None, ddq_d=None) -> StepOutput:
-        """One sample at time ``t`` from the measured ``q, dq`` and the current ``state``."""
+    def step(self, t: float, q, dq, state: ControllerState, q_d=None, dq_d=None, ddq_d=None,
+             last_torque=None) -> StepOutput:
+        """One sample at time ``t`` from the measured ``q, dq`` and the current ``state``.
+
+        ``last_torque``: with a torque-rate limit (and only then), the torque sent at the previous
+        sample (zeros at the first; libfranka's ``RobotState.tau_J_d``)."""
         n = self._n
         try:
             t = float(t)
@@ -129,31 +150,46 @@ class RealTimeController:
         if t < self._last_t:
             raise MeasurementError(f"t = {t!r} s goes back in time: the previous step was at t = {self._last_t!r} s "
                                    f"(one RealTimeController per control loop; reset() to start over)")
-        if not isinstance(state, ControllerState):
+        if type(state) is not ControllerState and not isinstance(state, ControllerState):
             raise MeasurementError(f"state must be a ControllerState, got {type(state).__name__}")
-        if state.layout is not self._layout and state.layout != self._layout:
+        layout = state._layout
+        if layout is not self._layout and layout != self._layout:
             raise MeasurementError(f"state has the states {list(state.names)}; this controller's are "
                                    f"{list(self._layout.names)}")
-        z = state.vector
+        z = state._vector
         # (one compiled signature for the state: C-contiguous read-only float64, as every state is)
-        if not (type(z) is np.ndarray and z.dtype is _F64 and z.flags.c_contiguous and not z.flags.writeable):
+        f = z.flags
+        if not (type(z) is np.ndarray and z.dtype is _F64 and f.c_contiguous and not f.writeable):
             z = np.array(z, dtype=np.float64, order="C")
             z.flags.writeable = False
         vec = self._vector
-        args = [vec("q", q, n), vec("dq", dq, n), z]
-        own = self.reference is not None
-        if own:
+        if not (type(q) is np.ndarray and q.dtype is _F64 and q.shape == self._shape and q.flags.carray):
+            q = vec("q", q, n)
+        if not (type(dq) is np.ndarray and dq.dtype is _F64 and dq.shape == self._shape and dq.flags.carray):
+            dq = vec("dq", dq, n)
+        if self._own_reference:
             if q_d is not None or dq_d is not None or ddq_d is not None:
                 raise MeasurementError("this controller follows its own reference: do not pass q_d, dq_d, ddq_d")
-            args += self._refs  # filled by the compiled step
+            refs = self._refs  # filled by the compiled step
         else:
             if q_d is None or dq_d is None or ddq_d is None:
                 raise MeasurementError("pass q_d, dq_d and ddq_d (or give the RealTimeController a reference)")
-            args += [vec("q_d", q_d, n), vec("dq_d", dq_d, n), vec("ddq_d", ddq_d, n)]
+            refs = np.concatenate((vec("q_d", q_d, n), vec("dq_d", dq_d, n), vec("ddq_d", ddq_d, n)))
         buf = np.empty(3 * n + self._nz)
-        code = self._step(t, own, self._ref_data, *args, self._law_f, self._law_i, self._scratch,
-                          self.control_period, self.torque_limit, buf)
-        self.controller.model.raise_kernel_error()
+        if self.rate_limited:
+            if last_torque is None:
+                raise MeasurementError("this controller limits the torque's rate: pass last_torque, the torque sent "
+                                       "at the previous sample (zeros at the first)")
+            last = vec("last_torque", last_torque, n)
+            if not np.all(np.isfinite(last)):
+                raise MeasurementError(f"last_torque must be finite, got {last.tolist()}")
+            buf[:n] = last
+        elif last_torque is not None:
+            raise MeasurementError("last_torque is for a controller with a torque-rate limit (torque_rate_limit); "
+                                   "this one has none")
+        code = self._step(t, q, dq, z, self._ref_data, refs, self._law_f, self._law_i, self._scratch, buf)
+        if self._kernel_errors is not None:
+            self._kernel_errors()
         if code == _BAD_BUFFERS:
             raise RuntimeError("RealTimeController: the step's scratch buffers do not fit the controller (a bug)")
         if code < 0:
@@ -161,10 +197,11 @@ class RealTimeController:
                 bad = next(k for k in self._layout.names if not np.all(np.isfinite(state[k])))
                 raise MeasurementError(f"state.{bad} must be finite, got {state[bad].tolist()}")
             name = _INPUTS[-code - 1]
-            raise MeasurementError(f"{name} must be finite, got {args[-code - 1].tolist()}")
+            bad = (q, dq, z, refs[:n], refs[n:2 * n], refs[2 * n:])[-code - 1]
+            raise MeasurementError(f"{name} must be finite, got {bad.tolist()}")
         self._last_t = t
         z_next = buf[3 * n:]
-        z_next.flags.writeable = False
+        z_next.setflags(write=False)
         return StepOutput(buf[:n], ControllerState._wrap(self._layout, z_next), buf[n:2 * n], buf[2 * n:3 * n],
                           code == 1)
 
@@ -173,8 +210,10 @@ _INPUTS = ("q", "dq", "state", "q_d", "dq_d", "ddq_d")
 _BAD_BUFFERS = -100
 _F64 = np.dtype(np.float64)
 
-#: bound by instantiate(): the reference's kernel (or _no_reference)
+#: bound by instantiate(): the reference's kernel (or _no_reference), and 1 where the step
+#: evaluates it (0: the caller passes the reference)
 REFERENCE = unbound("REFERENCE")
+OWN_REFERENCE = unbound("OWN_REFERENCE")
 
 
 @kernel
@@ -184,14 +223,19 @@ def _no_reference(t, r, q_d, dq_d, ddq_d):
 
 
 @higher_order
-def realtime_step(t, own_reference, r, q, dq, z, q_d, dq_d, ddq_d, F, I, S, period, limit, buf):
-    """Evaluate the bound reference at ``t`` into ``q_d, dq_d, ddq_d`` if ``own_reference``; check
-    every input is finite (returns -(index + 1) of the first that is not); then one
-    :func:`controller_step`; ``buf = [tau, s, fhat, z_next]``.  Returns 1 if saturated, else 0.
+def realtime_step(t, q, dq, z, r, refs, F, I, S, buf):
+    """Evaluate the bound reference at ``t`` into ``refs = [q_d, dq_d, ddq_d]`` where it is the
+    controller's own (``OWN_REFERENCE``); check every input is finite (returns -(index + 1) of the
+    first that is not); then one :func:`controller_step`; ``buf = [tau, s, fhat, z_next]``, its
+    first ``n`` entries on entry the torque last sent (read with a rate limit only).  Returns 1 if
+    saturated, else 0.
 
-    ``F, I`` are the law packed by :func:`~dualadapt.controllers.law.pack_law`; ``S`` holds the
-    law's work arrays, then the state derivative."""
-    if own_reference:
+    ``F, I`` are the law packed by :func:`~dualadapt.controllers.law.pack_law`, ``F`` followed by
+    the control period and the actuator's limits (``n`` torque limits, then ``n`` rate limits
+    where there are); ``S`` holds the law's work arrays, then the state derivative."""
+    n = q.shape[0]
+    q_d, dq_d, ddq_d = refs[0:n], refs[n:2 * n], refs[2 * n:3 * n]
+    if OWN_REFERENCE:
         REFERENCE(t, r, q_d, dq_d, ddq_d)
     if not all_finite(q):
         return -1
@@ -205,11 +249,14 @@ def realtime_step(t, own_reference, r, q, dq, z, q_d, dq_d, ddq_d, F, I, S, peri
         return -5
     if not all_finite(ddq_d):
         return -6
-    n = q.shape[0]
     nz = z.shape[0]
     L = law_views(F, I)
+    o = n * n + I[1] + I[2] + 2 * I[3]  # the end of the packed law: the period, then the limits
+    period = F[o]
+    limit = F[o + 1:]
     nw = S.shape[0] - 4 * n - nz  # the terms' scratch
-    if nw < 0 or L.z_lo.shape[0] != nz or buf.shape[0] != 3 * n + nz:
+    if (nw < 0 or L.z_lo.shape[0] != nz or buf.shape[0] != 3 * n + nz or refs.shape[0] != 3 * n
+            or (limit.shape[0] != n and limit.shape[0] != 2 * n)):
         return _BAD_BUFFERS  # (the views below would run past them)
     W = work_views(S, n, nw)
     dz = S[4 * n + nw:4 * n + nw + nz]

@@ -153,7 +153,13 @@ class Scenario:
         lines.append(f"  reference: {self.reference.describe()}")
         lines.append(f"  initial state: q0 = {self.q0.tolist()}, dq0 = {self.dq0.tolist()}")
         if self.plant.actuator is not None:
-            lines.append(f"  torque limits: {self.plant.actuator.limits(self.plant.n_joints).tolist()} N m")
+            act, n = self.plant.actuator, self.plant.n_joints
+            lines.append(f"  torque limits: {act.limits(n).tolist()} N m")
+            if act.rate_limited:
+                lines.append(f"  torque-rate limits: {act.rate_limits(n).tolist()} N m/s")
+        if getattr(m, "vendor_params", None) is not None:
+            lines.append("  the robot adds its own gravity model to the command (vendor_gravity): "
+                         + ", ".join(f"{k}={v:.6g}" for k, v in zip(m.param_names, m.vendor_params)))
         for ev in self.plant.events:
             what = []
             if ev.params is not None:

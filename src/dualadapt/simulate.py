@@ -162,6 +162,9 @@ def sampled_loop(x, t0, dt, nsub, nsamples, bound, PD, r, L, W, P, K, R, S):
         t = t0 + k * period
         measure(k, x, n, period, S.noise, S.flags, S.alpha, qm, dqm, qprev)
         REFERENCE(t, r, P.q_d, P.dq_d, P.ddq_d)
+        if delayed:  # the torque last sent (what a rate limit is counted from), not the one applied
+            for i in range(n):
+                P.tau[i] = held[i]
         controller_step(qm, dqm, x[pe:], P.q_d, P.dq_d, P.ddq_d, L, W, period, PD.torque_limit,
                         P.tau, z_next, P.s, P.fhat, dz)
         if delayed:
@@ -317,6 +320,9 @@ def simulate(
                          "steps; MuJoCo steps at dt in between)")
     if not sampled and (delay or sensor is not None):
         raise ValueError("delay and sensor need a sampled-data loop: give control_period")
+    if not sampled and plant.actuator is not None and plant.actuator.rate_limited:
+        raise ValueError("a torque-rate limit (Actuator.rate_limit) limits the change from one sample to the next: "
+                         "give control_period (a digital controller)")
     record_every = as_whole("record_every", record_every)
     if sampled:
         control_period = as_positive("control_period", control_period)

@@ -20,6 +20,7 @@ def realtime_benchmarks(seconds: float = 60.0) -> dict:
     from ..config import ScenarioError, load_scenario
     from ..harness import run_realtime
     from ..layout import stacked
+    from ..plant_parts import Actuator
     from ..realtime import RealTimeController
 
     out = {}
@@ -29,7 +30,9 @@ def realtime_benchmarks(seconds: float = 60.0) -> dict:
         except ScenarioError:  # (the Panda without the robots extra)
             continue
         c = sc.controller("dual")
-        rt = RealTimeController(c, 1e-3, reference=sc.reference, torque_limit=sc.plant.data().torque_limit)
+        act = sc.plant.actuator or Actuator()
+        rt = RealTimeController(c, 1e-3, reference=sc.reference, torque_limit=act.limit,
+                                torque_rate_limit=act.rate_limit)
         step, plant = rt.compiled(), plant_function(sc.plant, 1e-3, min(sc.dt, 1e-3))
         x0 = np.concatenate([sc.q0, sc.dq0, stacked(sc.plant.state_specs, "initial")])
         report = run_realtime(step, plant, x0=x0, z0=c.initial_state().vector, seconds=seconds, python_load=True)

@@ -41,6 +41,7 @@ def realtime_cmd(scenario, name, seconds, period, no_python_load, sets):
     from ..c_abi import plant_function
     from ..harness import run_realtime
     from ..layout import stacked
+    from ..plant_parts import Actuator
     from ..realtime import RealTimeController
 
     sc, _ = load(scenario, sets)
@@ -58,7 +59,9 @@ def realtime_cmd(scenario, name, seconds, period, no_python_load, sets):
     dt = min(sc.dt, period)
     c = sc.controller(name)
     try:
-        rt = RealTimeController(c, period, reference=sc.reference, torque_limit=sc.plant.data().torque_limit)
+        act = sc.plant.actuator or Actuator()
+        rt = RealTimeController(c, period, reference=sc.reference, torque_limit=act.limit,
+                                torque_rate_limit=act.rate_limit)
         click.echo(f"compiling the C steps of {sc.name} / {name} ...", err=True)
         with signals_held():  # (a Ctrl-C here ends the command once the compiler is done, not inside it)
             step = rt.compiled()

@@ -14,6 +14,7 @@ from ..controllers.terms.model_compensation import bounds_by_name
 from ..friction import friction_builder
 from ..fuzzy import PAPER_CENTRES, PAPER_WIDTH, FuzzyBasis
 from ..models import RobotModel, TwoLinkArm, register_robot, robot_builder
+from ..models.vendor_gravity import VendorGravity
 from ..plant import Plant
 from ..plant_parts import Actuator, PlantEvent
 from ..scenario import Scenario
@@ -179,12 +180,16 @@ def nominal_params(spec: ControllerSpec, arm) -> np.ndarray:
     return _model_of(spec, arm, f"controllers ({spec.name})").params
 
 
-def _controller(spec: ControllerSpec, arm, index: int, context: BuildContext):
+def _controller(spec: ControllerSpec, arm, index: int, context: BuildContext, vendor=None):
+    """The controller of ``spec``; with ``vendor`` (the vendor's parameters) its model is the arm
+    behind the robot's gravity compensation (it sends its torque less the vendor's gravity)."""
     key = f"controllers[{index}] ({spec.name})"
     if spec.kind is None and spec.terms is None:
         raise ScenarioError(f"{key}: give a preset kind ({', '.join(GAINS_USED)}), a list of terms, or both (the "
                             "terms are then added after the preset's)")
     nominal = _model_of(spec, arm, key)
+    if vendor is not None:
+        nominal = VendorGravity(nominal, vendor)
     if spec.kind is None:
         if not spec.terms:
             raise ScenarioError(f"{key}.terms: empty; a controller without a preset kind needs at least one term "
@@ -297,10 +302,21 @@ def build(spec: ScenarioSpec) -> Scenario:
     arm = build_robot(spec.robot)
     n = arm.n_joints
     friction = _friction(spec.friction, n)
-    actuator = None
+    actuator, vendor = None, None
     if spec.actuator is not None:
-        actuator = Actuator(_per_joint("actuator.limit", spec.actuator.limit, n))
+        act = spec.actuator
+        actuator = Actuator(math.inf if act.limit is None else _per_joint("actuator.limit", act.limit, n),
+                            math.inf if act.rate_limit is None else _per_joint("actuator.rate_limit", act.rate_limit, n))
         _wrap("actuator.limit", actuator.limits, n)
+        _wrap("actuator.rate_limit", actuator.rate_limits, n)
+        if actuator.rate_limited and spec.control is None:
+            raise ScenarioError("actuator.rate_limit: limits the torque's change from one sample to the next: needs "
+                                "a digital controller ([control] period)")
+        if act.vendor_gravity:
+            if spec.plant is not None and spec.plant.engine == "mujoco":
+                raise ScenarioError("actuator.vendor_gravity: runs on the package's own plant; the MuJoCo plant "
+                                    "computes the arm from its model alone (use engine = \"builtin\")")
+            vendor = arm.params  # the robot's own model, as the vendor configured it
     events = []
     for i, ev in enumerate(spec.events):
         key = f"events[{i}]"
@@ -323,7 +339,9 @@ def build(spec: ScenarioSpec) -> Scenario:
             params = changed.params
         fr = None if ev.friction is None else _friction(ev.friction, n, f"{key}.friction")
         events.append(_wrap(key, PlantEvent, t=ev.t, params=params, friction=fr, label=ev.label))
-    plant = _wrap("friction" if not events else "plant", Plant, arm, friction, actuator, tuple(events), _engine(spec))
+    plant_model = arm if vendor is None else VendorGravity(arm, vendor)
+    plant = _wrap("friction" if not events else "plant", Plant, plant_model, friction, actuator, tuple(events),
+                  _engine(spec))
     sensor = None
     if spec.sensor is not None:
         if spec.control is None:
@@ -351,7 +369,7 @@ def build(spec: ScenarioSpec) -> Scenario:
     if dup:
         raise ScenarioError(f"controllers: names must be unique, repeated {dup}")
     context = BuildContext(arm, friction, ref, spec.t_final)
-    controllers = tuple(_controller(c, arm, i, context) for i, c in enumerate(spec.controllers))
+    controllers = tuple(_controller(c, arm, i, context, vendor) for i, c in enumerate(spec.controllers))
     return _wrap("scenario", Scenario, name=spec.name, plant=plant, reference=ref, controllers=controllers,
                  q0=q0, dq0=dq0, t_final=spec.t_final, dt=spec.dt,
                  notes=(f"divergence bound {spec.divergence_bound:g}",), divergence_bound=spec.divergence_bound,

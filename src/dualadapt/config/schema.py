@@ -254,7 +254,13 @@ class PlantSpec(_Strict):
 
 
 class ActuatorSpec(_Strict):
-    limit: PerJoint
+    """The robot's torque interface (:class:`dualadapt.Actuator`, :class:`dualadapt.VendorGravity`):
+    torque limits [N m], torque-rate limits [N m/s] (a digital controller's: needs [control]),
+    and whether the robot adds its own gravity model to the command."""
+
+    limit: PerJoint | None = None
+    rate_limit: PerJoint | None = None
+    vendor_gravity: bool = False
 
 
 class EventSpec(_Strict):

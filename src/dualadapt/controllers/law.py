@@ -30,12 +30,12 @@ from typing import Callable, NamedTuple
 import numpy as np
 
 from .._jit import generated_template, helper, higher_order, unbound
-from .._linalg import as_matrix, matvec_add
+from .._linalg import as_matrix, matvec_add, stack_array
 from ..views import view_class, view_source
 
 __all__ = ["Signals", "LawData", "LawWork", "control_law", "controller_step", "saturate", "project", "freeze",
            "size_bindings", "term_chain", "TermCall", "binding_names", "pack_law", "law_views", "work_views",
-           "LAYOUT_WIDTH", "NO_INVERSE"]
+           "LAYOUT_WIDTH", "NO_INVERSE", "rate_box"]
 
 #: bound by instantiate(): the controller's terms (term_chain), the finishing kernels of those
 #: that have one (term_chain again), its model's regressor kernel,
@@ -210,9 +210,21 @@ def control_law(q, dq, z, q_d, dq_d, ddq_d, L, W, limit, tau, dz, s, fhat):
 
 @helper
 def saturate(tau, limit, n=-1):
-    """Clip ``tau`` to ``[-limit, limit]`` in place; True if any joint was clipped."""
+    """Clip ``tau`` in place to ``[-limit, limit]`` (``limit`` of ``n`` entries) or to the box
+    ``[limit[:n], limit[n:]]`` (``2 n`` entries, as :func:`rate_box` gives it); True if any joint
+    was clipped."""
+    m = tau.shape[0] if n < 0 else n
     hit = False
-    for i in range(tau.shape[0] if n < 0 else n):
+    if limit.shape[0] == 2 * m:
+        for i in range(m):
+            if tau[i] < limit[i]:
+                tau[i] = limit[i]
+                hit = True
+            elif tau[i] > limit[m + i]:
+                tau[i] = limit[m + i]
+                hit = True
+        return hit
+    for i in range(m):
         if tau[i] > limit[i]:
             tau[i] = limit[i]
             hit = True
@@ -220,6 +232,31 @@ def saturate(tau, limit, n=-1):
             tau[i] = -limit[i]
             hit = True
     return hit
+
+
+@helper
+def rate_box(limit, last, period, box, n):
+    r"""The torques a rate-limited actuator can apply at this sample, as the box ``[box[:n],
+    box[n:]]``:
+
+    .. math::
+
+        \max(-\bar\tau_i,\ \tau_{i,k-1} - \dot{\bar\tau}_i T) \le \tau_{i,k}
+        \le \min(\bar\tau_i,\ \tau_{i,k-1} + \dot{\bar\tau}_i T)
+
+    with ``limit = [tau_bar, rate_bar]`` (``2 n``: the torque limits and the rate limits in N m/s),
+    ``last`` the torque sent at the previous sample and ``T = period`` (libfranka's
+    ``franka::limitRate`` on torques does the same).  A box that ``last`` beyond the limits
+    would leave empty is kept within them."""
+    for i in range(n):
+        step = limit[n + i] * period
+        lo = last[i] - step
+        hi = last[i] + step
+        lo = lo if lo > -limit[i] else -limit[i]
+        hi = hi if hi < limit[i] else limit[i]
+        # (a last torque beyond the limit, from outside: the box stays within the limits)
+        box[i] = lo if lo < limit[i] else limit[i]
+        box[n + i] = hi if hi > -limit[i] else -limit[i]
 
 
 @helper
@@ -248,8 +285,22 @@ def controller_step(q, dq, z, q_d, dq_d, ddq_d, L, W, period, limit, tau, z_next
     ``limit``), and ``z_next = z + period * dz/dt`` (forward Euler of the terms' laws; the states
     with anti-windup held while saturated; every state kept in its box).  Returns True if the
     torque was clipped.
+
+    ``limit`` holds ``n`` torque limits, or ``2 n``: the torque limits, then the actuator's rate
+    limits in N m/s (:class:`~dualadapt.plant_parts.Actuator`).  With a rate limit ``tau`` holds,
+    on entry, the torque sent at the previous sample (zeros at the first), and this sample's
+    torque stays within the rate limit of it (:func:`rate_box`); the terms that follow the applied
+    torque see the limited one, and a clipped sample counts as saturated.
     """
-    hit = control_law(q, dq, z, q_d, dq_d, ddq_d, L, W, limit, tau, dz, s, fhat)
+    n = N_JOINTS
+    box = stack_array(N_JOINTS, 2)
+    if limit.shape[0] == 2 * n:
+        rate_box(limit, tau, period, box, n)
+    else:
+        for i in range(n):
+            box[i] = -limit[i]
+            box[n + i] = limit[i]
+    hit = control_law(q, dq, z, q_d, dq_d, ddq_d, L, W, box, tau, dz, s, fhat)
     nz = z.shape[0]
     for j in range(nz):  # (held states have dz = 0: z_next = z exactly)
         z_next[j] = z[j] + period * dz[j]

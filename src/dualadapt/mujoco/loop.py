@@ -78,6 +78,9 @@ def mujoco_sample(k, t, period, qpos, qvel, act, x, pe, LF, LI, B, nw, r, fricti
     z_next, dz = B[zb:zb + nz], B[zb + nz:zb + 2 * nz]
     measure(k, x, n, period, noise, flags, alpha, qm, dqm, qprev)
     REFERENCE(t, r, q_d, dq_d, ddq_d)
+    if flags[1] != 0:  # the torque last sent (what a rate limit is counted from), not the one applied
+        for i in range(n):
+            tau[i] = held[i]
     controller_step(qm, dqm, x[pe:], q_d, dq_d, ddq_d, L, W, period, limit, tau, z_next, s, fhat, dz)
     if flags[1] != 0:
         hold_one_sample(k, tau, held)
