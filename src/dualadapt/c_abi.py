@@ -9,9 +9,10 @@
 ``q, dq`` (``n``) measured; ``z`` (the controller's state, ``n_states``) in, ``z_next`` out;
 ``tau`` (``n``) out, and in: with a torque-rate limit the torque is kept within its rate of the
 ``tau`` it is handed, the torque sent at the previous sample (a loop that keeps one buffer for
-it, as a robot's reports its last command, has it there; zeros at the first).  It returns 1 where the torque was clipped to its limit, 0 otherwise, and
-a negative code where an input is not finite (-1 ``q``, -2 ``dq``, -3 ``z``, -4 to -6 the bound
-reference's position, velocity or acceleration; nothing is written then).  The law's data, the
+it, as a robot's reports its last command, has it there; zeros at the first).  It returns 1
+where the torque was clipped to its limit, 0 otherwise, and a negative code where an input is
+not finite (-1 ``q``, -2 ``dq``, -3 ``z``, -4 to -6 the bound reference's position, velocity or
+acceleration; nothing is written then).  The law's data, the
 reference and the step's work arrays are bound when it is built:
 their addresses are constants of its machine code, the arrays kept alive by the returned
 :class:`CFunction`.  It is the very step of :meth:`~dualadapt.RealTimeController.step` (the same

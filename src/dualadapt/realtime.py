@@ -10,10 +10,11 @@
 
 Each step evaluates the law at the measured ``(q, dq)`` and returns the torque (clipped to
 ``torque_limit``, and within ``torque_rate_limit * T`` of ``last_torque``, the torque sent at the
-previous sample, where a rate limit is given) and the next controller state ``z + T dz/dt`` (forward Euler of every term's
-law, e.g. eqs. 5 and 12, with the terms' safeguards and anti-windup): the very function the sampled-data simulator
-runs (:func:`dualadapt.controllers.law.controller_step`), so ``simulate(..., control_period=T)``
-and a loop of ``step`` give the same trajectory.  The state is passed in and returned, never
+previous sample, where a rate limit is given) and the next controller state ``z + T dz/dt``
+(forward Euler of every term's law, e.g. eqs. 5 and 12, with the terms' safeguards and
+anti-windup): the very function the sampled-data simulator runs
+(:func:`dualadapt.controllers.law.controller_step`), so ``simulate(..., control_period=T)`` and
+a loop of ``step`` give the same trajectory.  The state is passed in and returned, never
 stored; a bad measurement raises :class:`MeasurementError` and returns nothing.
 """
 

@@ -305,8 +305,9 @@ def build(spec: ScenarioSpec) -> Scenario:
     actuator, vendor = None, None
     if spec.actuator is not None:
         act = spec.actuator
-        actuator = Actuator(math.inf if act.limit is None else _per_joint("actuator.limit", act.limit, n),
-                            math.inf if act.rate_limit is None else _per_joint("actuator.rate_limit", act.rate_limit, n))
+        limit = math.inf if act.limit is None else _per_joint("actuator.limit", act.limit, n)
+        rate = math.inf if act.rate_limit is None else _per_joint("actuator.rate_limit", act.rate_limit, n)
+        actuator = Actuator(limit, rate)
         _wrap("actuator.limit", actuator.limits, n)
         _wrap("actuator.rate_limit", actuator.rate_limits, n)
         if actuator.rate_limited and spec.control is None:
