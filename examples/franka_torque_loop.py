@@ -40,10 +40,10 @@ robot = SimulatedRobot(sc.plant, sc.q0, sc.dq0, dt=sc.dt)  # pylibfranka.Robot(a
 def run(robot, rt, seconds):
     """The control loop: one read, one step, one write per cycle; returns what it measured."""
     control = robot.start_torque_control()
-    z = rt.initial_state()
     elapsed_ms, cycles = 0, round(seconds / T)
     qs, taus = [], []
     state, duration = control.readOnce()
+    z = rt.initial_state(state.q, state.dq)  # (the law's filters start where the arm is)
     for k in range(cycles):
         elapsed_ms += duration.to_msec()
         out = rt.step(elapsed_ms * 1e-3, state.q, state.dq, z, last_torque=state.tau_J_d)

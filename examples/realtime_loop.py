@@ -39,7 +39,7 @@ x0 = np.array([0.0, 0.0, 1.0, 1.0])  # on the reference: q_d(0) = 0, dq_d(0) = 1
 rt.step(0.0, x0[:2], x0[2:], rt.initial_state())  # warm-up: compile (or load) the step and the
 plant_step(x0, np.zeros(2), T)  # plant's kernels now, not in the loop's first tick
 rt.reset()
-state, x = rt.initial_state(), x0
+state, x = rt.initial_state(x0[:2], x0[2:]), x0
 ticks, cost, qs = np.empty(N), np.empty(N), np.empty((N, 2))
 gc.disable()  # no garbage-collector pause inside the loop (a real-time habit)
 start = time.perf_counter()

@@ -54,3 +54,16 @@ def test_the_study_document_has_the_layout_it_promises(sin_friction):
     assert table.count("\n") == 2 + len(rows)
     said = verdicts(again)[0]
     assert said.startswith("sin_friction: the parameters are learnt best by composite + friction columns")
+
+
+@pytest.mark.parametrize("case_name, bound", [("encoder", 0.015), ("moving_start", 1e-3)])
+def test_the_learner_survives_an_encoder_and_a_start_in_motion(case_name, bound):
+    """The study's ``encoder`` (19 bits, the Kalman filter's velocity) and ``moving_start`` cases:
+    within 1.5 % and 0.1 %, the friction within 5 %, tracking better than Slotine-Li's."""
+    case = cases(Sinusoid(2), T)[case_name]
+    learner, grad = run_one(case, "composite_friction", T), run_one(case, "slotine_li", T)
+    assert learner["status"] == "ok" and learner["param_error_final"] <= bound
+    np.testing.assert_allclose(learner["friction_params"], [[0.5, 0.2], [0.5, 0.2]], rtol=0.05)
+    assert max(learner["rms_error_second_half"]) < max(grad["rms_error_second_half"])
+    bias = learner["param_bias"]  # per parameter, signed; eta's truth is 0 (no relative error)
+    assert len(bias) == 4 and bias[3] is None and max(abs(b) for b in bias[:3]) <= 2 * bound

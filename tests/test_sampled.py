@@ -32,7 +32,7 @@ def test_step_api_gives_the_simulator_trajectory_step_for_step(name):
     assert res.ok and res.t.shape == (201,)
     noise = sensor.noise(len(res.t), 2)
     rt = RealTimeController(c, period, reference=REF, torque_limit=[120.0, 60.0])
-    state = rt.initial_state()
+    state = rt.initial_state(res.q[0] + noise[0, 0], res.dq[0] + noise[0, 1])  # from the first measurement
     saturated = 0
     for k in range(len(res.t)):
         out = rt.step(res.t[k], res.q[k] + noise[k, 0], res.dq[k] + noise[k, 1], state)

@@ -64,23 +64,46 @@ def state_status(x, bound):
 
 
 @helper
-def measure(k, x, n, period, noise, flags, alpha, qm, dqm, qprev):
-    """The digital controller's measurement at sample ``k`` of the plant state ``x = [q, dq, ...]``:
-    ``qm = q + noise``; ``dqm = dq + noise`` (``flags[0] == 0``) or the first-order filtered
-    finite difference of ``qm`` (coefficient ``alpha[0]``; ``qprev`` the last sample's ``qm``)."""
+def measure(k, x, n, period, noise, flags, coef, qm, dqm, est):
+    """The digital controller's measurement at sample ``k`` of the plant state ``x = [q, dq, ...]``
+    (:mod:`dualadapt.sensors`): ``qm = q + noise``, quantised to ``coef[1]`` where it is > 0;
+    ``dqm = dq + noise`` (``flags[0] == 0``), the first-order filtered finite difference of ``qm``
+    (1; coefficient ``coef[0]``, ``est[:n]`` the last sample's ``qm``) or the steady-state Kalman
+    filter's velocity (2; gains ``coef[2:]``, ``K[i] = coef[2 + 3 i: 5 + 3 i]``, its state
+    ``est = [q, dq, ddq]`` estimated, ``3 n``)."""
+    res = coef[1]
     for i in range(n):
-        qm[i] = x[i] + noise[k, 0, i]
-    if flags[0] == 0:
+        v = x[i] + noise[k, 0, i]
+        if res > 0.0:
+            v = res * math.floor(v / res + 0.5)
+        qm[i] = v
+    mode = flags[0]
+    if mode == 0:
         for i in range(n):
             dqm[i] = x[n + i] + noise[k, 1, i]
-    else:
+    elif mode == 1:
         for i in range(n):
             if k == 0:
                 dqm[i] = x[n + i]
             else:
-                dqm[i] += alpha[0] * ((qm[i] - qprev[i]) / period - dqm[i])
-    for i in range(n):
-        qprev[i] = qm[i]
+                dqm[i] += coef[0] * ((qm[i] - est[i]) / period - dqm[i])
+        for i in range(n):
+            est[i] = qm[i]
+    else:
+        for i in range(n):
+            if k == 0:
+                est[i] = qm[i]
+                est[n + i] = x[n + i]
+                est[2 * n + i] = 0.0
+            else:
+                a = est[2 * n + i]
+                v = est[n + i] + period * a
+                p = est[i] + period * est[n + i] + 0.5 * period * period * a
+                r = qm[i] - p
+                est[i] = p + coef[2 + 3 * i] * r
+                est[n + i] = v + coef[3 + 3 * i] * r
+                est[2 * n + i] = a + coef[4 + 3 * i] * r
+            dqm[i] = est[n + i]
 
 
 @helper

@@ -2,7 +2,7 @@
 
 >>> rt = RealTimeController(da.dual_adaptive(nominal), control_period=1e-3,
 ...                         reference=da.Sinusoid(2), torque_limit=100.0)   # doctest: +SKIP
->>> state = rt.initial_state()                                            # doctest: +SKIP
+>>> state = rt.initial_state(q0, dq0)                                     # doctest: +SKIP
 >>> while running:                                                        # doctest: +SKIP
 ...     out = rt.step(t, q_measured, dq_measured, state)
 ...     send_torque(out.tau)
@@ -120,8 +120,11 @@ class RealTimeController:
         """Forget the last step's time (a new run of the same loop may start again at t = 0)."""
         self._last_t = -math.inf
 
-    def initial_state(self) -> ControllerState:
-        return self.controller.initial_state()
+    def initial_state(self, q=None, dq=None) -> ControllerState:
+        """The controller's initial state; from the first measurement ``q, dq`` where given (the
+        states that depend on where the arm starts take their value there: pass them when the
+        loop starts with the arm in motion)."""
+        return self.controller.initial_state(q, dq)
 
     @staticmethod
     def _vector(name, v, size):

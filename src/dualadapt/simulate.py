@@ -156,11 +156,11 @@ def sampled_loop(x, t0, dt, nsub, nsamples, bound, PD, r, L, W, P, K, R, S):
     pe = nx - L.z_lo.shape[0]
     period = nsub * dt
     z_next = K[0]
-    qm, dqm, qprev, held, dz = S.qm, S.dqm, S.qprev, S.held, S.dz
+    qm, dqm, est, held, dz = S.qm, S.dqm, S.est, S.held, S.dz
     delayed = S.flags[1] != 0
     for k in range(nsamples + 1):
         t = t0 + k * period
-        measure(k, x, n, period, S.noise, S.flags, S.alpha, qm, dqm, qprev)
+        measure(k, x, n, period, S.noise, S.flags, S.coef, qm, dqm, est)
         REFERENCE(t, r, P.q_d, P.dq_d, P.ddq_d)
         if delayed:  # the torque last sent (what a rate limit is counted from), not the one applied
             for i in range(n):
@@ -219,11 +219,11 @@ def plant_period(x, pe, t, dt, nsub, tau, PD, P, K):
 
 class SensorData(NamedTuple):
     noise: np.ndarray  # (samples + 1, 2, n): added to q and to dq
-    flags: np.ndarray  # int64 [velocity mode, delay]
-    alpha: np.ndarray  # (1,) filter coefficient of the finite-difference velocity
+    flags: np.ndarray  # int64 [velocity mode (Sensor.mode), delay]
+    coef: np.ndarray  # Sensor.coefficients: the filter's, the encoder's resolution, the Kalman gains
     qm: np.ndarray
     dqm: np.ndarray
-    qprev: np.ndarray
+    est: np.ndarray  # (3 n,) the velocity estimator's state (loop_parts.measure)
     held: np.ndarray
     dz: np.ndarray
 
@@ -274,7 +274,9 @@ def simulate(
     q0, dq0 : array_like, optional
         Initial plant state (default: on the reference at ``t = 0``, at rest).
     state0 : ControllerState, optional
-        Initial estimates (default :meth:`Controller.initial_state`).
+        Initial estimates (default :meth:`Controller.initial_state` at the first measurement:
+        the states that depend on where the arm starts, composite adaptation's filters, start
+        there).
     divergence_bound : float
         A run whose state exceeds this in absolute value is stopped and reported as diverged.
     control_period : float, optional
@@ -341,7 +343,14 @@ def simulate(
     q0 = q_ref0 if q0 is None else as_vector("q0", q0, n)
     dq0 = np.zeros(n) if dq0 is None else as_vector("dq0", dq0, n)
     layout = closed_loop_layout(n, plant.state_specs, controller.state_specs)
-    z0 = controller.state_vector(controller.initial_state() if state0 is None else state0, "state0")
+    if sampled:
+        sensor = sensor or Sensor()
+        noise = sensor.noise(nsamples + 1, n)
+        first = sensor.first_measurement(q0, dq0, noise)
+    else:
+        first = (q0, dq0)
+    # (the states that depend on where the arm starts start from the first measurement)
+    z0 = controller.state_vector(controller.initial_state(*first) if state0 is None else state0, "state0")
     law = controller.law
     outside = [name for name in controller.state_layout.names
                if np.any((controller.state_layout.view(z0, name) < controller.state_layout.view(law.z_lo, name))
@@ -354,12 +363,11 @@ def simulate(
     if plant.engine is not None:
         from .mujoco.loop import simulate_mujoco
 
-        sensor = sensor or Sensor()
         return simulate_mujoco(plant, controller, reference, nsub=nsub, nsamples=nsamples, dt=dt,
                                period=control_period, x0=x0, layout=layout, divergence_bound=divergence_bound,
-                               noise=sensor.noise(nsamples + 1, n),
-                               velocity_mode=int(sensor.velocity == "filtered_difference"),
-                               alpha=sensor.alpha(control_period), delay=delay, record_every=record_every)
+                               noise=noise,
+                               velocity_mode=sensor.mode, coef=sensor.coefficients(control_period, n), delay=delay,
+                               record_every=record_every)
     work = LawWork.allocate(n, controller.scratch_size)
     pwork = PlantWork.allocate(n, layout.plant.size)
     pdata = plant.data()
@@ -378,11 +386,10 @@ def simulate(
                           work, pwork, np.zeros((5, x0.shape[0])), rec)
         step = dt
     else:
-        sensor = sensor or Sensor()
         sdata = SensorData(
-            sensor.noise(nsamples + 1, n),
-            np.array([int(sensor.velocity == "filtered_difference"), int(bool(delay))], dtype=np.int64),
-            np.array([sensor.alpha(control_period)]), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n),
+            noise,
+            np.array([sensor.mode, int(bool(delay))], dtype=np.int64),
+            sensor.coefficients(control_period, n), np.zeros(n), np.zeros(n), np.zeros(3 * n), np.zeros(n),
             np.zeros(controller.n_states),
         )
         rec = Record.allocate(nsamples, n, x0.shape[0], record_every, control_period)

@@ -35,7 +35,8 @@ def realtime_benchmarks(seconds: float = 60.0) -> dict:
                                 torque_rate_limit=act.rate_limit)
         step, plant = rt.compiled(), plant_function(sc.plant, 1e-3, min(sc.dt, 1e-3))
         x0 = np.concatenate([sc.q0, sc.dq0, stacked(sc.plant.state_specs, "initial")])
-        report = run_realtime(step, plant, x0=x0, z0=c.initial_state().vector, seconds=seconds, python_load=True)
+        report = run_realtime(step, plant, x0=x0, z0=c.initial_state(sc.q0, sc.dq0).vector, seconds=seconds,
+                              python_load=True)
         out[case] = {**report.as_dict(), "targets": TARGETS[case]}
     return out
 

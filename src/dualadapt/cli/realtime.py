@@ -67,7 +67,7 @@ def realtime_cmd(scenario, name, seconds, period, no_python_load, sets):
             step = rt.compiled()
             plant = plant_function(sc.plant, period, dt)
         x0 = np.concatenate([sc.q0, sc.dq0, stacked(sc.plant.state_specs, "initial")])
-        report = run_realtime(step, plant, x0=x0, z0=c.initial_state().vector, seconds=seconds,
+        report = run_realtime(step, plant, x0=x0, z0=c.initial_state(sc.q0, sc.dq0).vector, seconds=seconds,
                               python_load=not no_python_load)
     except ValueError as exc:
         bad_input(str(exc))

@@ -347,9 +347,15 @@ def build(spec: ScenarioSpec) -> Scenario:
     if spec.sensor is not None:
         if spec.control is None:
             raise ScenarioError("sensor: needs a sampled-data loop ([control] period)")
-        sensor = _wrap("sensor", Sensor, q_noise=_per_joint("sensor.q_noise", spec.sensor.q_noise, n),
-                       dq_noise=_per_joint("sensor.dq_noise", spec.sensor.dq_noise, n), seed=spec.sensor.seed,
-                       velocity=spec.sensor.velocity, filter_time_constant=spec.sensor.filter_time_constant)
+        ss = spec.sensor
+        if ss.resolution is not None and ss.encoder_bits is not None:
+            raise ScenarioError("sensor: give the encoder's resolution or its encoder_bits, not both")
+        resolution = (2 * math.pi / 2**ss.encoder_bits if ss.encoder_bits is not None
+                      else float(ss.resolution or 0.0))
+        sensor = _wrap("sensor", Sensor, q_noise=_per_joint("sensor.q_noise", ss.q_noise, n),
+                       dq_noise=_per_joint("sensor.dq_noise", ss.dq_noise, n), seed=ss.seed,
+                       velocity=ss.velocity, filter_time_constant=ss.filter_time_constant, resolution=resolution,
+                       bandwidth=ss.bandwidth, process_noise=ss.process_noise)
     if spec.control is not None:
         steps = spec.control.period / spec.dt
         samples = spec.t_final / spec.control.period

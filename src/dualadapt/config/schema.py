@@ -234,11 +234,18 @@ class ControlSpec(_Strict):
 
 
 class SensorSpec(_Strict):
+    """What the controller measures (:class:`dualadapt.Sensor`): noise [rad, rad/s], an encoder
+    (``resolution`` in rad, or ``encoder_bits`` a turn), and how the velocity is had."""
+
     q_noise: PerJoint = 0.0
     dq_noise: PerJoint = 0.0
     seed: Annotated[int, Field(ge=0)] = 0
-    velocity: Literal["measured", "filtered_difference"] = "measured"
+    velocity: Literal["measured", "filtered_difference", "kalman"] = "measured"
     filter_time_constant: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.005
+    resolution: Annotated[float, Field(ge=0, lt=1, allow_inf_nan=False)] | None = None
+    encoder_bits: Annotated[int, Field(ge=8, le=32, strict=True)] | None = None
+    bandwidth: Annotated[float, Field(gt=0, allow_inf_nan=False)] = 200.0
+    process_noise: Annotated[float, Field(gt=0, allow_inf_nan=False)] | None = None
 
 
 class PlantSpec(_Strict):

@@ -245,9 +245,23 @@ class Controller:
                 return t
         raise KeyError(f"{self.name!r} has no state {name!r}; its states are {list(self.state_layout.names)}")
 
-    def initial_state(self) -> ControllerState:
-        """Every term's initial state (``a_hat(0)`` = the controller model's parameters, ...)."""
-        return ControllerState(self.state_layout, stacked(self.state_specs, "initial"))
+    def initial_state(self, q=None, dq=None) -> ControllerState:
+        """Every term's initial state (``a_hat(0)`` = the controller model's parameters, ...).
+
+        Given the first measurement ``q, dq``, the states that depend on where the arm starts take
+        their value there (:attr:`LoweredTerm.start`: composite adaptation's filters, so that a
+        start in motion is exact); :func:`~dualadapt.simulate` passes it."""
+        state = ControllerState(self.state_layout, stacked(self.state_specs, "initial"))
+        if q is None and dq is None:
+            return state
+        n = self.n_joints
+        q = as_vector("q (the first measurement)", q, n)
+        dq = np.zeros(n) if dq is None else as_vector("dq (the first measurement)", dq, n)
+        started = {}
+        for lt in self.lowered:
+            if lt.start is not None:
+                started.update(lt.start(q, dq))
+        return state.replace(**started) if started else state
 
     def state(self, **slices) -> ControllerState:
         """A controller state from every named slice (``a_hat=..., theta=...``)."""

@@ -86,6 +86,11 @@ class LoweredTerm:
         The validated gains by name (what :meth:`Term.describe` and tests read).
     finish : callable, optional
         The finishing kernel, same signature (module docstring).
+    start : callable, optional
+        ``start(q, dq) -> {state name: value}``: the initial values of those of its states that
+        depend on where the arm starts (the first measurement, e.g. a filter of the momentum
+        started at ``D(q0) dq0``), for :meth:`~dualadapt.Controller.initial_state`; the others keep
+        their declared initial value.  Python, called once.
     """
 
     kernel: Callable
@@ -94,6 +99,7 @@ class LoweredTerm:
     scratch: Mapping[str, Any] = field(default_factory=dict)
     values: dict = field(default_factory=dict)
     finish: Callable | None = None
+    start: Callable | None = None
     data_layout: BlockLayout = field(init=False, repr=False)
     scratch_layout: BlockLayout = field(init=False, repr=False)
     packed: np.ndarray = field(init=False, repr=False)

@@ -24,6 +24,9 @@ _CASE_TITLES = {
     "exciting": "exciting reference, frictionless",
     "exciting_friction": "exciting reference, the paper's friction",
     "realistic": r"realistic: 1 kHz, noise, $K_D = 10\,I$, LuGre friction",
+    "encoder": r"the paper's study at 1 kHz, a 19-bit encoder, $\dot q$ by the Kalman filter",
+    "encoder16": r"the paper's study at 1 kHz, a 16-bit encoder, $\dot q$ by the Kalman filter",
+    "moving_start": r"the paper's study switched on in motion, $\dot q(0) = \dot q_d(0)$",
 }
 
 

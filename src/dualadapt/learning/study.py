@@ -11,6 +11,11 @@ Cases (20 s each, the paper's arm, :math:`\hat a(0) = 0.7a`, :math:`\Lambda = 5I
 ``exciting_friction``  the same with the paper's friction
 ``realistic``          ``sin t`` at 1 kHz with sensor noise, :math:`K_D = 10I`, LuGre friction with
                        twice the paper's Coulomb level
+``encoder``            ``sin_friction`` at 1 kHz measured by a 19-bit encoder (1.2e-5 rad), the
+                       velocity from the Kalman filter of :class:`~dualadapt.Sensor`
+``encoder16``          the same with a 16-bit encoder (9.6e-5 rad)
+``moving_start``       ``sin_friction`` switched on while the arm moves: on the reference at its
+                       own speed at :math:`t = 0`
 =====================  ==========================================================================
 
 Controllers: ``slotine_li`` (the gradient law), ``dual`` (the paper's sets), ``dual_fitted``
@@ -21,7 +26,9 @@ with the friction columns).
 For each pair it records ``param_error_final`` :math:`|\hat a - a| / |a|` at the end, the learnt
 friction coefficients (``[Fv, Fc]`` per joint, for the controllers with friction columns), the RMS
 distance of the learnt friction curve from the plant's steady-state curve over the velocities the
-reference visits (every controller with a friction estimate), and the second-half RMS error.
+reference visits (every controller with a friction estimate), the relative error of each
+parameter at the end (``param_bias``: the norm hides which way each goes), and the second-half
+RMS error.
 """
 
 from __future__ import annotations
@@ -54,7 +61,8 @@ from .excitation import condition_number, exciting_reference
 
 __all__ = ["CASES", "CONTROLLERS", "run_learning_study", "Case"]
 
-CASES = ("sin", "sin_friction", "exciting", "exciting_friction", "realistic")
+CASES = ("sin", "sin_friction", "exciting", "exciting_friction", "realistic", "encoder", "encoder16",
+         "moving_start")
 CONTROLLERS = ("slotine_li", "dual", "dual_fitted", "composite", "composite_friction", "slotine_li_friction")
 
 #: gains of every controller (the project's defaults; the composite law's initial gain is larger:
@@ -74,6 +82,7 @@ class Case:
     dt: float = 1e-3
     control_period: float | None = None
     sensor: Sensor | None = None
+    dq0: np.ndarray | None = None  # (default at rest)
 
 
 def cases(exciting: Trajectory, t_final: float) -> dict[str, Case]:
@@ -89,6 +98,11 @@ def cases(exciting: Trajectory, t_final: float) -> dict[str, Case]:
         "exciting_friction": Case("exciting_friction", Plant(arm, paper_friction), exciting, start(exciting)),
         "realistic": Case("realistic", Plant(arm, lugre), sin, start(sin), kd=10.0, dt=2e-4, control_period=1e-3,
                           sensor=Sensor(q_noise=1e-4, dq_noise=1e-3, seed=7)),
+        "encoder": Case("encoder", Plant(arm, paper_friction), sin, start(sin), control_period=1e-3,
+                        sensor=Sensor.encoder(19)),
+        "encoder16": Case("encoder16", Plant(arm, paper_friction), sin, start(sin), control_period=1e-3,
+                          sensor=Sensor.encoder(16)),
+        "moving_start": Case("moving_start", Plant(arm, paper_friction), sin, sin(0.0)[0], dq0=sin(0.0)[1]),
     }
 
 
@@ -141,7 +155,7 @@ def learnt_friction(c: Controller, res, v: np.ndarray) -> np.ndarray | None:
 def run_one(case: Case, name: str, t_final: float) -> dict:
     """One run, reduced to what the study reports (the time series it plots, subsampled)."""
     c = controller(name, case, t_final)
-    kw = dict(t_final=t_final, dt=case.dt, q0=case.q0, dq0=np.zeros(2))
+    kw = dict(t_final=t_final, dt=case.dt, q0=case.q0, dq0=np.zeros(2) if case.dq0 is None else case.dq0)
     if case.control_period is not None:
         kw.update(control_period=case.control_period, sensor=case.sensor)
     res = simulate(case.plant, c, case.reference, **kw)
@@ -150,8 +164,8 @@ def run_one(case: Case, name: str, t_final: float) -> dict:
     step = max(1, len(res.t) // 1000)
     out = {"status": "ok" if res.ok else res.message, "t": res.t[::step].tolist(), "param_error": err[::step].tolist()}
     if not res.ok:
-        return dict(out, param_error_final=None, friction_params=None, friction_curve_rms_error=None,
-                    rms_error_second_half=None, curve=None)
+        return dict(out, param_error_final=None, param_bias=None, friction_params=None,
+                    friction_curve_rms_error=None, rms_error_second_half=None, curve=None)
     v = _visited(case.reference, t_final)
     truth = np.stack([case.plant.friction_model.steady_state(row) for row in v])
     curve = learnt_friction(c, res, v)
@@ -159,6 +173,7 @@ def run_one(case: Case, name: str, t_final: float) -> dict:
     return dict(
         out,
         param_error_final=float(err[-1]),
+        param_bias=[None if ai == 0 else float((ah - ai) / abs(ai)) for ah, ai in zip(res.a_hat[-1], a)],
         friction_params=(res.states["friction_hat"][-1].tolist() if "friction_hat" in res.states else None),
         friction_curve_rms_error=(None if curve is None else np.sqrt(np.mean((curve - truth) ** 2, axis=0)).tolist()),
         rms_error_second_half=np.sqrt(np.mean(res.e[half] ** 2, axis=0)).tolist(),
@@ -186,7 +201,8 @@ def run_learning_study(out, *, t_final: float = 20.0, workers: int = 1, overwrit
     runs = {cn: {} for cn in CASES}
     for (label, _, (case, name, _)), r in zip(jobs, done):
         runs[case.name][name] = r
-    keys = ("param_error_final", "friction_params", "friction_curve_rms_error", "rms_error_second_half", "status")
+    keys = ("param_error_final", "param_bias", "friction_params", "friction_curve_rms_error", "rms_error_second_half",
+            "status")
     doc = {
         "t_final": t_final,
         "condition_number": {"sin": kappa_sin, "exciting": kappa},

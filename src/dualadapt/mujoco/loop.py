@@ -43,7 +43,7 @@ PLANT_FRICTION = unbound("PLANT_FRICTION")
 
 @higher_order
 def mujoco_sample(k, t, period, qpos, qvel, act, x, pe, LF, LI, B, nw, r, friction, event_times, limit, noise,
-                  flags, alpha, bound, every, REC, SCRATCH, ctrl, acc, clock):
+                  flags, coef, bound, every, REC, SCRATCH, ctrl, acc, clock):
     """One control sample: ``x = [q, dq, z_plant, z]`` from ``qpos, qvel``, MuJoCo's activations
     ``act`` (the plant's friction state, ``x[2 n:pe]``: LuGre's bristles) and the controller state; returns
     the state's status (0 good, 1 not finite, 2 beyond ``bound``); on 0 it has recorded the
@@ -53,9 +53,10 @@ def mujoco_sample(k, t, period, qpos, qvel, act, x, pe, LF, LI, B, nw, r, fricti
     controller state to ``x``.
 
     ``B`` holds the law's work (``nw`` entries of term scratch), then ``q_d, dq_d, ddq_d, tau,
-    s, fhat, F, qm, dqm, qprev, held`` and ``z_next, dz``; ``flags = [velocity mode, delay,
-    exact friction]``; with ``flags[2] == 0`` the friction ``F`` to record is already in its slot
-    of ``B`` (MuJoCo's own, read by the caller)."""
+    s, fhat, F, qm, dqm`` (``n`` each), the velocity estimator's state (``3 n``), ``held`` and
+    ``z_next, dz``; ``flags = [velocity mode, delay, exact friction]``; with ``flags[2] == 0``
+    the friction ``F`` to record is already in its slot of ``B`` (MuJoCo's own, read by the
+    caller)."""
     n = qpos.shape[0]
     nx = x.shape[0]
     for i in range(n):
@@ -71,12 +72,12 @@ def mujoco_sample(k, t, period, qpos, qvel, act, x, pe, LF, LI, B, nw, r, fricti
     o = 4 * n + nw
     q_d, dq_d, ddq_d = B[o:o + n], B[o + n:o + 2 * n], B[o + 2 * n:o + 3 * n]
     tau, s, fhat, F = B[o + 3 * n:o + 4 * n], B[o + 4 * n:o + 5 * n], B[o + 5 * n:o + 6 * n], B[o + 6 * n:o + 7 * n]
-    qm, dqm, qprev, held = B[o + 7 * n:o + 8 * n], B[o + 8 * n:o + 9 * n], B[o + 9 * n:o + 10 * n], \
-        B[o + 10 * n:o + 11 * n]
+    qm, dqm, est, held = B[o + 7 * n:o + 8 * n], B[o + 8 * n:o + 9 * n], B[o + 9 * n:o + 12 * n], \
+        B[o + 12 * n:o + 13 * n]
     nz = nx - pe
-    zb = o + 11 * n
+    zb = o + 13 * n
     z_next, dz = B[zb:zb + nz], B[zb + nz:zb + 2 * nz]
-    measure(k, x, n, period, noise, flags, alpha, qm, dqm, qprev)
+    measure(k, x, n, period, noise, flags, coef, qm, dqm, est)
     REFERENCE(t, r, q_d, dq_d, ddq_d)
     if flags[1] != 0:  # the torque last sent (what a rate limit is counted from), not the one applied
         for i in range(n):
@@ -122,7 +123,7 @@ def _native_friction(mj, d, F):
 
 @higher_order
 def mujoco_samples(k0, k1, first, nsub, engine, stop, period, qpos, qvel, act, x, pe, LF, LI, B, nw, r, friction,
-                   event_times, limit, noise, flags, alpha, bound, every, REC, SCRATCH, ctrl, acc, clock):
+                   event_times, limit, noise, flags, coef, bound, every, REC, SCRATCH, ctrl, acc, clock):
     """Samples ``k0 .. k1 - 1`` of the loop (:func:`mujoco_sample`), MuJoCo stepped ``nsub`` times
     before each, from the sample before it, with the torque held (``engine = [mj_step, model,
     data]`` addresses), except before ``k0`` unless ``first``.
@@ -138,7 +139,7 @@ def mujoco_samples(k0, k1, first, nsub, engine, stop, period, qpos, qvel, act, x
                 if stop[0] != 0:
                     return k, 1
         c = mujoco_sample(k, k * period, period, qpos, qvel, act, x, pe, LF, LI, B, nw, r, friction, event_times,
-                          limit, noise, flags, alpha, bound, every, REC, SCRATCH, ctrl, acc, clock)
+                          limit, noise, flags, coef, bound, every, REC, SCRATCH, ctrl, acc, clock)
         if c != 0:
             return k, c
     return k1, 0
@@ -158,7 +159,7 @@ def _ends(events, nsamples: int, period: float, pace: bool):
 
 
 def simulate_mujoco(plant, controller, reference, *, nsub: int, nsamples: int, dt: float, period: float,
-                    x0: np.ndarray, layout, divergence_bound: float, noise, velocity_mode: int, alpha: float,
+                    x0: np.ndarray, layout, divergence_bound: float, noise, velocity_mode: int, coef: np.ndarray,
                     delay: bool, record_every: int = 1) -> SimulationResult:
     """Run the sampled-data loop of :func:`dualadapt.simulate.simulate` on MuJoCo (its arguments
     already checked there).  With ``record_every > 1`` one sample in that many is recorded and the
@@ -185,7 +186,7 @@ def simulate_mujoco(plant, controller, reference, *, nsub: int, nsamples: int, d
     LF, LI = pack_law(controller.law)
     nw = controller.scratch_size
     nz = controller.n_states
-    B = np.zeros(LawWork.size(n, nw) + 11 * n + 2 * nz)
+    B = np.zeros(LawWork.size(n, nw) + 13 * n + 2 * nz)
     F_slot = B[LawWork.size(n, nw) + 6 * n:LawWork.size(n, nw) + 7 * n]
     nx = x0.shape[0]
     x = x0.copy()  # [q, dq, z_plant, z]: the plant's friction state is MuJoCo's (its activations)
@@ -201,7 +202,6 @@ def simulate_mujoco(plant, controller, reference, *, nsub: int, nsamples: int, d
     acc, clock = step_accumulators(n, period, nsamples * period)
     rec = Record(*(REC[:, c] for c in cols), np.array([every], dtype=np.int64), acc, clock)
     flags = np.array([velocity_mode, int(bool(delay)), int(exact)], dtype=np.int64)
-    alpha_arr = np.array([alpha])
     engine = engine_addresses(m, d, exact and compiled)
     compiled_steps = engine[0] != 0
     events = [(ev.t, k) for k, ev in enumerate(plant.events, start=1) if ev.params is not None]
@@ -223,7 +223,7 @@ def simulate_mujoco(plant, controller, reference, *, nsub: int, nsamples: int, d
                 _native_friction(mj, d, F_slot)
             done, c = samples(k0, end + 1, k0 > 0 and compiled_steps, nsub, engine, stop, period, qpos, qvel,
                               act, x, pe, LF, LI, B, nw, ref_data, friction, event_times, limit, noise, flags,
-                              alpha_arr, divergence_bound, every, REC, SCRATCH, ctrl, acc, clock)
+                              coef, divergence_bound, every, REC, SCRATCH, ctrl, acc, clock)
             if c != 0:
                 code, rows = int(c), int(done)
                 break

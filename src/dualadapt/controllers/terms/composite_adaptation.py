@@ -19,8 +19,10 @@ is needed:
     \dot Z = \lambda_f\bigl(\lambda_f [P \mid 0 \mid p_0] - [H \mid Y_f \mid h_0] - Z\bigr),\qquad
     \dot\tau_f = \lambda_f(\tau - \tau_f),
 
-exact for every trajectory that starts at rest with :math:`Z(0) = 0, \tau_f(0) = 0` (from a
-moving start the identity holds after a transient :math:`e^{-\lambda_f t}`).  The prediction error
+exact for every trajectory from :math:`Z(0) = \lambda_f [P(q_0, \dot q_0) \mid 0 \mid p_0]`,
+:math:`\tau_f(0) = 0` (both sides zero at the start: :math:`Z = 0` for a start at rest; the
+error of the identity obeys :math:`\dot e = -\lambda_f e`, so it stays zero, a start in motion
+included).  The prediction error
 :math:`\varepsilon = W\hat\theta + w_0 - \tau_f = W\tilde\theta` then drives the update beside
 :math:`s` (Slotine and Li 1989; *Applied Nonlinear Control*, 1991, chapter 9, composite adaptive
 control of manipulators):
@@ -88,6 +90,8 @@ N_PARAMS = unbound("N_PARAMS")
 #: (``d.gamma``); the friction columns per joint (0: none, no state ``friction_hat``)
 LEAST_SQUARES = unbound("LEAST_SQUARES")
 COLUMNS = unbound("COLUMNS")
+#: bound per term: 1 where the prediction error is normalised (data ``normalisation``)
+NORMALISED = unbound("NORMALISED")
 
 
 @helper(inline=True)
@@ -173,6 +177,7 @@ def _composite(S, d, z, dz, w, tau, fhat):
 
     # the filters and the prediction error eps = W theta^ + w0 - tau_f, with [W | w0] = lam_f Pe - Z
     tau_f = z.torque_filter
+    wnorm = 0.0
     for i in range(n):
         acc = lamf * Pe[i, m] - Z[i, m] - tau_f[i]
         for j in range(m1):
@@ -180,7 +185,11 @@ def _composite(S, d, z, dz, w, tau, fhat):
             dZ[i, j] = lamf * (wij - He[i, j])
             if j < m:
                 acc += wij * _theta(a, fh, j, p, k)
+                if NORMALISED:
+                    wnorm += wij * wij
         eps[i] = acc
+    if NORMALISED:  # kappa / m^2, m^2 = 1 + nu |W|_F^2
+        kappa = kappa / (1.0 + d.normalisation * wnorm)
     # g = Ybar^T s + kappa W^T eps
     for j in range(m):
         acc = 0.0
@@ -268,6 +277,7 @@ class CompositeAdaptationSpec(BaseModel):
     lower: dict[str, float] | None = None
     upper: dict[str, float] | None = None
     anti_windup: bool = False
+    normalisation: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.0
 
 
 @register_term
@@ -297,6 +307,15 @@ class CompositeAdaptation(Term):
     anti_windup : bool
         Hold the estimates (and the least-squares gain) while the actuator clips any joint's
         torque; the filters always run.
+    normalisation : float
+        :math:`\\nu`: the prediction error's weight :math:`\\kappa / (1 + \\nu\\lVert W\\rVert_F^2)`
+        (normalised least squares, Ioannou and Sun, *Robust Adaptive Control*, 1996, section
+        4.3.6): the update stays bounded however large the regressor; 0 (default): none.
+
+    The filters start from the first measurement (:meth:`~dualadapt.Controller.initial_state`
+    with ``q, dq``): :math:`Z(0) = \\lambda_f [P(q_0, \\dot q_0) \\mid 0 \\mid p_0]`, so that
+    :math:`W(0) = 0` meets :math:`\\tau_f(0) = 0` and the filtered identity holds from the
+    first instant of a start in motion.
     """
 
     gamma: Any = 2.0
@@ -308,6 +327,7 @@ class CompositeAdaptation(Term):
     friction: FrictionRegressor | None = None
     bounds: Any = None
     anti_windup: bool = False
+    normalisation: float = 0.0
     kind: ClassVar[str] = "composite_adaptation"
     schema: ClassVar[type] = CompositeAdaptationSpec
     tunable: ClassVar[tuple[str, ...]] = ("gamma", "filter", "weight", "forgetting")
@@ -359,18 +379,34 @@ class CompositeAdaptation(Term):
         labels = tuple(f"{i + 1}_{j + 1}" for i in range(n) for j in range(m + 1))
         states.append(StateSpec("regressor_filter", np.zeros((n, m + 1)), labels))
         states.append(StateSpec("torque_filter", np.zeros(n)))
+        nu = float(self.normalisation)
+        if not (math.isfinite(nu) and nu >= 0):
+            raise ValueError(f"normalisation (nu) must be a finite number >= 0, got {self.normalisation!r}")
         data = {"filter": lamf, "weight": kappa, "forgetting": lam0, "gain_bound": k0,
                 **({} if fr is None else {"smoothing": column["smoothing"],
                                           "stribeck_velocity": column["stribeck_velocity"]}),
-                "gamma": P0, "lower": lo, "upper": hi}
+                "gamma": P0, "lower": lo, "upper": hi,
+                **({"normalisation": nu} if nu > 0 else {})}
         scratch = {"Y": (n, p), "y0": (n,), "B": (n, p), "b0": (n,), "Yg": (n, p), "yg0": (n,),
                    "Pe": (n, m + 1), "He": (n, m + 1), "eps": (n,), "g": (m,), "va": (n,), "ra": (n,), "aa": (n,),
                    "yf": (n, k), **({"Q": (n, m)} if least_squares else {})}
         values = {"gamma": gamma, "filter": lamf, "weight": kappa, "gain": self.gain, "forgetting": lam0,
-                  "gain_bound": k0, "columns": k, "initial_gain": P0}
-        kernel, finish = (bound_template(f, LEAST_SQUARES=int(least_squares), COLUMNS=int(k))
+                  "gain_bound": k0, "columns": k, "initial_gain": P0, "normalisation": nu}
+        kernel, finish = (bound_template(f, LEAST_SQUARES=int(least_squares), COLUMNS=int(k),
+                                         NORMALISED=int(nu > 0))
                           for f in (_composite, _composite_finish))
-        return LoweredTerm(kernel, data, tuple(states), scratch=scratch, values=values, finish=finish)
+
+        def start(q, dq):
+            """``Z(0) = lambda_f [P(q0, dq0) | 0 | p0]``: the filtered momentum at the start."""
+            zero = np.zeros(n)
+            Yg, yg0 = model.regressor(q, zero, zero, zero)
+            Ym, ym0 = model.regressor(q, zero, zero, dq)
+            Z0 = np.zeros((n, m + 1))
+            Z0[:, :p] = lamf * (Ym - Yg)
+            Z0[:, m] = lamf * (ym0 - yg0)
+            return {"regressor_filter": Z0}
+
+        return LoweredTerm(kernel, data, tuple(states), scratch=scratch, values=values, finish=finish, start=start)
 
     def describe(self, lowered: LoweredTerm) -> str:
         v = lowered.values
@@ -378,8 +414,9 @@ class CompositeAdaptation(Term):
                f"(lambda_0 = {v['forgetting']:g}, k_0 = {v['gain_bound']:.3g})" if self.gain == "least_squares"
                else "constant gain")
         fr = "" if self.friction is None else " + friction columns"
+        extra = f", normalised (nu = {v['normalisation']:g})" if v["normalisation"] > 0 else ""
         return (f"composite adaptation Y a^ + y0{fr} ({law}; Gamma = {format_gain(v['gamma'])}, "
-                f"filter {v['filter']:g} rad/s, weight {v['weight']:g})")
+                f"filter {v['filter']:g} rad/s, weight {v['weight']:g}{extra})")
 
     @classmethod
     def from_spec(cls, spec: dict, context) -> "CompositeAdaptation":
