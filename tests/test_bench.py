@@ -56,7 +56,10 @@ def test_benchmark_baselines_agree_on_the_answer():
     assert "long commands" not in text  # (only with studies=True: a few minutes)
     data["studies"] = {"learning_empty_cache_s": 95.2, "learning_warm_cache_s": 47.9, "tune_200_trials_s": 31.0}
     text = format_report(data)
-    assert ("study learning (30 runs of 20 s): 95 s with an empty compilation cache, 48 s with it filled "
+    from dualadapt.learning.study import CASES, CONTROLLERS
+
+    assert (f"study learning ({len(CASES) * len(CONTROLLERS)} runs of 20 s): 95 s with an empty compilation cache, "
+            "48 s with it filled "
             "(target: 120 s)") in text
     assert "tune paper --controller dual --trials 200: 31 s (target: 60 s)" in text
 

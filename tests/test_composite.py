@@ -238,3 +238,18 @@ def test_composite_runs_on_a_urdf_robot_and_its_filter_identity_holds():
         pred = W[:, :p] @ panda.params + W[:, p]
         tau_f = res.states["torque_filter"][k]
         assert np.max(np.abs(pred - tau_f)) < 1e-6 * (1 + np.max(np.abs(tau_f)))
+
+
+def test_the_change_test_is_refused_where_it_cannot_work_and_quiet_where_nothing_changes():
+    with pytest.raises(ValueError, match="reset_threshold re-opens the least-squares gain"):
+        da.CompositeAdaptation(gain="constant", reset_threshold=0.05).lower(NOMINAL)
+    with pytest.raises(ValueError, match="reset_threshold"):
+        da.CompositeAdaptation(reset_threshold=-1.0).lower(NOMINAL)
+    c = da.Controller(NOMINAL, (da.CompositeAdaptation(gamma=10.0, reset_threshold=0.05), da.SlidingFeedback(50.0)),
+                      lam=5.0)
+    assert "change_monitor" in c.state_layout.names
+    res = _run(da.Plant(PAPER), c)
+    mon = res.states["change_monitor"]
+    # once learnt, the relative prediction error is far below the threshold: no reset, the gain closes
+    assert np.sqrt(mon[-1, 0] / mon[-1, 1]) < 1e-3
+    assert np.linalg.norm(res.a_hat[-1] - A_TRUE) / np.linalg.norm(A_TRUE) < 1e-4

@@ -1,5 +1,5 @@
 """The learning study's claims on the paper's own study (sin t with the paper's friction), measured
-by the study's own code; the whole study (30 runs) is `dualadapt study learning`."""
+by the study's own code; the whole study (every case, every controller) is `dualadapt study learning`."""
 
 from __future__ import annotations
 
@@ -67,3 +67,20 @@ def test_the_learner_survives_an_encoder_and_a_start_in_motion(case_name, bound)
     assert max(learner["rms_error_second_half"]) < max(grad["rms_error_second_half"])
     bias = learner["param_bias"]  # per parameter, signed; eta's truth is 0 (no relative error)
     assert len(bias) == 4 and bias[3] is None and max(abs(b) for b in bias[:3]) <= 2 * bound
+
+
+def test_a_payload_re_opens_the_gain_and_the_learner_comes_back():
+    """The ``payload`` case (link 2 +50 % at half time): without a change test the least-squares
+    gain stays closed and the learner is still 2-4 % off at the end, its friction wrecked, tracking
+    worse than Slotine-Li; with the gain re-opened it comes back within 1 % in under 6 s and tracks
+    better than Slotine-Li after the change."""
+    case = cases(Sinusoid(2), T)["payload"]
+    runs = {name: run_one(case, name, T) for name in ("slotine_li", "composite_friction", "composite_reset")}
+    closed, reopened, grad = runs["composite_friction"], runs["composite_reset"], runs["slotine_li"]
+    assert closed["reconverge_s"] == pytest.approx(T / 2)  # never back within 1 %
+    assert closed["param_error_final"] > 0.02
+    assert max(closed["rms_error_second_half"]) > 2 * max(grad["rms_error_second_half"])
+    assert reopened["reconverge_s"] < 6.0 and reopened["param_error_final"] < 0.005
+    np.testing.assert_allclose(reopened["friction_params"], [[0.5, 0.2], [0.5, 0.2]], rtol=0.05)
+    assert all(r < g for r, g in zip(reopened["rms_error_second_half"], grad["rms_error_second_half"]))
+    assert grad["reconverge_s"] == pytest.approx(T / 2)

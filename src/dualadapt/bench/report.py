@@ -81,10 +81,13 @@ def format_report(data: dict) -> str:
                      f"{_met(m['sample_overhead'] <= tg['montecarlo_sample_overhead'])})")
     st = data.get("studies")
     if st:
+        from ..learning.study import CASES, CONTROLLERS
+
         tg = data["targets"]
         lines += ["", "long commands (fresh processes):",
-                  f"  study learning (30 runs of 20 s): {st['learning_empty_cache_s']:.0f} s with an empty compilation "
-                  f"cache, {st['learning_warm_cache_s']:.0f} s with it filled (target: {tg['learning_study_s']:.0f} s)",
+                  f"  study learning ({len(CASES) * len(CONTROLLERS)} runs of 20 s): "
+                  f"{st['learning_empty_cache_s']:.0f} s with an empty compilation cache, "
+                  f"{st['learning_warm_cache_s']:.0f} s with it filled (target: {tg['learning_study_s']:.0f} s)",
                   f"  tune paper --controller dual --trials 200: {st['tune_200_trials_s']:.0f} s "
                   f"(target: {tg['tune_200_trials_s']:.0f} s)"]
     if data.get("mujoco"):

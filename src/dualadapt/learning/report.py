@@ -16,6 +16,7 @@ _LABELS = {
     "dual_fitted": "dual, fitted sets",
     "composite": "composite (least squares)",
     "composite_friction": "composite + friction columns",
+    "composite_reset": "composite + friction columns, gain re-opened on a change",
     "slotine_li_friction": "Slotine-Li + friction columns",
 }
 _CASE_TITLES = {
@@ -27,6 +28,7 @@ _CASE_TITLES = {
     "encoder": r"the paper's study at 1 kHz, a 19-bit encoder, $\dot q$ by the Kalman filter",
     "encoder16": r"the paper's study at 1 kHz, a 16-bit encoder, $\dot q$ by the Kalman filter",
     "moving_start": r"the paper's study switched on in motion, $\dot q(0) = \dot q_d(0)$",
+    "payload": "the paper's study, link 2 +50 % (mass and inertia) at half time",
 }
 
 
@@ -64,7 +66,7 @@ def _figures(tmp: Path, runs: dict) -> list[tuple[str, str]]:
         ax.set_ylim(bottom, 2.0)
         ax.grid(alpha=0.3, which="both")
     axes[-1].set_xlabel("$t$ [s]")
-    _publish(fig, axes[0], tmp, "parameter-error", 0.5)
+    _publish(fig, axes[0], tmp, "parameter-error", 0.75)
     made.append(("parameter-error.png", "Relative error of the inertial estimates against time, per case (log "
                                         f"scale, down to {bottom:.1e}: a third of the smallest error reached)."))
 

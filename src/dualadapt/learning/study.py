@@ -16,19 +16,22 @@ Cases (20 s each, the paper's arm, :math:`\hat a(0) = 0.7a`, :math:`\Lambda = 5I
 ``encoder16``          the same with a 16-bit encoder (9.6e-5 rad)
 ``moving_start``       ``sin_friction`` switched on while the arm moves: on the reference at its
                        own speed at :math:`t = 0`
+``payload``            ``sin_friction`` with a payload at half time: link 2's mass and inertia
+                       +50 % (``me = 4.5``, ``Ie = 0.6``)
 =====================  ==========================================================================
 
 Controllers: ``slotine_li`` (the gradient law), ``dual`` (the paper's sets), ``dual_fitted``
 (sets fitted to the reference), ``composite`` (least squares with bounded-gain forgetting),
-``composite_friction`` (with the friction columns) and ``slotine_li_friction`` (the gradient law
-with the friction columns).
+``composite_friction`` (with the friction columns), ``composite_reset`` (the same, its gain
+re-opened when the model stops explaining the torque: ``CompositeAdaptation.reset_threshold``)
+and ``slotine_li_friction`` (the gradient law with the friction columns).
 
 For each pair it records ``param_error_final`` :math:`|\hat a - a| / |a|` at the end, the learnt
 friction coefficients (``[Fv, Fc]`` per joint, for the controllers with friction columns), the RMS
 distance of the learnt friction curve from the plant's steady-state curve over the velocities the
 reference visits (every controller with a friction estimate), the relative error of each
-parameter at the end (``param_bias``: the norm hides which way each goes), and the second-half
-RMS error.
+parameter at the end (``param_bias``: the norm hides which way each goes), the time to come back
+within 1 % after a payload (``reconverge_s``), and the second-half RMS error.
 """
 
 from __future__ import annotations
@@ -52,8 +55,9 @@ from ..controllers import (
 from ..controllers.terms.friction_regressor import friction_columns
 from ..friction import LuGre, NoFriction, ViscousCoulomb
 from ..fuzzy import FuzzyBasis
-from ..models import TwoLinkArm
+from ..models import PAPER_PHYSICAL, TwoLinkArm
 from ..plant import Plant
+from ..plant_parts import PlantEvent
 from ..sensors import Sensor
 from ..simulate import simulate
 from ..trajectories import Sinusoid, Trajectory
@@ -62,12 +66,15 @@ from .excitation import condition_number, exciting_reference
 __all__ = ["CASES", "CONTROLLERS", "run_learning_study", "Case"]
 
 CASES = ("sin", "sin_friction", "exciting", "exciting_friction", "realistic", "encoder", "encoder16",
-         "moving_start")
-CONTROLLERS = ("slotine_li", "dual", "dual_fitted", "composite", "composite_friction", "slotine_li_friction")
+         "moving_start", "payload")
+CONTROLLERS = ("slotine_li", "dual", "dual_fitted", "composite", "composite_friction", "composite_reset",
+               "slotine_li_friction")
 
 #: gains of every controller (the project's defaults; the composite law's initial gain is larger:
 #: least squares shrinks it as it learns, where the gradient law's gain stays)
 LAM, KD, GAMMA, GAMMA_LS, GAMMA_FRICTION, FUZZY_RATE = 5.0, 50.0, 2.0, 10.0, 2.0, 20.0
+#: ``composite_reset`` re-opens its gain where the model explains the torque worse than 5 %
+RESET = 0.05
 #: the realistic case's LuGre friction: twice the paper's Coulomb level, the paper's viscous term
 REALISTIC_LUGRE = dict(sigma0=1000.0, sigma1=5.0, sigma2=0.5, coulomb=0.4, static=0.5, stribeck_velocity=0.1)
 
@@ -103,7 +110,15 @@ def cases(exciting: Trajectory, t_final: float) -> dict[str, Case]:
         "encoder16": Case("encoder16", Plant(arm, paper_friction), sin, start(sin), control_period=1e-3,
                           sensor=Sensor.encoder(16)),
         "moving_start": Case("moving_start", Plant(arm, paper_friction), sin, sin(0.0)[0], dq0=sin(0.0)[1]),
+        "payload": Case("payload", Plant(arm, paper_friction, events=(
+            PlantEvent(t_final / 2, params=payload_arm().params, label="payload: link 2 +50 %"),)), sin, start(sin)),
     }
+
+
+def payload_arm() -> TwoLinkArm:
+    """The paper's arm with link 2's mass and inertia 50 % up (the ``payload`` case, after its event)."""
+    return TwoLinkArm.from_physical(**{**PAPER_PHYSICAL, "me": 1.5 * PAPER_PHYSICAL["me"],
+                                       "Ie": 1.5 * PAPER_PHYSICAL["Ie"]})
 
 
 def controller(name: str, case: Case, t_final: float) -> Controller:
@@ -120,6 +135,8 @@ def controller(name: str, case: Case, t_final: float) -> Controller:
         "composite": (CompositeAdaptation(gamma=GAMMA_LS), kd),
         "composite_friction": (CompositeAdaptation(gamma=GAMMA_LS, friction=FrictionRegressor(gamma=GAMMA_FRICTION)),
                                kd),
+        "composite_reset": (CompositeAdaptation(gamma=GAMMA_LS, friction=FrictionRegressor(gamma=GAMMA_FRICTION),
+                                                reset_threshold=RESET), kd),
         "slotine_li_friction": (ModelCompensation(gamma=GAMMA), FrictionRegressor(gamma=GAMMA_FRICTION), kd),
     }[name]
     return Controller(nominal, terms, lam=LAM, name=name)
@@ -152,6 +169,17 @@ def learnt_friction(c: Controller, res, v: np.ndarray) -> np.ndarray | None:
     return None
 
 
+def _reconverge(t: np.ndarray, err: np.ndarray, case: Case, within: float = 0.01) -> float | None:
+    """Time after the case's event until the error stays within ``within`` (the run's rest if it
+    never does); None without an event."""
+    events = [ev.t for ev in case.plant.events if ev.params is not None]
+    if not events:
+        return None
+    after = t >= events[0]
+    out = np.nonzero(after & (err > within))[0]
+    return 0.0 if out.size == 0 else float(t[out[-1]] - events[0])
+
+
 def run_one(case: Case, name: str, t_final: float) -> dict:
     """One run, reduced to what the study reports (the time series it plots, subsampled)."""
     c = controller(name, case, t_final)
@@ -160,11 +188,16 @@ def run_one(case: Case, name: str, t_final: float) -> dict:
         kw.update(control_period=case.control_period, sensor=case.sensor)
     res = simulate(case.plant, c, case.reference, **kw)
     a = case.plant.model.params
-    err = np.linalg.norm(res.a_hat - a, axis=1) / np.linalg.norm(a)
+    in_force = np.tile(a, (len(res.t), 1))  # the parameters in force at each time
+    for ev in case.plant.events:
+        if ev.params is not None:
+            in_force[res.t >= ev.t] = ev.params
+    err = np.linalg.norm(res.a_hat - in_force, axis=1) / np.linalg.norm(in_force, axis=1)
+    a = in_force[-1]
     step = max(1, len(res.t) // 1000)
     out = {"status": "ok" if res.ok else res.message, "t": res.t[::step].tolist(), "param_error": err[::step].tolist()}
     if not res.ok:
-        return dict(out, param_error_final=None, param_bias=None, friction_params=None,
+        return dict(out, param_error_final=None, param_bias=None, reconverge_s=None, friction_params=None,
                     friction_curve_rms_error=None, rms_error_second_half=None, curve=None)
     v = _visited(case.reference, t_final)
     truth = np.stack([case.plant.friction_model.steady_state(row) for row in v])
@@ -174,6 +207,7 @@ def run_one(case: Case, name: str, t_final: float) -> dict:
         out,
         param_error_final=float(err[-1]),
         param_bias=[None if ai == 0 else float((ah - ai) / abs(ai)) for ah, ai in zip(res.a_hat[-1], a)],
+        reconverge_s=_reconverge(res.t, err, case),
         friction_params=(res.states["friction_hat"][-1].tolist() if "friction_hat" in res.states else None),
         friction_curve_rms_error=(None if curve is None else np.sqrt(np.mean((curve - truth) ** 2, axis=0)).tolist()),
         rms_error_second_half=np.sqrt(np.mean(res.e[half] ** 2, axis=0)).tolist(),
@@ -201,8 +235,8 @@ def run_learning_study(out, *, t_final: float = 20.0, workers: int = 1, overwrit
     runs = {cn: {} for cn in CASES}
     for (label, _, (case, name, _)), r in zip(jobs, done):
         runs[case.name][name] = r
-    keys = ("param_error_final", "param_bias", "friction_params", "friction_curve_rms_error", "rms_error_second_half",
-            "status")
+    keys = ("param_error_final", "param_bias", "reconverge_s", "friction_params", "friction_curve_rms_error",
+            "rms_error_second_half", "status")
     doc = {
         "t_final": t_final,
         "condition_number": {"sin": kappa_sin, "exciting": kappa},

@@ -90,8 +90,13 @@ N_PARAMS = unbound("N_PARAMS")
 #: (``d.gamma``); the friction columns per joint (0: none, no state ``friction_hat``)
 LEAST_SQUARES = unbound("LEAST_SQUARES")
 COLUMNS = unbound("COLUMNS")
-#: bound per term: 1 where the prediction error is normalised (data ``normalisation``)
+#: bound per term: 1 where the prediction error is normalised (data ``normalisation``); 1 where a
+#: change of the arm re-opens the gain (state ``change_monitor``, data ``reset_threshold``)
 NORMALISED = unbound("NORMALISED")
+RESETTING = unbound("RESETTING")
+#: covariance resetting: the gain is pulled back to P(0) at this many times the filter's rate
+#: while a change is detected
+RESET_RATE = 10.0
 
 
 @helper(inline=True)
@@ -190,6 +195,18 @@ def _composite(S, d, z, dz, w, tau, fhat):
         eps[i] = acc
     if NORMALISED:  # kappa / m^2, m^2 = 1 + nu |W|_F^2
         kappa = kappa / (1.0 + d.normalisation * wnorm)
+    changed = False
+    if RESETTING:  # the filtered energies of the prediction error and of the filtered torque
+        mon, dmon = z.change_monitor, dz.change_monitor
+        e2 = 0.0
+        t2 = 0.0
+        for i in range(n):
+            e2 += eps[i] * eps[i]
+            t2 += tau_f[i] * tau_f[i]
+        dmon[0] = lamf * (e2 - mon[0])
+        dmon[1] = lamf * (t2 - mon[1])
+        thr = d.reset_threshold
+        changed = mon[0] > thr * thr * mon[1] and mon[1] > 0.0
     # g = Ybar^T s + kappa W^T eps
     for j in range(m):
         acc = 0.0
@@ -227,11 +244,14 @@ def _composite(S, d, z, dz, w, tau, fhat):
                 for u in range(m):
                     acc += (lamf * Pe[i, u] - Z[i, u]) * gain[u, j]
                 Q[i, j] = acc
+        reset = RESETTING and changed
         for u in range(m):
             for j in range(m):
                 acc = forget * gain[u, j]
                 for i in range(n):
                     acc -= kappa * Q[i, u] * Q[i, j]
+                if reset:  # covariance resetting, P -> P(0) at RESET_RATE lambda_f
+                    acc += RESET_RATE * lamf * (d.gamma[u, j] - gain[u, j])
                 dgain[u, j] = acc
 
 
@@ -278,6 +298,7 @@ class CompositeAdaptationSpec(BaseModel):
     upper: dict[str, float] | None = None
     anti_windup: bool = False
     normalisation: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.0
+    reset_threshold: Annotated[float, Field(gt=0, allow_inf_nan=False)] | None = None
 
 
 @register_term
@@ -311,6 +332,17 @@ class CompositeAdaptation(Term):
         :math:`\\nu`: the prediction error's weight :math:`\\kappa / (1 + \\nu\\lVert W\\rVert_F^2)`
         (normalised least squares, Ioannou and Sun, *Robust Adaptive Control*, 1996, section
         4.3.6): the update stays bounded however large the regressor; 0 (default): none.
+    reset_threshold : float, optional
+        Least squares only: re-open the gain when the arm changes (a payload).  The prediction
+        error's and the filtered torque's energies are filtered at :math:`\\lambda_f`,
+        :math:`\\dot m_\\varepsilon = \\lambda_f(\\lvert\\varepsilon\\rvert^2 - m_\\varepsilon)`,
+        :math:`\\dot m_\\tau = \\lambda_f(\\lvert\\tau_f\\rvert^2 - m_\\tau)` (state
+        ``change_monitor``); while :math:`m_\\varepsilon > \\rho^2 m_\\tau` (the model explains
+        the torque worse than :math:`\\rho`, relative) the gain is pulled back to its initial
+        value, :math:`\\dot P_\\theta \\mathrel{+}= 10\\lambda_f (P_\\theta(0) - P_\\theta)`:
+        covariance resetting (Goodwin and Sin, *Adaptive Filtering, Prediction and Control*, 1984,
+        section 3.3.4), made continuous so that the same law runs in both loops.  ``None``
+        (default): off.
 
     The filters start from the first measurement (:meth:`~dualadapt.Controller.initial_state`
     with ``q, dq``): :math:`Z(0) = \\lambda_f [P(q_0, \\dot q_0) \\mid 0 \\mid p_0]`, so that
@@ -328,6 +360,7 @@ class CompositeAdaptation(Term):
     bounds: Any = None
     anti_windup: bool = False
     normalisation: float = 0.0
+    reset_threshold: float | None = None
     kind: ClassVar[str] = "composite_adaptation"
     schema: ClassVar[type] = CompositeAdaptationSpec
     tunable: ClassVar[tuple[str, ...]] = ("gamma", "filter", "weight", "forgetting")
@@ -382,18 +415,28 @@ class CompositeAdaptation(Term):
         nu = float(self.normalisation)
         if not (math.isfinite(nu) and nu >= 0):
             raise ValueError(f"normalisation (nu) must be a finite number >= 0, got {self.normalisation!r}")
+        rho = self.reset_threshold
+        if rho is not None:
+            rho = float(rho)
+            if not (math.isfinite(rho) and rho > 0):
+                raise ValueError(f"reset_threshold (rho, relative prediction error) must be a finite number > 0, "
+                                 f"got {self.reset_threshold!r}")
+            if not least_squares:
+                raise ValueError("reset_threshold re-opens the least-squares gain: it needs gain = \"least_squares\"")
+            states.append(StateSpec("change_monitor", np.zeros(2), ("error", "torque")))
         data = {"filter": lamf, "weight": kappa, "forgetting": lam0, "gain_bound": k0,
                 **({} if fr is None else {"smoothing": column["smoothing"],
                                           "stribeck_velocity": column["stribeck_velocity"]}),
                 "gamma": P0, "lower": lo, "upper": hi,
-                **({"normalisation": nu} if nu > 0 else {})}
+                **({"normalisation": nu} if nu > 0 else {}), **({"reset_threshold": rho} if rho else {})}
         scratch = {"Y": (n, p), "y0": (n,), "B": (n, p), "b0": (n,), "Yg": (n, p), "yg0": (n,),
                    "Pe": (n, m + 1), "He": (n, m + 1), "eps": (n,), "g": (m,), "va": (n,), "ra": (n,), "aa": (n,),
                    "yf": (n, k), **({"Q": (n, m)} if least_squares else {})}
         values = {"gamma": gamma, "filter": lamf, "weight": kappa, "gain": self.gain, "forgetting": lam0,
-                  "gain_bound": k0, "columns": k, "initial_gain": P0, "normalisation": nu}
+                  "gain_bound": k0, "columns": k, "initial_gain": P0, "normalisation": nu,
+                  "reset_threshold": rho}
         kernel, finish = (bound_template(f, LEAST_SQUARES=int(least_squares), COLUMNS=int(k),
-                                         NORMALISED=int(nu > 0))
+                                         NORMALISED=int(nu > 0), RESETTING=int(rho is not None))
                           for f in (_composite, _composite_finish))
 
         def start(q, dq):
@@ -414,7 +457,8 @@ class CompositeAdaptation(Term):
                f"(lambda_0 = {v['forgetting']:g}, k_0 = {v['gain_bound']:.3g})" if self.gain == "least_squares"
                else "constant gain")
         fr = "" if self.friction is None else " + friction columns"
-        extra = f", normalised (nu = {v['normalisation']:g})" if v["normalisation"] > 0 else ""
+        extra = (f", normalised (nu = {v['normalisation']:g})" if v["normalisation"] > 0 else "") + (
+            f", gain re-opened above {v['reset_threshold']:g} relative error" if v["reset_threshold"] else "")
         return (f"composite adaptation Y a^ + y0{fr} ({law}; Gamma = {format_gain(v['gamma'])}, "
                 f"filter {v['filter']:g} rad/s, weight {v['weight']:g}{extra})")
 
