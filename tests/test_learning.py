@@ -84,3 +84,22 @@ def test_a_payload_re_opens_the_gain_and_the_learner_comes_back():
     np.testing.assert_allclose(reopened["friction_params"], [[0.5, 0.2], [0.5, 0.2]], rtol=0.05)
     assert all(r < g for r, g in zip(reopened["rms_error_second_half"], grad["rms_error_second_half"]))
     assert grad["reconverge_s"] == pytest.approx(T / 2)
+
+
+def test_the_identifiable_error_weighs_the_estimate_by_the_motion():
+    from dualadapt.learning.study import identifiable_error
+    from dualadapt.models import TwoLinkArm
+
+    arm, ref = TwoLinkArm.paper(), Sinusoid(2)
+    a = arm.params
+    assert identifiable_error(arm, ref, 6.3, a, a) == 0.0
+    assert identifiable_error(arm, ref, 6.3, 1.1 * a, a) == pytest.approx(0.1, rel=1e-12)  # linear in the error
+    # an arm held still at q = 0 does not see eta (its gravity torque is eta e2 sin(q1 + q2)): the
+    # error there is invisible to the motion, where the plain norm counts it
+    still = Sinusoid(2, amplitude=0.0)
+    shifted = a + np.array([0.0, 0.0, 0.0, 0.5])
+    assert identifiable_error(arm, still, 1.0, shifted, a) == 0.0
+    assert identifiable_error(arm, ref, 6.3, shifted, a) > 0.01
+    case = cases(Sinusoid(2), T)["encoder"]
+    r = run_one(case, "composite_friction", T)
+    assert 0 < r["param_error_identifiable_final"] <= 0.01

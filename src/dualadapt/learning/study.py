@@ -30,7 +30,9 @@ For each pair it records ``param_error_final`` :math:`|\hat a - a| / |a|` at the
 friction coefficients (``[Fv, Fc]`` per joint, for the controllers with friction columns), the RMS
 distance of the learnt friction curve from the plant's steady-state curve over the velocities the
 reference visits (every controller with a friction estimate), the relative error of each
-parameter at the end (``param_bias``: the norm hides which way each goes), the time to come back
+parameter at the end (``param_bias``: the norm hides which way each goes), the error in the
+directions the reference identifies (``param_error_identifiable_final``: the rigid-body torque
+the estimate mispredicts along the reference, relative, :func:`identifiable_error`), the time to come back
 within 1 % after a payload (``reconverge_s``), and the second-half RMS error.
 """
 
@@ -180,6 +182,20 @@ def _reconverge(t: np.ndarray, err: np.ndarray, case: Case, within: float = 0.01
     return 0.0 if out.size == 0 else float(t[out[-1]] - events[0])
 
 
+def identifiable_error(model, reference: Trajectory, t_final: float, a_hat: np.ndarray, a: np.ndarray,
+                       points: int = 2001) -> float:
+    r"""The relative error of ``a_hat`` in the directions the reference identifies:
+    :math:`\lVert \bar Y (\hat a - a)\rVert / \lVert \bar Y a\rVert`, with :math:`\bar Y` the
+    regressor :math:`Y(q_d, \dot q_d, \dot q_d, \ddot q_d)` stacked over ``points`` times of
+    ``[0, t_final]``: the rigid-body torque the estimate mispredicts along the motion it learnt on,
+    blind to the directions that motion does not excite (where :math:`\lVert\hat a - a\rVert`
+    counts them)."""
+    t = np.linspace(0.0, t_final, points)
+    q, dq, ddq = reference.sample(t)
+    Y = np.concatenate([model.regressor(q[k], dq[k], dq[k], ddq[k])[0] for k in range(points)])
+    return float(np.linalg.norm(Y @ (a_hat - a)) / np.linalg.norm(Y @ a))
+
+
 def run_one(case: Case, name: str, t_final: float) -> dict:
     """One run, reduced to what the study reports (the time series it plots, subsampled)."""
     c = controller(name, case, t_final)
@@ -197,7 +213,8 @@ def run_one(case: Case, name: str, t_final: float) -> dict:
     step = max(1, len(res.t) // 1000)
     out = {"status": "ok" if res.ok else res.message, "t": res.t[::step].tolist(), "param_error": err[::step].tolist()}
     if not res.ok:
-        return dict(out, param_error_final=None, param_bias=None, reconverge_s=None, friction_params=None,
+        return dict(out, param_error_final=None, param_error_identifiable_final=None, param_bias=None,
+                    reconverge_s=None, friction_params=None,
                     friction_curve_rms_error=None, rms_error_second_half=None, curve=None)
     v = _visited(case.reference, t_final)
     truth = np.stack([case.plant.friction_model.steady_state(row) for row in v])
@@ -206,6 +223,7 @@ def run_one(case: Case, name: str, t_final: float) -> dict:
     return dict(
         out,
         param_error_final=float(err[-1]),
+        param_error_identifiable_final=identifiable_error(case.plant.model, case.reference, t_final, res.a_hat[-1], a),
         param_bias=[None if ai == 0 else float((ah - ai) / abs(ai)) for ah, ai in zip(res.a_hat[-1], a)],
         reconverge_s=_reconverge(res.t, err, case),
         friction_params=(res.states["friction_hat"][-1].tolist() if "friction_hat" in res.states else None),
@@ -235,8 +253,8 @@ def run_learning_study(out, *, t_final: float = 20.0, workers: int = 1, overwrit
     runs = {cn: {} for cn in CASES}
     for (label, _, (case, name, _)), r in zip(jobs, done):
         runs[case.name][name] = r
-    keys = ("param_error_final", "param_bias", "reconverge_s", "friction_params", "friction_curve_rms_error",
-            "rms_error_second_half", "status")
+    keys = ("param_error_final", "param_error_identifiable_final", "param_bias", "reconverge_s", "friction_params",
+            "friction_curve_rms_error", "rms_error_second_half", "status")
     doc = {
         "t_final": t_final,
         "condition_number": {"sin": kappa_sin, "exciting": kappa},
