@@ -236,8 +236,9 @@ def drift_cmd(out, t_final, seed, overwrite):
 def learning_cmd(out, t_final, workers, overwrite):
     """Which law learns the arm and its friction: the gradient (Slotine-Li) and dual laws against
     composite adaptation and friction columns, on the paper's reference and an exciting one, with
-    and without friction, and in a realistic digital loop with LuGre friction.  Writes
-    learning.json, learning.md, the figures and report.html."""
+    and without friction, in a realistic digital loop with LuGre friction, from 19- and 16-bit
+    encoders, switched on in motion, and through a payload change.  Writes learning.json,
+    learning.md, the figures and report.html."""
     try:
         import matplotlib  # noqa: F401
 
