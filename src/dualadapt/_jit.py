@@ -181,6 +181,15 @@ def helper(fn=None, *, inline: bool = False):
 
 _TEMPLATES: set[int] = set()
 
+#: the mark of a kernel that calls back into Python (a Pinocchio model's callbacks): what binds
+#: it keeps the GIL (:func:`instantiate`), and no C function can run it
+CALLS_PYTHON = "_dualadapt_calls_python"
+
+
+def calls_python(functions) -> bool:
+    """Whether any of ``functions`` (``None`` entries skipped) carries the :data:`CALLS_PYTHON` mark."""
+    return any(getattr(f, CALLS_PYTHON, False) for f in functions if f is not None)
+
 
 def unbound(name: str):
     """A placeholder for a kernel that :func:`instantiate` binds (calling it is an error)."""
@@ -454,7 +463,7 @@ def instantiate(template, bindings: tuple, compiled: bool):
     digest = hashlib.sha1(text.encode()).hexdigest()[:16]
     fn.__qualname__ = f"{template.__qualname__}__{digest}"
     opts = dict(JIT_OPTIONS)
-    if any(getattr(v, "_dualadapt_calls_python", False) for _, v in bindings):
+    if calls_python(v for _, v in bindings):
         # kernels that call back into Python (a Pinocchio model's): the loop keeps the GIL,
         # which every callback needs anyway
         opts["nogil"] = False

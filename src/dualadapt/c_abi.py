@@ -12,13 +12,13 @@
 it, as a robot's reports its last command, has it there; zeros at the first).  It returns 1
 where the torque was clipped to its limit, 0 otherwise, and a negative code where an input is
 not finite (-1 ``q``, -2 ``dq``, -3 ``z``, -4 to -6 the bound reference's position, velocity or
-acceleration; nothing is written then).  The law's data, the
-reference and the step's work arrays are bound when it is built:
-their addresses are constants of its machine code, the arrays kept alive by the returned
-:class:`CFunction`.  It is the very step of :meth:`~dualadapt.RealTimeController.step` (the same
-compiled function on the same numbers: the same torque to the bit), called without Python: no
-GIL, no allocation (its arrays are views of the bound memory and of the caller's), so a
-real-time thread in C, Rust or C++ can call it through its address.  Like a
+acceleration; nothing is written then).  The law's data, the reference and the step's work
+arrays are bound when it is built: their addresses are constants of its machine code, the arrays
+kept alive by the returned :class:`CFunction`.  It is the very step of
+:meth:`~dualadapt.RealTimeController.step` (the same compiled function on the same numbers: the
+same torque to the bit), called without Python: no GIL, no allocation (its arrays are views of
+the bound memory and of the caller's), so a real-time thread in C, Rust or C++ can call it
+through its address.  Like a
 :class:`~dualadapt.RealTimeController`, one function serves one loop (its work arrays are its
 own).
 
@@ -43,7 +43,7 @@ import numpy as np
 from numba import carray, cfunc, types
 from numba.extending import intrinsic
 
-from ._jit import instantiate, jit_enabled
+from ._jit import calls_python, instantiate, jit_enabled
 from .plant import PlantWork, plant_bindings
 from .simulate import plant_period
 
@@ -140,8 +140,7 @@ PLANT_PROTOTYPE = "int32_t plant(double t, double *x, const double *tau)"
 def _refuse_python(model, what: str) -> None:
     if not (model.compiled and jit_enabled()):
         raise ValueError(f"{what}: a C function needs compiled kernels (numba is disabled, or the model is Python)")
-    kernels = model.kernels
-    if any(getattr(k, "_dualadapt_calls_python", False) for k in kernels if k is not None):
+    if calls_python(model.kernels):
         note = getattr(model, "dynamics_note", None)
         raise ValueError(f"{what}: its model's dynamics call Python (Pinocchio's callbacks"
                          + (f": {note.split(': ', 2)[-1]}" if note else ", dynamics = \"pinocchio\"")

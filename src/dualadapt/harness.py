@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["RealtimeReport", "run_realtime", "loop_library", "HarnessUnavailable"]
+__all__ = ["RealtimeReport", "run_realtime", "scenario_steps", "loop_library", "HarnessUnavailable"]
 
 
 class HarnessUnavailable(RuntimeError):
@@ -166,6 +166,24 @@ def _allocations() -> int:
     if not nrt.memsys_stats_enabled():
         nrt.memsys_enable_stats()
     return int(nrt.memsys_get_stats_alloc() + nrt.memsys_get_stats_mi_alloc())
+
+
+def scenario_steps(scenario, controller, period: float, dt: float) -> tuple:
+    """``(controller_step, plant_step, x0, z0)`` for :func:`run_realtime`: the C step of
+    ``controller`` (one of ``scenario``'s) under the scenario's actuator (its torque and rate
+    limits), following its reference every ``period``; the scenario's plant over that period in RK4
+    steps of ``dt``; the plant's initial state and the controller's, at that state."""
+    from .c_abi import plant_function
+    from .layout import stacked
+    from .plant_parts import Actuator
+    from .realtime import RealTimeController
+
+    act = scenario.plant.actuator or Actuator()
+    rt = RealTimeController(controller, period, reference=scenario.reference, torque_limit=act.limit,
+                            torque_rate_limit=act.rate_limit)
+    x0 = np.concatenate([scenario.q0, scenario.dq0, stacked(scenario.plant.state_specs, "initial")])
+    z0 = controller.initial_state(scenario.q0, scenario.dq0).vector
+    return rt.compiled(), plant_function(scenario.plant, period, dt), x0, z0
 
 
 def run_realtime(controller_step, plant_step, *, x0, z0, seconds: float, python_load: bool = True,

@@ -1,5 +1,6 @@
-"""Parts of a plant beyond its rigid-body model: actuators (torque and torque-rate limits) and events (a payload
-or friction change at a given time).  A :class:`~dualadapt.simulate.Plant` holds them."""
+"""Parts of a plant beyond its rigid-body model: actuators (torque and torque-rate limits) and
+events (a payload or friction change at a given time).  A :class:`~dualadapt.simulate.Plant`
+holds them."""
 
 from __future__ import annotations
 

@@ -25,7 +25,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._jit import higher_order, instantiate, jit_enabled, kernel, unbound
+from ._jit import calls_python, higher_order, instantiate, jit_enabled, kernel, unbound
 from ._linalg import all_finite
 from ._validate import as_positive
 from .controllers.controller import Controller, ControllerState
@@ -86,7 +86,8 @@ class RealTimeController:
         self._own_reference = reference is not None
         actuator = Actuator(math.inf if torque_limit is None else torque_limit,
                             math.inf if torque_rate_limit is None else torque_rate_limit)
-        self.torque_limit = actuator.packed(n)  # (the torque limits, then the rate limits where there are)
+        self.torque_limit = actuator.limits(n)
+        self.torque_rate_limit = actuator.rate_limits(n)
         self.rate_limited = actuator.rate_limited
         self._n, self._nz, self._shape = n, nz, (n,)
         self._layout = controller.state_layout
@@ -99,13 +100,12 @@ class RealTimeController:
         # the law, the period and the limits packed in one float and one integer array, and the
         # work arrays in one: a few arrays to unbox per call instead of dozens
         law_f, self._law_i = pack_law(controller.law)
-        self._law_f = np.ascontiguousarray(np.concatenate([law_f, [self.control_period], self.torque_limit]))
+        self._law_f = np.ascontiguousarray(np.concatenate([law_f, [self.control_period], actuator.packed(n)]))
         self._scratch = np.empty(LawWork.size(n, controller.scratch_size) + nz)
         self._refs = np.zeros(3 * n)
         # (only kernels that call Python keep an error for after the call: Pinocchio's callbacks)
-        kernels = controller.model.kernels
-        calls_python = any(getattr(k, "_dualadapt_calls_python", False) for k in kernels if k is not None)
-        self._kernel_errors = controller.model.raise_kernel_error if calls_python or not compiled else None
+        python = calls_python(controller.model.kernels) or not compiled
+        self._kernel_errors = controller.model.raise_kernel_error if python else None
 
     def compiled(self):
         """This step as a C function (:mod:`dualadapt.c_abi`): ``int32_t step(double t, const
@@ -154,7 +154,7 @@ class RealTimeController:
         if t < self._last_t:
             raise MeasurementError(f"t = {t!r} s goes back in time: the previous step was at t = {self._last_t!r} s "
                                    f"(one RealTimeController per control loop; reset() to start over)")
-        if type(state) is not ControllerState and not isinstance(state, ControllerState):
+        if not isinstance(state, ControllerState):
             raise MeasurementError(f"state must be a ControllerState, got {type(state).__name__}")
         layout = state._layout
         if layout is not self._layout and layout != self._layout:

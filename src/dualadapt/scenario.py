@@ -184,10 +184,7 @@ class Scenario:
             lines.append(f"  control: sampled every {self.control_period:g} s, zero-order hold"
                          + (", one-sample delay" if self.delay else ""))
             if sn is not None:
-                lines.append(f"  sensor: q noise {np.asarray(sn.q_noise).tolist()} rad, dq noise "
-                             f"{np.asarray(sn.dq_noise).tolist()} rad/s (seed {sn.seed}), "
-                             f"velocity {sn.velocity}"
-                             + (f" (filter {sn.filter_time_constant:g} s)" if sn.velocity != "measured" else ""))
+                lines.append(f"  sensor: {sn.describe()} (seed {sn.seed})")
         for c in self.controllers:
             lines.append("  " + c.describe())
             lines.append(("    model a_hat(0): " if c.has_state("a_hat") else "    fixed model: ")

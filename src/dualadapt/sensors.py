@@ -160,6 +160,7 @@ class Sensor:
         return np.ascontiguousarray(np.concatenate([[self.alpha(period), float(self.resolution)], gain.ravel()]))
 
     def describe(self) -> str:
+        """One line: what the controller measures, and how it has the velocity."""
         parts = []
         if np.any(np.asarray(self.q_noise) > 0):
             parts.append(f"q noise {np.asarray(self.q_noise).tolist()} rad")

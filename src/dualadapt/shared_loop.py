@@ -33,7 +33,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._jit import bound_template, generated_template
+from ._jit import CALLS_PYTHON, bound_template, calls_python, generated_template
 from .controllers import law as _law
 from .controllers.law import LawData, control_law
 
@@ -70,8 +70,8 @@ def shared_law(laws: tuple):
     :func:`~dualadapt.controllers.law.control_law`, with the same signature."""
     bound = {f"LAW_{k}": bound_template(control_law, **dict(b)) for k, b in enumerate(laws)}
     fn = generated_template(_source(len(laws)), "chosen_law", vars(_law), **bound)
-    if any(getattr(v, "_dualadapt_calls_python", False) for b in laws for _, v in b):
-        fn._dualadapt_calls_python = True  # (the loop keeps the GIL: see instantiate)
+    if calls_python(v for b in laws for _, v in b):
+        setattr(fn, CALLS_PYTHON, True)  # (the loop keeps the GIL: see instantiate)
     return fn
 
 

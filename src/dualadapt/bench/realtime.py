@@ -14,14 +14,8 @@ TARGETS = {"two_link_dual": {"p99_99_us": 20.0}, "panda_dual": {"p99_99_us": 100
 def realtime_benchmarks(seconds: float = 60.0) -> dict:
     """``{case: RealtimeReport.as_dict() + {"targets"}}`` for the paper's arm and (robots extra)
     the Panda, each ``seconds`` long."""
-    import numpy as np
-
-    from ..c_abi import plant_function
     from ..config import ScenarioError, load_scenario
-    from ..harness import run_realtime
-    from ..layout import stacked
-    from ..plant_parts import Actuator
-    from ..realtime import RealTimeController
+    from ..harness import run_realtime, scenario_steps
 
     out = {}
     for case, scenario in (("two_link_dual", "paper"), ("panda_dual", "panda")):
@@ -29,14 +23,8 @@ def realtime_benchmarks(seconds: float = 60.0) -> dict:
             sc, _ = load_scenario(scenario)
         except ScenarioError:  # (the Panda without the robots extra)
             continue
-        c = sc.controller("dual")
-        act = sc.plant.actuator or Actuator()
-        rt = RealTimeController(c, 1e-3, reference=sc.reference, torque_limit=act.limit,
-                                torque_rate_limit=act.rate_limit)
-        step, plant = rt.compiled(), plant_function(sc.plant, 1e-3, min(sc.dt, 1e-3))
-        x0 = np.concatenate([sc.q0, sc.dq0, stacked(sc.plant.state_specs, "initial")])
-        report = run_realtime(step, plant, x0=x0, z0=c.initial_state(sc.q0, sc.dq0).vector, seconds=seconds,
-                              python_load=True)
+        step, plant, x0, z0 = scenario_steps(sc, sc.controller("dual"), 1e-3, min(sc.dt, 1e-3))
+        report = run_realtime(step, plant, x0=x0, z0=z0, seconds=seconds, python_load=True)
         out[case] = {**report.as_dict(), "targets": TARGETS[case]}
     return out
 

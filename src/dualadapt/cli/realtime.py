@@ -35,14 +35,8 @@ def realtime_cmd(scenario, name, seconds, period, no_python_load, sets):
     SCHED_FIFO where permitted, with no Python and no GIL; while the Python side of the process
     makes garbage on purpose. Prints the controller's compute latency (p50 to max), the plant
     step's, the wake-up jitter and the missed deadlines."""
-    import numpy as np
-
     from .._forked import signals_held
-    from ..c_abi import plant_function
-    from ..harness import run_realtime
-    from ..layout import stacked
-    from ..plant_parts import Actuator
-    from ..realtime import RealTimeController
+    from ..harness import run_realtime, scenario_steps
 
     sc, _ = load(scenario, sets)
     names = [c.name for c in sc.controllers]
@@ -59,16 +53,10 @@ def realtime_cmd(scenario, name, seconds, period, no_python_load, sets):
     dt = min(sc.dt, period)
     c = sc.controller(name)
     try:
-        act = sc.plant.actuator or Actuator()
-        rt = RealTimeController(c, period, reference=sc.reference, torque_limit=act.limit,
-                                torque_rate_limit=act.rate_limit)
         click.echo(f"compiling the C steps of {sc.name} / {name} ...", err=True)
         with signals_held():  # (a Ctrl-C here ends the command once the compiler is done, not inside it)
-            step = rt.compiled()
-            plant = plant_function(sc.plant, period, dt)
-        x0 = np.concatenate([sc.q0, sc.dq0, stacked(sc.plant.state_specs, "initial")])
-        report = run_realtime(step, plant, x0=x0, z0=c.initial_state(sc.q0, sc.dq0).vector, seconds=seconds,
-                              python_load=not no_python_load)
+            step, plant, x0, z0 = scenario_steps(sc, c, period, dt)
+        report = run_realtime(step, plant, x0=x0, z0=z0, seconds=seconds, python_load=not no_python_load)
     except ValueError as exc:
         bad_input(str(exc))
     except OSError as exc:

@@ -45,7 +45,7 @@ from llvmlite import ir as _ir
 from numba.core import types as _nbtypes
 from numba.extending import intrinsic
 
-from .._jit import JIT_OPTIONS, njit
+from .._jit import CALLS_PYTHON, JIT_OPTIONS, njit
 from .base import ModelKernels
 
 __all__ = ["COMPILED_KERNELS", "PinocchioConstants"]
@@ -261,7 +261,7 @@ def _calls_python(fn):
     """A compiled kernel that calls Pinocchio back through :func:`_call_address` (cached on disk;
     a loop that binds it keeps the GIL, which every callback needs anyway)."""
     k = njit(fn, **dict(JIT_OPTIONS, nogil=False))
-    k._dualadapt_calls_python = True
+    setattr(k, CALLS_PYTHON, True)
     return k
 
 

@@ -30,7 +30,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from .._jit import bound_template, kernel, unbound
+from .._jit import CALLS_PYTHON, bound_template, calls_python, kernel, unbound
 from .._linalg import stack_array
 from .._validate import as_vector
 from .base import ModelKernels, RobotModel
@@ -98,14 +98,14 @@ def _kernels(base: ModelKernels, n: int, p: int, compiled: bool) -> ModelKernels
         bound["BASE_FORWARD"] = base.forward
     if base.inverse is not None:
         bound["BASE_INVERSE"] = base.inverse
-    calls_python = any(getattr(k, "_dualadapt_calls_python", False) for k in base if k is not None)
+    python = calls_python(base)
 
     def make(fn):
         f = bound_template(fn, **bound)
         if compiled:
             f = kernel(f)
-        if calls_python:
-            f._dualadapt_calls_python = True
+        if python:
+            setattr(f, CALLS_PYTHON, True)
         return f
 
     return ModelKernels(make(_mass), make(_coriolis), make(_gravity), make(_regressor),

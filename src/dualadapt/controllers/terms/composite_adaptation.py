@@ -244,13 +244,12 @@ def _composite(S, d, z, dz, w, tau, fhat):
                 for u in range(m):
                     acc += (lamf * Pe[i, u] - Z[i, u]) * gain[u, j]
                 Q[i, j] = acc
-        reset = RESETTING and changed
         for u in range(m):
             for j in range(m):
                 acc = forget * gain[u, j]
                 for i in range(n):
                     acc -= kappa * Q[i, u] * Q[i, j]
-                if reset:  # covariance resetting, P -> P(0) at RESET_RATE lambda_f
+                if changed:  # covariance resetting, P -> P(0) at RESET_RATE lambda_f
                     acc += RESET_RATE * lamf * (d.gamma[u, j] - gain[u, j])
                 dgain[u, j] = acc
 
