@@ -36,7 +36,16 @@ from .controllers import (
     register_term,
     slotine_li,
 )
-from .friction import Friction, FrictionModel, LuGre, NoFriction, Stribeck, ViscousCoulomb, register_friction
+from .friction import (
+    Friction,
+    FrictionModel,
+    LuGre,
+    NoFriction,
+    SigmoidFriction,
+    Stribeck,
+    ViscousCoulomb,
+    register_friction,
+)
 from .fuzzy import FuzzyBasis
 from .layout import StateSpec
 from .metrics import JointMetrics, Metrics, compute_metrics
@@ -55,6 +64,7 @@ __all__ = [
     "__version__",
     "RobotModel", "TwoLinkArm", "VendorGravity", "register_robot",
     "FrictionModel", "register_friction", "Friction", "ViscousCoulomb", "Stribeck", "NoFriction", "LuGre",
+    "SigmoidFriction",
     "FuzzyBasis",
     "Trajectory", "SumOfSines", "Sinusoid", "Quintic", "register_reference",
     "Controller", "ControllerState", "ControlOutput", "Term", "LoweredTerm", "StateSpec", "register_term",

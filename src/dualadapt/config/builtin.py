@@ -98,6 +98,12 @@ PANDA_DOCUMENT: dict = {
 }
 
 
+#: The Panda study with the friction Gaz et al. identified on the real robot (the sigmoid of
+#: :mod:`dualadapt.friction.sigmoid`, their coefficients per joint): the example-robot-data Panda
+#: carries that paper's inertial parameters, so this is the Panda as it was measured.
+PANDA_GAZ_DOCUMENT: dict = dict(copy.deepcopy(PANDA_DOCUMENT), name="panda-gaz", friction={"model": "panda_gaz"})
+
+
 def _on_mujoco(doc: dict, name: str) -> dict:
     """The same study with MuJoCo as the plant: a 1 kHz digital controller (zero-order hold), MuJoCo's
     RK4 at the scenario's step in between, the scenario's friction law applied exactly."""
@@ -123,6 +129,8 @@ SCENARIOS: dict[str, tuple[str, dict]] = {
     "paper-mujoco": ("the paper's study against MuJoCo as the plant (needs the mujoco extra): a 1 kHz digital "
                      "controller, MuJoCo's RK4 at 1 ms, the paper's friction law applied exactly",
                      PAPER_MUJOCO_DOCUMENT),
+    "panda-gaz": ("the Panda study with the friction identified on the real Panda (Gaz et al. 2019, a sigmoid per "
+                  "joint) instead of viscous + Coulomb (needs the robots extra)", PANDA_GAZ_DOCUMENT),
     "panda-mujoco": ("the Panda study against MuJoCo as the plant (needs the mujoco and robots extras): the URDF "
                      "read by MuJoCo with its collision meshes, a 1 kHz digital controller", PANDA_MUJOCO_DOCUMENT),
 }

@@ -3,9 +3,9 @@
 :mod:`~dualadapt.learning.report`), and the exciting references that let them be learnt
 (:mod:`~dualadapt.learning.excitation`, ``dualadapt excite``)."""
 
-from .excitation import ExcitationLimits, condition_number, exciting_reference, stacked_regressor
+from .excitation import ExcitationLimits, condition_number, exciting_reference, fourier_reference, stacked_regressor
 from .report import format_table, verdicts
 from .study import CASES, CONTROLLERS, Case, run_learning_study
 
 __all__ = ["run_learning_study", "CASES", "CONTROLLERS", "Case", "format_table", "verdicts", "exciting_reference",
-           "condition_number", "stacked_regressor", "ExcitationLimits"]
+           "fourier_reference", "condition_number", "stacked_regressor", "ExcitationLimits"]

@@ -44,7 +44,7 @@ from ..controllers.law import size_bindings
 from ..controllers.terms.friction_regressor import friction_columns
 from ..trajectories import SumOfSines, Trajectory
 
-__all__ = ["stacked_regressor", "condition_number", "exciting_reference", "ExcitationLimits"]
+__all__ = ["stacked_regressor", "condition_number", "exciting_reference", "fourier_reference", "ExcitationLimits"]
 
 REGRESSOR = unbound("REGRESSOR")
 N_JOINTS = unbound("N_JOINTS")
@@ -120,6 +120,29 @@ def _as_sines(x, centre, n, harmonics, w):
     phase = np.arctan2(-b, a)
     return SumOfSines(amplitudes=amp, frequencies=np.broadcast_to(l, (n, harmonics)).copy(), phases=phase,
                       offset=centre)
+
+
+def fourier_reference(n: int, *, limits: ExcitationLimits = ExcitationLimits(), harmonics: int = 5,
+                      period: float = 10.0, seed: int = 0, fill: float = 0.9) -> SumOfSines:
+    """A Fourier-series reference of the same form with random coefficients (normal, seeded),
+    scaled so that the tightest of ``limits`` is used to the fraction ``fill``: an exciting motion
+    without the search :func:`exciting_reference` makes (seconds instead of minutes on a 7-joint
+    arm), for logs and tests."""
+    if not (isinstance(harmonics, (int, np.integer)) and 1 <= harmonics <= 20):
+        raise ValueError(f"harmonics must be an integer from 1 to 20, got {harmonics!r}")
+    if not 0 < fill <= 1:
+        raise ValueError(f"fill must be in (0, 1], got {fill}")
+    period = as_positive("period", period)
+    centre, q_range, dq_max, ddq_max = limits.arrays(n)
+    w = 2 * math.pi / period
+    l = w * np.arange(1, harmonics + 1)
+    x = np.random.default_rng(seed).normal(size=2 * n * harmonics)
+    a, b = x[:n * harmonics].reshape(n, harmonics), x[n * harmonics:].reshape(n, harmonics)
+    c = np.hypot(a, b) / l
+    use = np.max(np.column_stack([c.sum(1) / q_range, (c * l).sum(1) / dq_max, (c * l * l).sum(1) / ddq_max]),
+                 axis=1)
+    x = np.concatenate([(a * (fill / use)[:, None]).ravel(), (b * (fill / use)[:, None]).ravel()])
+    return _as_sines(x, centre, n, harmonics, w)
 
 
 def exciting_reference(model, *, limits: ExcitationLimits = ExcitationLimits(), harmonics: int = 5,

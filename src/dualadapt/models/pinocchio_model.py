@@ -26,6 +26,7 @@ import numpy as np
 from .._jit import jit_enabled as _jit_enabled
 from .._validate import as_vector
 from .base import ModelKernels, RobotModel
+from .physical import nonphysical_bodies
 from .pinocchio_callbacks import COMPILED_KERNELS, PinocchioConstants, _constants, _Kernels, _with_inertias
 from .tree import TREE_KERNELS, tree_constants, tree_unsupported
 
@@ -57,20 +58,15 @@ def paper_urdf() -> Path:
 
 
 def _check_physical(a: np.ndarray, names) -> None:
-    """Every body: mass > 0 and a positive definite pseudo-inertia (a realisable rigid body)."""
+    """Every body: mass > 0 and a positive semi-definite pseudo-inertia (a realisable rigid body;
+    a point mass is semi-definite)."""
     for i in range(a.shape[0] // 10):
-        m, mcx, mcy, mcz, ixx, ixy, iyy, ixz, iyz, izz = a[10 * i:10 * i + 10]
-        if not m > 0:
-            raise ValueError(f"{names[10 * i]} (mass) must be > 0, got {m:g}")
-        I = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
-        h = np.array([mcx, mcy, mcz])
-        J = np.zeros((4, 4))
-        J[:3, :3] = 0.5 * np.trace(I) * np.eye(3) - I
-        J[:3, 3] = J[3, :3] = h
-        J[3, 3] = m
-        if np.linalg.eigvalsh(J).min() < -1e-12 * max(1.0, np.abs(J).max()):  # point masses are semi-definite
-            raise ValueError(f"body {names[10 * i].split('.')[0]}: the inertial parameters are not a physical rigid "
-                             f"body (pseudo-inertia not positive semi-definite)")
+        if not a[10 * i] > 0:
+            raise ValueError(f"{names[10 * i]} (mass) must be > 0, got {a[10 * i]:g}")
+    bad = nonphysical_bodies(a, rtol=1e-12, floor=1.0)
+    if bad.size:
+        raise ValueError(f"body {names[10 * bad[0]].split('.')[0]}: the inertial parameters are not a physical rigid "
+                         f"body (pseudo-inertia not positive semi-definite)")
 
 
 class PinocchioModel(RobotModel):
