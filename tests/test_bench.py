@@ -11,7 +11,8 @@ from dualadapt.bench import format_report, run_benchmarks
 
 
 def test_benchmark_baselines_agree_on_the_answer():
-    data = run_benchmarks(repeat=1, numpy_seconds=20.0 / 400, cold=False, dynamics_states=20, realtime_seconds=0.2)
+    data = run_benchmarks(repeat=1, numpy_seconds=20.0 / 400, cold=False, dynamics_states=20, realtime_seconds=0.2,
+                          identification=False)
     rows = {(r["name"], r["controller"]): r for r in data["rows"]}
     assert set(rows) >= {("compiled", c) for c in ("dual", "slotine_li", "fuzzy", "ctc")}
     compiled = rows[("compiled", "dual")]["rms_error_second_half"]

@@ -257,3 +257,40 @@ def test_identify_writes_its_folder_and_refuses_a_bad_log_writing_nothing(tmp_pa
     assert not (tmp_path / "no").exists()
     res = CliRunner().invoke(main, ["identify", "paper", "--log", str(bad), "--out", str(tmp_path / "no")])
     assert res.exit_code == 2 and "needs a URDF robot" in res.output
+
+
+# -- replay: the online estimator on the same log ---------------------------------------------------------
+@pytest.fixture(scope="module")
+def replayed(panda):
+    from dualadapt.identification.replay import replay
+
+    model, friction = panda
+    ref = fourier_reference(7, limits=LIMITS, period=10.0, seed=1)
+    log = simulated_log(model, friction, ref, t_final=12.0, encoder_bits=19, torque_noise=0.05, velocity=True,
+                        seed=3)
+    return replay(model, log, friction="sigmoid", plant_friction=friction, initial=model.perturbed(0.2, 1).params)
+
+
+def test_replay_learns_online_from_a_wrong_start_keeping_every_body_physical(replayed):
+    # every recorded estimate a physical body (the log-Cholesky coordinates), none merely checked
+    assert replayed.nonphysical_samples == 0
+    assert min(min_pseudo_inertia_eigenvalues(x[:70]).min() for x in replayed.x) > 0
+    batch = replayed.batch.fits["consistent"]
+    # from 20 % off, the estimate at the end of the fitted part predicts the held-out torque
+    # below the torque noise (0.05 N m) and within 3x of the batch fit on the same log
+    assert np.all(replayed.residual_held_out < 0.03)
+    assert np.all(replayed.residual_held_out <= 3.0 * batch.residual_held_out)
+    start = replayed.x[0]
+    assert np.mean(replayed.prediction_error[-20:]) < 0.2 * np.max(replayed.prediction_error[1:50])
+    assert not np.allclose(start, replayed.final)
+    doc = replayed.as_json()
+    assert doc["online"]["nonphysical_samples"] == 0 and "batch_consistent" in doc
+    json.dumps(doc)
+
+
+def test_replay_refuses_a_controller_the_robot_has_not(tmp_path, panda_log):
+    log_path = panda_log.save_npz(tmp_path / "panda.npz")
+    res = CliRunner().invoke(main, ["replay", "panda-gaz", "--log", str(log_path), "--controller", "nope",
+                                    "--out", str(tmp_path / "r")])
+    assert res.exit_code == 2 and "has no such controller; it has dual, ctc" in res.output
+    assert not (tmp_path / "r").exists()

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .identification import format_identification
 from .mujoco import format_mujoco
 from .realtime import format_realtime
 
@@ -94,6 +95,8 @@ def format_report(data: dict) -> str:
         lines += format_mujoco(data["mujoco"])
     if data.get("realtime"):
         lines += format_realtime(data["realtime"])
+    if data.get("identification"):
+        lines += format_identification(data["identification"])
     t = data["targets"]
     ref = data.get("reference")
     scaled = ""

@@ -21,6 +21,7 @@ from ..paper import paper_scenario
 from ..simulate import simulate
 from .dynamics import TARGET as DYNAMICS_TARGET
 from .dynamics import dynamics_checks
+from .identification import identification_benchmark
 from .mujoco import mujoco_benchmarks
 from .realtime import realtime_benchmarks
 from .reference import (
@@ -361,10 +362,12 @@ def _studies() -> dict:
 
 def run_benchmarks(*, repeat: int = 7, numpy_seconds: float = 2.0, cold: bool = True, mc_samples: int = 0,
                    studies: bool = False, mujoco: bool = True, dynamics_states: int = 10000,
-                   realtime_seconds: float = 60.0) -> dict:
+                   realtime_seconds: float = 60.0, identification: bool = True, gaz_log=None) -> dict:
     """Run every benchmark; returns a JSON-ready dict (see :func:`format_report`).
     ``dynamics_states``: random states of the compiled dynamics' check against Pinocchio, per
-    robot (0 skips it); ``realtime_seconds``: each real-time harness run (0 skips them)."""
+    robot (0 skips it); ``realtime_seconds``: each real-time harness run (0 skips them);
+    ``identification``: ``dualadapt identify`` and ``replay`` on a simulated log, and on
+    ``gaz_log`` (the real Panda log, converted) where given."""
     sc = paper_scenario()
     rows: list[Row] = []
     warm = {}
@@ -419,6 +422,7 @@ def run_benchmarks(*, repeat: int = 7, numpy_seconds: float = 2.0, cold: bool = 
     dynamics_info = dynamics_checks(dynamics_states) if dynamics_states else None
     realtime_info = realtime_benchmarks(realtime_seconds) if realtime_seconds else None
     mujoco_info = mujoco_benchmarks(repeat=max(1, min(5, repeat))) if mujoco else None
+    identification_info = identification_benchmark(gaz_log) if identification else None
 
     cold_info = None
     if cold:
@@ -446,6 +450,7 @@ def run_benchmarks(*, repeat: int = 7, numpy_seconds: float = 2.0, cold: bool = 
         "mujoco": mujoco_info,
         "dynamics_check": dynamics_info,
         "realtime": realtime_info,
+        "identification": identification_info,
         "targets": {"warm_dual_s": 0.020, "cold_first_call_s": 3.0, "step_api_us": 20.0, "panda_step_api_us": 8.0,
                     "panda_run_s": {"dual": 0.4, "ctc": 0.25}, "dynamics_check_rel": DYNAMICS_TARGET,
                     "montecarlo_1000_samples_2_workers_s": 30.0, "montecarlo_speedup_2_workers": 1.8,

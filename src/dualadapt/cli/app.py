@@ -11,7 +11,7 @@ import click
 
 from .._version import __version__
 from .common import EXIT_ENVIRONMENT, EXIT_INTERNAL, EXIT_INTERRUPTED, os_error
-from .identify import identify_cmd
+from .logs import identify_cmd, replay_cmd
 from .realtime import realtime_cmd
 from .run import run_cmd, scenarios_cmd, show_cmd, validate_cmd
 from .studies import montecarlo_cmd, study_group, sweep_cmd
@@ -130,5 +130,5 @@ def _signals_end_the_command(ctx) -> None:
 
 
 for _command in (scenarios_cmd, show_cmd, validate_cmd, run_cmd, montecarlo_cmd, sweep_cmd, study_group, tune_cmd,
-                 excite_cmd, bench_cmd, realtime_cmd, identify_cmd):
+                 excite_cmd, bench_cmd, realtime_cmd, identify_cmd, replay_cmd):
     main.add_command(_command)

@@ -187,7 +187,13 @@ def excite_cmd(scenario, out, harmonics, period, q_range, dq_max, ddq_max, frict
 @click.option("--studies", is_flag=True,
               help="Also time `dualadapt study learning` (with an empty compilation cache and a filled one) and "
                    "`dualadapt tune paper --controller dual --trials 200` in fresh processes (a few minutes).")
-def bench_cmd(repeat, json_path, no_cold, mc_samples, baseline, rounds, ab_samples, realtime_seconds, studies):
+@click.option("--no-identification", is_flag=True,
+              help="Skip `dualadapt identify` and `replay` on a simulated 20,000-sample Panda log.")
+@click.option("--gaz-log", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
+              help="Also identify and replay the real Panda log of Gaz et al. (converted to .npz by "
+                   "docs/scripts/gaz_log.py; docs/identification.md).")
+def bench_cmd(repeat, json_path, no_cold, mc_samples, baseline, rounds, ab_samples, realtime_seconds, studies,
+              no_identification, gaz_log):
     """Time the simulator against a NumPy loop, solve_ivp and two hand-written numba loops (the
     calibration loop and the fused dual law), measured in the same run."""
     from ..bench.compare import check_checkout, compare_checkouts, format_comparison
@@ -202,7 +208,7 @@ def bench_cmd(repeat, json_path, no_cold, mc_samples, baseline, rounds, ab_sampl
     except ValueError as err:
         bad_input(str(err))
     data = run_benchmarks(repeat=repeat, cold=not no_cold, mc_samples=mc_samples, studies=studies,
-                          realtime_seconds=realtime_seconds)
+                          realtime_seconds=realtime_seconds, identification=not no_identification, gaz_log=gaz_log)
     click.echo(format_report(data))  # first: a failed write below does not lose the figures
     if baseline is not None:
         data["comparison"] = compare_checkouts(baseline, rounds=rounds, repeat=repeat, cold=not no_cold,

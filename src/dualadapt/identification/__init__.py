@@ -1,8 +1,9 @@
 """Identification of a robot from its own logs: reading and checking a log (:mod:`.log`), the
 signals a fit uses (:mod:`.signals`: resampling, zero-phase filtering, derivatives), the stacked
 regressor with friction columns (:mod:`.regressor`), the batch fits (:mod:`.fit`: identifiable
-parameters, unconstrained and physically consistent least squares), logs the package simulates
-(:mod:`.simulated`) and what ``dualadapt identify`` writes (:mod:`.output`)."""
+parameters, unconstrained and physically consistent least squares), the composite law's online
+estimator replayed on a log (:mod:`.replay`), logs the package simulates (:mod:`.simulated`) and
+what ``dualadapt identify`` and ``replay`` write (:mod:`.output`)."""
 
 from .fit import FITS, Fit, Identification, identify
 from .log import FORMATS, LogError, RobotLog, load_log

@@ -37,6 +37,7 @@ the log (the rest is held out to judge the fits):
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -169,7 +170,9 @@ def _consistent(Rw, cw, prior, lower, n_bodies, n_x, gamma, n_fit):
     used = None
     for solver in ("CLARABEL", "SCS"):
         try:
-            problem.solve(solver=solver)
+            with warnings.catch_warnings():  # (an inaccurate solution is said in the solver's name)
+                warnings.simplefilter("ignore")
+                problem.solve(solver=solver)
         except cp.error.SolverError:
             continue
         if problem.status in ("optimal", "optimal_inaccurate") and x.value is not None:

@@ -7,7 +7,11 @@
 - ``torque.png``: measured against predicted torque per joint over the held-out part;
 - ``report.html``: the table and the figure on one page.
 
-The folder is written whole or not at all (:func:`~dualadapt.report.output.staged_folder`).
+``dualadapt replay`` writes ``replay.json`` (:meth:`~.replay.Replay.as_json`), ``residuals.csv``
+(the online estimate and the batch consistent fit) and ``replay.png`` (the prediction error and
+the first friction coefficient of every joint against time).
+
+A folder is written whole or not at all (:func:`~dualadapt.report.output.staged_folder`).
 """
 
 from __future__ import annotations
@@ -20,7 +24,7 @@ import numpy as np
 
 from .fit import FITS, Identification
 
-__all__ = ["write_identification", "residual_table"]
+__all__ = ["write_identification", "residual_table", "write_replay", "replay_table"]
 
 _LABEL = {"urdf": "robot's own (URDF)", "unconstrained": "unconstrained", "consistent": "consistent"}
 
@@ -139,4 +143,64 @@ def write_identification(ident: Identification, out, *, overwrite: bool = False,
         if figures:
             _figure(ident, tmp / "torque.png")
         (tmp / "report.html").write_text(_html(ident), encoding="utf-8")
+    return out
+
+
+def replay_table(rep) -> str:
+    """Held-out residual RMS per joint of the online estimate and the batch consistent fit."""
+    batch = rep.batch.fits["consistent"]
+    lines = [f"estimate at t = {rep.boundary:.3g} s (the end of the fitted part), judged on the held-out "
+             f"{rep.batch.held_out_fraction:.0%}; residual torque RMS, N m:",
+             f"{'joint':<18}{'online':>10}{'batch':>10}{'ratio':>8}"]
+    for j, name in enumerate(rep.batch.joints):
+        a, b = rep.residual_held_out[j], batch.residual_held_out[j]
+        lines.append(f"{name:<18}{a:>10.4f}{b:>10.4f}{a / b:>8.2f}")
+    lines.append(f"samples of the record with a non-physical body: {rep.nonphysical_samples} of {rep.t.size}")
+    return "\n".join(lines)
+
+
+def _replay_figure(rep, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fit = rep.batch.fits["consistent"]
+    p = fit.n_inertial
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    a1.semilogy(rep.t[1:], np.maximum(rep.prediction_error[1:], 1e-12), color="tab:blue", lw=0.8)
+    a1.set_ylabel("prediction error $\\varepsilon$\nRMS over joints (N m)")
+    per = len(rep.batch.columns.per_joint)
+    name = rep.batch.columns.per_joint[0]
+    for j in range(len(rep.batch.joints)):
+        line, = a2.plot(rep.t, rep.x[:, p + per * j], lw=0.9, label=f"joint {j + 1}")
+        a2.axhline(fit.x[p + per * j], color=line.get_color(), ls=":", lw=0.8)
+    a2.set_ylabel(f"friction {name} (N m{' s/rad' if name == 'viscous' else ''})")
+    a2.set_xlabel("time $t$ (s)")
+    a2.legend(fontsize=7, ncol=4, loc="upper right")
+    for ax in (a1, a2):
+        ax.axvline(rep.boundary, color="black", lw=0.8, ls="--")
+        ax.grid(alpha=0.3)
+    a1.set_title(f"{rep.batch.robot}: the log replayed online (dashed: end of the fitted part; dotted: batch "
+                 f"consistent fit)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def write_replay(rep, out, *, overwrite: bool = False, figures: bool = True) -> Path:
+    """Write ``dualadapt replay``'s folder (module docstring); returns its path."""
+    from ..report.output import staged_folder
+
+    out = Path(out)
+    with staged_folder(out, overwrite=overwrite) as tmp:
+        (tmp / "replay.json").write_text(json.dumps(rep.as_json(), indent=1), encoding="utf-8")
+        batch = rep.batch.fits["consistent"]
+        lines = ["joint,estimate,fitted_rms,held_out_rms"]
+        for name, f, h in (("online", rep.residual_fitted, rep.residual_held_out),
+                           ("batch_consistent", batch.residual_fitted, batch.residual_held_out)):
+            lines += [f"{j},{name},{f[i]:.6g},{h[i]:.6g}" for i, j in enumerate(rep.batch.joints)]
+        (tmp / "residuals.csv").write_text("\n".join(lines) + "\n", encoding="utf-8")
+        if figures:
+            _replay_figure(rep, tmp / "replay.png")
     return out

@@ -25,9 +25,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._jit import higher_order, instantiate, jit_enabled, unbound
+from ..controllers.law import size_bindings
 from ..friction.sigmoid import sigmoid_column
 
-__all__ = ["FrictionColumns", "stacked", "FRICTION_MODELS"]
+__all__ = ["FrictionColumns", "stacked", "regressor_batch", "FRICTION_MODELS"]
+
+REGRESSOR = unbound("REGRESSOR")
 
 #: the friction models identification fits
 FRICTION_MODELS = ("viscous_coulomb", "sigmoid")
@@ -96,17 +100,39 @@ class FrictionColumns:
         return None
 
 
+@higher_order
+def _batch(Q, DQ, DQR, DDQR, c, Y, y0, out, out0):
+    """``out[j], out0[j]`` = the regressor and its known part at sample ``j``."""
+    n, p = Y.shape
+    for j in range(Q.shape[0]):
+        REGRESSOR(Q[j], DQ[j], DQR[j], DDQR[j], c, Y, y0)
+        for i in range(n):
+            out0[j, i] = y0[i]
+            for m in range(p):
+                out[j, i, m] = Y[i, m]
+
+
+def regressor_batch(model, q, dq, dq_r, ddq_r) -> tuple[np.ndarray, np.ndarray]:
+    """``(Y, y0)`` of ``model.regressor`` at every sample of ``q, dq, dq_r, ddq_r`` (each
+    ``(N, n)``): ``(N, n, p)`` and ``(N, n)``, in one compiled loop."""
+    arrays = [np.ascontiguousarray(a, dtype=np.float64) for a in (q, dq, dq_r, ddq_r)]
+    N, n = arrays[0].shape
+    p = model.n_params
+    Y, y0 = np.empty((N, n, p)), np.empty((N, n))
+    fn = instantiate(_batch, (("REGRESSOR", model.kernels.regressor),) + size_bindings(model),
+                     model.compiled and jit_enabled())
+    fn(*arrays, np.require(model.constants, np.float64, "C"), np.empty((n, p)), np.empty(n), Y, y0)
+    model.raise_kernel_error()
+    return Y, y0
+
+
 def stacked(model, q, dq, ddq, friction: FrictionColumns) -> tuple[np.ndarray, np.ndarray]:
     """``(W, y0)``: the stacked regressor ``(N n, p + size)`` and known part ``(N n,)`` of the
     samples ``q, dq, ddq`` (each ``(N, n)``)."""
     N, n = q.shape
     p = model.n_params
     W = np.zeros((N, n, p + friction.size))
-    y0 = np.empty((N, n))
-    for k in range(N):
-        Y, y = model.regressor(q[k], dq[k], dq[k], ddq[k])
-        W[k, :, :p] = Y
-        y0[k] = y
+    W[:, :, :p], y0 = regressor_batch(model, q, dq, dq, ddq)
     cols = friction.columns(dq)
     kf = len(friction.per_joint)
     for i in range(n):

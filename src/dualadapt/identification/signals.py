@@ -28,7 +28,7 @@ import numpy as np
 
 from .log import LogError, RobotLog
 
-__all__ = ["Signals", "prepare", "choose_cutoff"]
+__all__ = ["Signals", "prepare", "uniform", "choose_cutoff"]
 
 #: the filter's order (each pass)
 ORDER = 4
@@ -84,10 +84,9 @@ def choose_cutoff(q: np.ndarray, rate: float) -> float:
     return float(min(max(5.0 * band, 2.0), 0.2 * rate))
 
 
-def prepare(log: RobotLog, cutoff: float | None = None) -> Signals:
-    """The :class:`Signals` of ``log`` (module docstring); ``cutoff`` in Hz (default: chosen)."""
-    from scipy.signal import butter, sosfiltfilt
-
+def uniform(log: RobotLog):
+    """``(t, q, dq, tau, resampled)``: the log on a uniform grid at its median step (linear
+    interpolation where the stamps are jittered; ``dq`` None where the log has none)."""
     t, q, dq, tau = log.t, log.q, log.dq, log.tau
     steps = np.diff(t)
     T = float(np.median(steps))
@@ -99,6 +98,15 @@ def prepare(log: RobotLog, cutoff: float | None = None) -> Signals:
             return None if a is None else np.column_stack([np.interp(grid, t, a[:, j]) for j in range(a.shape[1])])
 
         t, q, dq, tau = grid, on_grid(q), on_grid(dq), on_grid(tau)
+    return t, q, dq, tau, resampled
+
+
+def prepare(log: RobotLog, cutoff: float | None = None) -> Signals:
+    """The :class:`Signals` of ``log`` (module docstring); ``cutoff`` in Hz (default: chosen)."""
+    from scipy.signal import butter, sosfiltfilt
+
+    t, q, dq, tau, resampled = uniform(log)
+    T = float(np.median(np.diff(t)))
     rate = 1.0 / T
     if t[-1] - t[0] < MIN_DURATION:
         raise LogError(f"{log.source or 'log'}: {log.duration:.3g} s is too short for identification; record at "

@@ -65,10 +65,10 @@ def pseudo_inertia(params) -> np.ndarray:
 def params_from_pseudo_inertia(J) -> np.ndarray:
     """The inverse of :func:`pseudo_inertia`: ``(k, 4, 4)`` (or one ``(4, 4)``) to ``(k, 10)``."""
     J = np.asarray(J, dtype=np.float64).reshape(-1, 4, 4)
-    S = 0.5 * (J[:, :3, :3] + np.swapaxes(J[:, :3, :3], 1, 2))
-    I = np.trace(S, axis1=1, axis2=2)[:, None, None] * np.eye(3) - S
-    h = 0.5 * (J[:, :3, 3] + J[:, 3, :3])
-    return np.column_stack([J[:, 3, 3], h, I[:, 0, 0], I[:, 0, 1], I[:, 1, 1], I[:, 0, 2], I[:, 1, 2], I[:, 2, 2]])
+    s00, s11, s22 = J[:, 0, 0], J[:, 1, 1], J[:, 2, 2]
+    return np.stack([J[:, 3, 3], 0.5 * (J[:, 0, 3] + J[:, 3, 0]), 0.5 * (J[:, 1, 3] + J[:, 3, 1]),
+                     0.5 * (J[:, 2, 3] + J[:, 3, 2]), s11 + s22, -0.5 * (J[:, 0, 1] + J[:, 1, 0]), s00 + s22,
+                     -0.5 * (J[:, 0, 2] + J[:, 2, 0]), -0.5 * (J[:, 1, 2] + J[:, 2, 1]), s00 + s11], axis=1)
 
 
 def min_pseudo_inertia_eigenvalues(params) -> np.ndarray:
