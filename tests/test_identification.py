@@ -247,6 +247,18 @@ def test_identify_writes_its_folder_and_refuses_a_bad_log_writing_nothing(tmp_pa
 
     frag = tomllib.loads((out / "identified.toml").read_text())
     assert frag["friction"]["model"] == "sigmoid" and len(frag["controllers"][0]["model_params"]) == 70
+    # the URDF gives the identified parameters back, the fingers locked as the scenario locks them
+    from dualadapt.models.pinocchio_model import PinocchioModel
+
+    fingers = ("panda_finger_joint1", "panda_finger_joint2")
+    back = PinocchioModel.from_urdf(out / "identified.urdf", locked_joints=fingers)
+    assert back.joint_names == JOINTS
+    np.testing.assert_allclose(back.params, doc["fits"]["consistent"]["inertial"], rtol=0, atol=1e-12)
+    mujoco = pytest.importorskip("mujoco")
+    mj = mujoco.MjModel.from_xml_path(str(out / "identified.xml"))
+    masses = [doc["fits"]["consistent"]["inertial"][10 * i] for i in range(7)]
+    bodies = [mj.jnt_bodyid[mujoco.mj_name2id(mj, mujoco.mjtObj.mjOBJ_JOINT, j)] for j in JOINTS]
+    np.testing.assert_allclose(mj.body_mass[bodies], masses, rtol=1e-5)  # (MuJoCo writes 6 digits)
 
     t, q, tau = _small()
     q[3, 0] = math.nan
@@ -294,3 +306,48 @@ def test_replay_refuses_a_controller_the_robot_has_not(tmp_path, panda_log):
                                     "--out", str(tmp_path / "r")])
     assert res.exit_code == 2 and "has no such controller; it has dual, ctc" in res.output
     assert not (tmp_path / "r").exists()
+
+
+# -- ROS bags ----------------------------------------------------------------------------------------------
+def _write_bag(path, kind, t, q, dq, tau, names):
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_HUMBLE if kind == "ros2" else Stores.ROS1_NOETIC)
+    JointState, Header, Time = (ts.types[k] for k in ("sensor_msgs/msg/JointState", "std_msgs/msg/Header",
+                                                      "builtin_interfaces/msg/Time"))
+    if kind == "ros2":
+        from rosbags.rosbag2 import Writer
+
+        writer, serialize = Writer(path, version=8), ts.serialize_cdr
+    else:
+        from rosbags.rosbag1 import Writer
+
+        writer, serialize = Writer(path), ts.serialize_ros1
+    with writer:
+        conn = writer.add_connection("/joint_states", JointState.__msgtype__, typestore=ts)
+        for k in range(t.size):
+            sec, nsec = int(t[k]), int(round((t[k] - int(t[k])) * 1e9))
+            header = Header(stamp=Time(sec=sec, nanosec=nsec), frame_id="") if kind == "ros2" else \
+                Header(seq=k, stamp=Time(sec=sec, nanosec=nsec), frame_id="")
+            msg = JointState(header=header, name=list(names), position=np.ascontiguousarray(q[k]),
+                             velocity=np.ascontiguousarray(dq[k]), effort=np.ascontiguousarray(tau[k]))
+            writer.write(conn, int(t[k] * 1e9) + 1, serialize(msg, JointState.__msgtype__))
+
+
+@pytest.mark.parametrize("kind", ["ros1", "ros2"])
+def test_a_ros_bag_of_joint_states_is_a_log(tmp_path, kind):
+    pytest.importorskip("rosbags")
+    t, q, tau = _small(200)
+    t = t + 100.0
+    dq = np.gradient(q, t, axis=0)
+    # the message carries the fingers too, and the robot's joints in another order
+    names = ["panda_finger_joint1"] + list(JOINTS[::-1])
+    order = [JOINTS.index(n) for n in names[1:]]
+    pad = lambda a: np.column_stack([np.full(t.size, 0.04), a[:, order]])  # noqa: E731
+    path = tmp_path / ("log.bag" if kind == "ros1" else "log")
+    _write_bag(path, kind, t, pad(q), pad(dq), pad(tau), names)
+    log = load_log(path, JOINTS)
+    assert np.allclose(log.t, t, atol=1e-9) and np.allclose(log.q, q) and np.allclose(log.tau, tau)
+    assert np.allclose(log.dq, dq)
+    with pytest.raises(LogError, match="has no joint panda_jointX; it names panda_finger_joint1, panda_joint7"):
+        load_log(path, JOINTS[:6] + ("panda_jointX",))

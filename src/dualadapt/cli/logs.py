@@ -56,7 +56,7 @@ def _setup(command, robot, sets, log_path, friction, out, overwrite):
               help="Fraction at the end of the log kept out of the fits, to judge them.")
 @click.option("--cutoff", type=FiniteRange(0.0, min_open=True), default=None, metavar="HZ",
               help="Cut-off of the zero-phase low-pass (default: chosen from the log's spectrum, printed).")
-@click.option("--prior-weight", type=FiniteRange(0.0, min_open=True), default=1.0, show_default=True,
+@click.option("--prior-weight", type=FiniteRange(0.0, min_open=True), default=100.0, show_default=True,
               help="Weight of the consistent fit's log-det prior toward ROBOT's own parameters, in weighted "
                    "samples: it decides the directions the log leaves free.")
 @click.option("--out", type=click.Path(path_type=Path), default=None,
@@ -72,7 +72,8 @@ def identify_cmd(robot, log_path, friction, held_out, cutoff, prior_weight, out,
     with Clarabel), each judged by its residual torque on the held-out end of the log.
 
     Writes identified.json, residuals.csv, identified.toml (the consistent fit as model_params and a
-    [friction] table), torque.png and report.html to --out.
+    [friction] table), identified.urdf and identified.xml (the robot with the consistent fit's
+    inertials, as a URDF and as the MuJoCo plant's MJCF), torque.png and report.html to --out.
 
     Exit status: 0 done, 2 bad input or a log that cannot identify the robot (nothing written),
     3 the results could not be written."""
@@ -93,10 +94,12 @@ def identify_cmd(robot, log_path, friction, held_out, cutoff, prior_weight, out,
     click.echo("residual torque RMS, N m:")
     click.echo(residual_table(ident))
     try:
-        write_identification(ident, out, overwrite=overwrite, figures=not no_figures)
+        notes = write_identification(ident, out, overwrite=overwrite, figures=not no_figures, model=model)
     except OSError as exc:
         click.echo(f"error: cannot write {out}: {os_error(exc)}", err=True)
         sys.exit(EXIT_ENVIRONMENT)
+    for note in notes:
+        click.echo(f"note: {note}", err=True)
     click.echo(f"wrote {out}")
 
 
@@ -118,8 +121,8 @@ def identify_cmd(robot, log_path, friction, held_out, cutoff, prior_weight, out,
 @click.option("--forgetting", type=FiniteRange(0.0), default=None, metavar="PER_S",
               help="lambda_0 of bounded-gain forgetting (default 0, or the controller's).")
 @click.option("--prior", type=FiniteRange(0.0, min_open=True), default=0.01, show_default=True, metavar="NM2",
-              help="Weight of the log-det prior toward the starting parameters (the residual variance, N^2 m^2, "
-                   "one sample of the prior is worth).")
+              help="Weight of the log-det prior toward ROBOT's own parameters: the variance of the prediction "
+                   "error (N^2 m^2) one sample of the prior is worth; of the order of the log's (0.01 for 0.1 N m).")
 @click.option("--out", type=click.Path(path_type=Path), default=None,
               help="Output folder (default results/replay-<robot>/).")
 @click.option("--no-figures", is_flag=True, help="Skip replay.png.")

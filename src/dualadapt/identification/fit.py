@@ -51,6 +51,10 @@ __all__ = ["Fit", "Identification", "identify", "FITS"]
 
 #: the fits an identification reports, in order
 FITS = ("urdf", "unconstrained", "consistent")
+#: the log-det prior's default weight, in weighted samples: on the real Panda log it keeps every
+#: body's mass near the URDF's at 1.15x the unconstrained fit's held-out residual (1.08x at 1,
+#: where the masses wander: 7.8 kg for the URDF's 0.65)
+PRIOR_WEIGHT = 100.0
 #: relative tolerance of the numerical rank (of the unit-norm columns' triangular factor)
 RANK_TOL = 1e-9
 
@@ -184,7 +188,7 @@ def _consistent(Rw, cw, prior, lower, n_bodies, n_x, gamma, n_fit):
 
 
 def identify(model, log: RobotLog, *, friction: str = "viscous_coulomb", plant_friction=None,
-             held_out: float = 0.3, cutoff: float | None = None, prior_weight: float = 1.0,
+             held_out: float = 0.3, cutoff: float | None = None, prior_weight: float = PRIOR_WEIGHT,
              robot: str = "robot") -> Identification:
     """Identify ``model``'s robot from ``log`` (module docstring).
 

@@ -8,7 +8,12 @@ r"""A robot's measured log: time stamps, joint positions, optional velocities, j
   log: a simulated run can be identified like a robot's;
 - **Parquet** with the same columns (needs the ``parquet`` extra);
 - **NumPy** ``.npz`` with arrays ``t`` (N,), ``q`` (N, n), ``tau`` (N, n), optionally ``dq`` (N, n)
-  and ``joint_names``.
+  and ``joint_names``;
+- **ROS bags**: a ROS 1 ``.bag`` file or a ROS 2 bag folder (SQLite or MCAP storage) with
+  ``sensor_msgs/JointState`` messages, read by ``rosbags`` (pure Python, the ``logs`` extra): the
+  topic ``/joint_states`` or the only JointState topic, the robot's joints picked by name from
+  each message (``position``, ``velocity`` where every message has it, ``effort``), stamped by
+  the header (by the recording time where the header's stamp is zero).
 
 The loader checks what identification relies on and refuses, naming the fault (:class:`LogError`):
 missing columns or joints, a joint count other than the robot's, values that are not finite, time
@@ -26,8 +31,8 @@ import numpy as np
 
 __all__ = ["RobotLog", "LogError", "load_log", "FORMATS"]
 
-#: the file endings :func:`load_log` reads
-FORMATS = (".csv", ".parquet", ".npz")
+#: the file endings :func:`load_log` reads (and a ROS 2 bag's folder)
+FORMATS = (".csv", ".parquet", ".npz", ".bag")
 
 
 class LogError(ValueError):
@@ -114,6 +119,51 @@ def _columns_parquet(path: Path) -> dict[str, np.ndarray]:
     return {name: np.asarray(table.column(name), dtype=np.float64) for name in table.column_names}
 
 
+def _from_bag(path: Path, joints: tuple[str, ...], topic: str = "/joint_states"):
+    try:
+        from rosbags.highlevel import AnyReader
+    except ImportError:
+        raise LogError(f"{path}: ROS bags are read by rosbags: pip install 'dualadapt[logs]'") from None
+    try:
+        reader = AnyReader([path])
+        reader.open()
+    except Exception as exc:  # (rosbags names what it could not read)
+        raise LogError(f"{path}: not a readable ROS bag ({exc})") from None
+    try:
+        states = [c for c in reader.connections if c.msgtype == "sensor_msgs/msg/JointState"]
+        if not states:
+            topics = ", ".join(sorted({f"{c.topic} ({c.msgtype})" for c in reader.connections})) or "none"
+            raise LogError(f"{path}: no sensor_msgs/JointState topic; its topics: {topics}")
+        chosen = [c for c in states if c.topic == topic] or states
+        if len({c.topic for c in chosen}) > 1:
+            raise LogError(f"{path}: several JointState topics ({', '.join(sorted({c.topic for c in chosen}))}) and "
+                           f"none is {topic}")
+        t, q, dq, tau = [], [], [], []
+        for conn, stamp, raw in reader.messages(connections=chosen):
+            msg = reader.deserialize(raw, conn.msgtype)
+            names = list(msg.name)
+            missing = [j for j in joints if j not in names]
+            if missing:
+                raise LogError(f"{path}: a JointState message at {stamp * 1e-9:.6g} s has no joint "
+                               f"{', '.join(missing)}; it names {', '.join(names)}")
+            idx = [names.index(j) for j in joints]
+            pos, vel, eff = (np.asarray(a, dtype=np.float64) for a in (msg.position, msg.velocity, msg.effort))
+            if eff.size != len(names):
+                raise LogError(f"{path}: a JointState message at {stamp * 1e-9:.6g} s has {eff.size} efforts for "
+                               f"{len(names)} joints: identification needs the torques")
+            h = msg.header.stamp
+            t.append(h.sec + 1e-9 * h.nanosec if (h.sec or h.nanosec) else 1e-9 * stamp)
+            q.append(pos[idx])
+            tau.append(eff[idx])
+            dq.append(vel[idx] if vel.size == len(names) else None)
+    finally:
+        reader.close()
+    if not t:
+        raise LogError(f"{path}: the JointState topic has no message")
+    has_dq = all(v is not None for v in dq)
+    return np.asarray(t), np.asarray(q), (np.asarray(dq) if has_dq else None), np.asarray(tau)
+
+
 def _from_columns(cols: dict[str, np.ndarray], joints: tuple[str, ...], path: Path):
     n = len(joints)
     if "t" not in cols:
@@ -153,10 +203,16 @@ def load_log(path, joints, *, revolute=None) -> RobotLog:
     path = Path(path)
     joints = tuple(joints)
     n = len(joints)
-    if not path.is_file():
-        raise LogError(f"{path}: no such file")
-    ext = path.suffix.lower()
-    if ext == ".npz":
+    if path.is_dir() and (path / "metadata.yaml").is_file():
+        ext = "rosbag2"
+    elif not path.is_file():
+        raise LogError(f"{path}: no such file" + (" (a folder is read as a ROS 2 bag: it needs its metadata.yaml)"
+                                                  if path.is_dir() else ""))
+    else:
+        ext = path.suffix.lower()
+    if ext in (".bag", "rosbag2"):
+        t, q, dq, tau = _from_bag(path, joints)
+    elif ext == ".npz":
         try:
             with np.load(path, allow_pickle=False) as z:
                 arrays = {k: z[k] for k in z.files}

@@ -4,6 +4,9 @@
 - ``residuals.csv``: per joint and fit, the residual RMS (N m) on the fitted and held-out part;
 - ``identified.toml``: the consistent fit as a scenario fragment (a controller's
   ``model_params`` and a ``[friction]`` table);
+- ``identified.urdf``: the robot's URDF with the consistent fit's inertials, and
+  ``identified.xml``, the MJCF of the MuJoCo plant with them (with the mujoco extra)
+  (:mod:`.robot_files`);
 - ``torque.png``: measured against predicted torque per joint over the held-out part;
 - ``report.html``: the table and the figure on one page.
 
@@ -126,12 +129,23 @@ residual well above the fitted one means the fit learnt the noise of its own par
 """
 
 
-def write_identification(ident: Identification, out, *, overwrite: bool = False, figures: bool = True) -> Path:
-    """Write the folder of the module docstring; returns its path."""
+def write_identification(ident: Identification, out, *, overwrite: bool = False, figures: bool = True,
+                         model=None) -> list[str]:
+    """Write the folder of the module docstring (the URDF and MJCF with ``model``, the robot
+    identified); returns notes on what it could not write."""
     from ..report.output import staged_folder
+    from .robot_files import identified_mjcf, identified_urdf
 
     out = Path(out)
+    notes = []
     with staged_folder(out, overwrite=overwrite) as tmp:
+        if model is not None:
+            inertial = ident.fits["consistent"].inertial
+            (tmp / "identified.urdf").write_text(identified_urdf(model, inertial), encoding="utf-8")
+            try:
+                (tmp / "identified.xml").write_text(identified_mjcf(model, inertial), encoding="utf-8")
+            except ImportError:
+                notes.append("no identified.xml: the MJCF needs MuJoCo (pip install 'dualadapt[mujoco]')")
         (tmp / "identified.json").write_text(json.dumps(ident.as_json(), indent=1), encoding="utf-8")
         lines = ["joint,fit,fitted_rms,held_out_rms"]
         for k in FITS:
@@ -143,7 +157,7 @@ def write_identification(ident: Identification, out, *, overwrite: bool = False,
         if figures:
             _figure(ident, tmp / "torque.png")
         (tmp / "report.html").write_text(_html(ident), encoding="utf-8")
-    return out
+    return notes
 
 
 def replay_table(rep) -> str:

@@ -41,7 +41,8 @@ length carried from sample to sample) on
     + \mu\kappa T \sum_b \bigl(-\log\det J_b(\theta_b) + \operatorname{tr}(J_{0,b}^{-1} J_b(\theta_b))\bigr),
     \qquad x = [\pi(\theta); \phi],
 
-the least-squares cost so far plus the batch fit's log-det prior (:mod:`.fit`), with
+the least-squares cost so far plus the batch fit's log-det prior toward the robot's own parameters
+(:mod:`.fit`; whatever the start), with
 :math:`\partial\pi/\partial\theta` from Pinocchio (``LogCholeskyParameters.calculateJacobian``)
 and :math:`-\log\det J_b = -8\alpha_b - 2(d_1 + d_2 + d_3)` linear in :math:`\theta_b`; the friction
 coefficients are clipped to their dissipative bounds.  So the estimate follows the batch
@@ -59,7 +60,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..models.physical import BODY_PARAMETERS, from_log_cholesky, min_pseudo_inertia_eigenvalues, to_log_cholesky
-from .fit import Identification, _residuals, identify
+from .fit import PRIOR_WEIGHT, Identification, _residuals, identify
 from .log import RobotLog
 from .regressor import FrictionColumns, regressor_batch, stacked
 from .signals import uniform
@@ -245,7 +246,7 @@ def _filtered_regressor(model, q, dq, tau, columns: FrictionColumns, lamf, T):
 
 def replay(model, log: RobotLog, *, friction: str = "viscous_coulomb", plant_friction=None, held_out: float = 0.3,
            settings: OnlineSettings = OnlineSettings(), initial=None, cutoff: float | None = None,
-           prior_weight: float = 1.0, robot: str = "robot", every: int = 10) -> Replay:
+           prior_weight: float = PRIOR_WEIGHT, robot: str = "robot", every: int = 10) -> Replay:
     """Stream ``log`` through the online estimator (module docstring) from ``initial`` (inertial
     parameters, default the model's) and identify it in batch with the same options
     (:func:`~.fit.identify`)."""
@@ -280,7 +281,7 @@ def replay(model, log: RobotLog, *, friction: str = "viscous_coulomb", plant_fri
     decay = math.exp(-settings.forgetting * T) if settings.forgetting else 1.0
     window = []
     x = x0.copy()
-    prior = (settings.prior * gain,) + _prior_terms(a0, nb)
+    prior = (settings.prior * gain,) + _prior_terms(np.asarray(model.params, dtype=np.float64), nb)
     frac = 1.0
     for k in range(N):
         Wk = W[k]
