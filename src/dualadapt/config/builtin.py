@@ -116,6 +116,7 @@ def _on_mujoco(doc: dict, name: str) -> dict:
 
 PAPER_MUJOCO_DOCUMENT: dict = _on_mujoco(PAPER_DOCUMENT, "paper-mujoco")
 PANDA_MUJOCO_DOCUMENT: dict = _on_mujoco(PANDA_DOCUMENT, "panda-mujoco")
+PANDA_GAZ_MUJOCO_DOCUMENT: dict = _on_mujoco(PANDA_GAZ_DOCUMENT, "panda-gaz-mujoco")
 
 #: Built-in scenarios: name -> (one-line summary, document).
 SCENARIOS: dict[str, tuple[str, dict]] = {
@@ -131,6 +132,8 @@ SCENARIOS: dict[str, tuple[str, dict]] = {
                      PAPER_MUJOCO_DOCUMENT),
     "panda-gaz": ("the Panda study with the friction identified on the real Panda (Gaz et al. 2019, a sigmoid per "
                   "joint) instead of viscous + Coulomb (needs the robots extra)", PANDA_GAZ_DOCUMENT),
+    "panda-gaz-mujoco": ("panda-gaz against MuJoCo as the plant, the sigmoid friction applied exactly (needs the "
+                         "mujoco and robots extras)", PANDA_GAZ_MUJOCO_DOCUMENT),
     "panda-mujoco": ("the Panda study against MuJoCo as the plant (needs the mujoco and robots extras): the URDF "
                      "read by MuJoCo with its collision meshes, a 1 kHz digital controller", PANDA_MUJOCO_DOCUMENT),
 }
