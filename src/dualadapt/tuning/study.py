@@ -117,6 +117,25 @@ def _alive(pid) -> bool:
     return True
 
 
+def _marker(out: Path, pid: int) -> Path:
+    """The file that says command ``pid`` is at work on the study in ``out`` (while it runs)."""
+    return out / f".tune-command-{pid}"
+
+
+def _others_at_work(out: Path) -> bool:
+    """Whether another live command works on the study (its marker there; dead ones' removed)."""
+    live = False
+    for path in out.glob(".tune-command-*"):
+        pid = path.name.rsplit("-", 1)[-1]
+        if pid == str(_OWNER):
+            continue
+        if _alive(pid):
+            live = True
+        else:
+            path.unlink(missing_ok=True)
+    return live
+
+
 def _open_study(out: Path, setup: TuneSetup, seed: int):
     """Create the study, or reopen it for the same definition; unfinished trials of a killed run
     are marked failed and queued again (once).  Another command at work on the same folder is
@@ -134,6 +153,8 @@ def _open_study(out: Path, setup: TuneSetup, seed: int):
             study = optuna.create_study(study_name=STUDY_NAME, storage=storage, load_if_exists=True,
                                         directions=["minimize"] * len(setup.objectives),
                                         sampler=_sampler(setup, seed))
+            _requeue_unfinished(out, study, storage, setup)
+            _marker(out, _OWNER).touch()
     except DatabaseError as exc:  # (not a database, or one of another program: nothing was changed)
         reason = str(getattr(exc, "orig", exc))
         if disk_full(exc):
@@ -145,16 +166,27 @@ def _open_study(out: Path, setup: TuneSetup, seed: int):
         study.set_user_attr("definition", definition)
         study.enqueue_trial({g.name: g.default_value for g in setup.gains}, user_attrs={"default": True})
     elif held != definition:
+        _marker(out, _OWNER).unlink(missing_ok=True)
         raise TuneError(f"{out} holds a study of another scenario, controller or search space; choose another "
                         f"--out")
+    return study
+
+
+def _requeue_unfinished(out: Path, study, storage, setup: TuneSetup) -> None:
+    """Mark failed, and queue again once, the running trials no live command holds: a trial is held
+    by the command it names as its owner, or, not yet signed (asked a moment ago), by any other
+    command at work on the folder."""
+    import optuna
+
+    others = _others_at_work(out)
     for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
-        if _alive(t.user_attrs.get("owner")):
+        owner = t.user_attrs.get("owner")
+        if _alive(owner) or (owner is None and others):
             continue  # (another command's, at work)
         storage.set_trial_state_values(t._trial_id, optuna.trial.TrialState.FAIL)
         if set(t.params) == {g.name for g in setup.gains}:  # (one killed before it drew its gains never ran)
             study.enqueue_trial(t.params, user_attrs={"default": bool(t.user_attrs.get("default")),
                                                       "rerun_of": t.number})
-    return study
 
 
 def _evaluate(setup: TuneSetup, values: dict) -> dict:
@@ -200,15 +232,18 @@ def run_tuning(out, setup: TuneSetup, *, trials: int, workers: int = 1, seed: in
     out.mkdir(parents=True, exist_ok=True)
     study = _open_study(out, setup, seed)
     try:
-        _run_trials(out, study, setup, trials=trials, workers=workers, seed=seed, progress=progress, pool=pool)
-    except Exception as exc:
-        if disk_full(exc):
-            raise _DiskFull(out) from None
-        raise
-    from .report import write_outputs
+        try:
+            _run_trials(out, study, setup, trials=trials, workers=workers, seed=seed, progress=progress, pool=pool)
+        except Exception as exc:
+            if disk_full(exc):
+                raise _DiskFull(out) from None
+            raise
+        from .report import write_outputs
 
-    with folder_lock(out):  # (two commands ending on one folder write one after the other)
-        return write_outputs(out, setup, study, original=original)
+        with folder_lock(out):  # (two commands ending on one folder write one after the other)
+            return write_outputs(out, setup, study, original=original)
+    finally:
+        _marker(out, _OWNER).unlink(missing_ok=True)
 
 
 #: a tuning worker's exit status where the study's disk is full (ENOSPC)
