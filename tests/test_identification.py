@@ -312,13 +312,14 @@ def test_replay_refuses_a_controller_the_robot_has_not(tmp_path, panda_log):
 def _write_bag(path, kind, t, q, dq, tau, names):
     from rosbags.typesys import Stores, get_typestore
 
-    ts = get_typestore(Stores.ROS2_HUMBLE if kind == "ros2" else Stores.ROS1_NOETIC)
+    ts = get_typestore(Stores.ROS1_NOETIC if kind == "ros1" else Stores.ROS2_HUMBLE)
     JointState, Header, Time = (ts.types[k] for k in ("sensor_msgs/msg/JointState", "std_msgs/msg/Header",
                                                       "builtin_interfaces/msg/Time"))
-    if kind == "ros2":
-        from rosbags.rosbag2 import Writer
+    if kind != "ros1":
+        from rosbags.rosbag2 import StoragePlugin, Writer
 
-        writer, serialize = Writer(path, version=8), ts.serialize_cdr
+        storage = StoragePlugin.MCAP if kind == "ros2_mcap" else StoragePlugin.SQLITE3
+        writer, serialize = Writer(path, version=8, storage_plugin=storage), ts.serialize_cdr
     else:
         from rosbags.rosbag1 import Writer
 
@@ -327,14 +328,14 @@ def _write_bag(path, kind, t, q, dq, tau, names):
         conn = writer.add_connection("/joint_states", JointState.__msgtype__, typestore=ts)
         for k in range(t.size):
             sec, nsec = int(t[k]), int(round((t[k] - int(t[k])) * 1e9))
-            header = Header(stamp=Time(sec=sec, nanosec=nsec), frame_id="") if kind == "ros2" else \
+            header = Header(stamp=Time(sec=sec, nanosec=nsec), frame_id="") if kind != "ros1" else \
                 Header(seq=k, stamp=Time(sec=sec, nanosec=nsec), frame_id="")
             msg = JointState(header=header, name=list(names), position=np.ascontiguousarray(q[k]),
                              velocity=np.ascontiguousarray(dq[k]), effort=np.ascontiguousarray(tau[k]))
             writer.write(conn, int(t[k] * 1e9) + 1, serialize(msg, JointState.__msgtype__))
 
 
-@pytest.mark.parametrize("kind", ["ros1", "ros2"])
+@pytest.mark.parametrize("kind", ["ros1", "ros2", "ros2_mcap"])
 def test_a_ros_bag_of_joint_states_is_a_log(tmp_path, kind):
     pytest.importorskip("rosbags")
     t, q, tau = _small(200)
