@@ -47,7 +47,8 @@ def _setup(command, robot, sets, log_path, friction, out, overwrite):
 @click.argument("robot")
 @click.option("--log", "log_path", required=True, type=click.Path(path_type=Path),
               help="The log: CSV or Parquet (columns t, q_1..q_n, optional dq_1..dq_n, tau_1..tau_n, or "
-                   "q_<joint name>...), or .npz (arrays t, q, tau, optional dq, joint_names).")
+                   "q_<joint name>...), .npz (arrays t, q, tau, optional dq, joint_names), or a ROS 1 .bag or "
+                   "ROS 2 bag folder of sensor_msgs/JointState (the logs extra).")
 @click.option("--friction", type=click.Choice(["viscous_coulomb", "sigmoid"]), default=None,
               help="Friction columns per joint: viscous + Coulomb + offset, or the sigmoid of Gaz et al. (its "
                    "steepness and offset from ROBOT's [friction], amplitude fitted). Default: sigmoid where "
@@ -76,7 +77,7 @@ def identify_cmd(robot, log_path, friction, held_out, cutoff, prior_weight, out,
     inertials, as a URDF and as the MuJoCo plant's MJCF), torque.png and report.html to --out.
 
     Exit status: 0 done, 2 bad input or a log that cannot identify the robot (nothing written),
-    3 the results could not be written."""
+    3 the results could not be written, 4 an unexpected error, 130 interrupted."""
     from ..identification import LogError, identify
     from ..identification.output import residual_table, write_identification
 
@@ -139,7 +140,7 @@ def replay_cmd(robot, log_path, controller, friction, held_out, lamf, initial_ga
     Writes replay.json, residuals.csv and replay.png to --out.
 
     Exit status: 0 done, 2 bad input or a log that cannot identify the robot (nothing written),
-    3 the results could not be written."""
+    3 the results could not be written, 4 an unexpected error, 130 interrupted."""
     from ..controllers.terms.composite_adaptation import CompositeAdaptation
     from ..identification import LogError
     from ..identification.output import replay_table, write_replay
