@@ -352,3 +352,16 @@ def test_a_ros_bag_of_joint_states_is_a_log(tmp_path, kind):
     assert np.allclose(log.dq, dq)
     with pytest.raises(LogError, match="has no joint panda_jointX; it names panda_finger_joint1, panda_joint7"):
         load_log(path, JOINTS[:6] + ("panda_jointX",))
+
+
+@pytest.mark.parametrize("fmt", ["csv", "parquet"])
+def test_a_runs_time_series_is_a_log(tmp_path, fmt):
+    from dualadapt.paper import paper_scenario
+
+    res = paper_scenario().simulate("ctc", t_final=0.5)
+    path = res.to_csv(tmp_path / "ctc.csv") if fmt == "csv" else res.to_parquet(tmp_path / "ctc.parquet")
+    log = load_log(path, ("joint1", "joint2"))
+    np.testing.assert_array_equal(log.t, res.t)
+    np.testing.assert_allclose(log.q, res.q, rtol=1e-15)
+    np.testing.assert_allclose(log.dq, res.dq, rtol=1e-15)
+    np.testing.assert_allclose(log.tau, res.tau, rtol=1e-15)
