@@ -124,11 +124,39 @@ def test_the_friction_columns_are_the_smooth_viscous_coulomb_stribeck_law():
     fv, fc, fst = 0.5, 0.2, 0.15
     for v in np.linspace(-2.0, 2.0, 41):
         out = np.zeros(3)
-        friction_columns(v, vc, vs, 3, out, 0)
+        friction_columns(v, vc, vs, 3, 0.0, 1.0, 0.0, out, 0)
         want = fv * v + (fc + fst * np.exp(-(v / vs) ** 2)) * np.tanh(v / vc)
         assert out @ [fv, fc, fst] == pytest.approx(want, rel=1e-14, abs=1e-15)
-        friction_columns(v, vc, vs, 2, out[:2], 0)
+        friction_columns(v, vc, vs, 2, 0.0, 1.0, 0.0, out[:2], 0)
         assert out[:2] @ [fv, fc] == pytest.approx(fv * v + fc * np.tanh(v / vc), rel=1e-14, abs=1e-15)
+
+
+def test_the_sigmoid_columns_are_the_friction_gaz_et_al_identified():
+    """Y_f(dq) [Fv, A] = Fv dq + the sigmoid friction of amplitude A (friction/sigmoid.py), exactly."""
+    f = da.SigmoidFriction.panda()
+    for v in np.linspace(-2.0, 2.0, 41):
+        for i in range(7):
+            out = np.zeros(2)
+            friction_columns(v, 0.01, 1.0, 2, 1.0, f.steepness[i], f.offset[i], out, 0)
+            dq = np.zeros(7)
+            dq[i] = v
+            assert out @ [0.3, f.amplitude[i]] == pytest.approx(0.3 * v + f(dq)[i], rel=1e-13, abs=1e-15)
+
+
+def test_composite_with_sigmoid_columns_learns_a_sigmoid_friction():
+    """The paper's arm with the friction of Gaz et al.'s shape (amplitudes 0.3 and 0.5 N m): the
+    composite law with the sigmoid columns learns both amplitudes to 1 % and no viscous part in
+    40 s (in 20 s 5 % off: the viscous and sigmoid columns part slowly along sin t)."""
+    shape = dict(steepness=[8.0, 12.0], offset=[0.03, -0.02])
+    plant = da.Plant(PAPER, friction=da.SigmoidFriction([0.3, 0.5], **shape))
+    c = _composite(gain="least_squares", gamma=10.0, friction=da.FrictionRegressor(gamma=2.0, **shape))
+    res = _run(plant, c, t_final=40.0)
+    assert res.state_labels["friction_hat"] == ("Fv_1", "A_1", "Fv_2", "A_2")
+    fh = res.states["friction_hat"][-1]
+    np.testing.assert_allclose(fh[:, 1], [0.3, 0.5], rtol=0.01)
+    np.testing.assert_allclose(fh[:, 0], 0.0, atol=0.005)
+    with pytest.raises(ValueError, match="give steepness or stribeck_velocity, not both"):
+        da.Controller(NOMINAL, (da.FrictionRegressor(steepness=5.0, stribeck_velocity=0.1),))
 
 
 def test_composite_with_the_friction_regressor_learns_the_papers_friction(with_friction):

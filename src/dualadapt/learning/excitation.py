@@ -63,7 +63,7 @@ def _stack(Q, DQ, DDQ, c, vc, k, Y, y0, cols, out):
             for m in range(k * n):
                 out[j * n + i, p + m] = 0.0
             if k > 0:
-                friction_columns(DQ[j, i], vc, 1.0, k, cols, 0)
+                friction_columns(DQ[j, i], vc, 1.0, k, 0.0, 1.0, 0.0, cols, 0)
                 for m in range(k):
                     out[j * n + i, p + k * i + m] = cols[m]
 

@@ -161,11 +161,14 @@ def learnt_friction(c: Controller, res, v: np.ndarray) -> np.ndarray | None:
     if "friction_hat" in res.states:
         af = res.states["friction_hat"][-1]
         term = c.term(FrictionRegressor) or c.term(CompositeAdaptation).friction
-        cols = np.empty(2)
+        k = term.columns
+        cd = term.column_data(n)
+        cols = np.empty(k)
         out = np.empty_like(v)
         for i in range(n):
             for j, x in enumerate(v[:, i]):
-                friction_columns(float(x), float(term.smoothing), 1.0, 2, cols, 0)
+                friction_columns(float(x), cd["smoothing"], float(cd["stribeck_velocity"][i]), k, cd["shape"],
+                                 float(cd["steepness"][i]), float(cd["offset"][i]), cols, 0)
                 out[j, i] = cols @ af[i]
         return out
     return None

@@ -137,7 +137,8 @@ def _composite(S, d, z, dz, w, tau, fhat):
     matvec_add(Y, a, 1.0, tau, n, p)
     if COLUMNS:
         for i in range(n):
-            friction_columns(dq[i], d.smoothing, d.stribeck_velocity[i], k, yf[i], 0)
+            friction_columns(dq[i], d.smoothing, d.stribeck_velocity[i], k, d.shape, d.steepness[i], d.offset[i],
+                             yf[i], 0)
             f = 0.0
             for j in range(k):
                 f += yf[i, j] * fh[i, j]
@@ -424,8 +425,8 @@ class CompositeAdaptation(Term):
                 raise ValueError("reset_threshold re-opens the least-squares gain: it needs gain = \"least_squares\"")
             states.append(StateSpec("change_monitor", np.zeros(2), ("error", "torque")))
         data = {"filter": lamf, "weight": kappa, "forgetting": lam0, "gain_bound": k0,
-                **({} if fr is None else {"smoothing": column["smoothing"],
-                                          "stribeck_velocity": column["stribeck_velocity"]}),
+                **({} if fr is None else {k_: column[k_] for k_ in ("smoothing", "stribeck_velocity", "shape",
+                                                                    "steepness", "offset")}),
                 "gamma": P0, "lower": lo, "upper": hi,
                 **({"normalisation": nu} if nu > 0 else {}), **({"reset_threshold": rho} if rho else {})}
         scratch = {"Y": (n, p), "y0": (n,), "B": (n, p), "b0": (n,), "Yg": (n, p), "yg0": (n,),

@@ -9,7 +9,16 @@ Viscous plus Coulomb friction with a smooth sign, and optionally a Stribeck term
                     e^{-(\dot q_i / v_s)^2}\tanh\frac{\dot q_i}{v_c}\Bigr],\qquad
     \hat a_{f,i} = [\hat F_{v,i},\ \hat F_{c,i},\ \hat F_{s,i} - \hat F_{c,i}],
 
-the third column only with a Stribeck velocity :math:`v_s`.  As a term of its own it adapts by
+the third column only with a Stribeck velocity :math:`v_s`.  With a ``steepness`` (and ``offset``)
+the Coulomb column is instead the sigmoid Gaz et al. identified on the Panda
+(:mod:`dualadapt.friction.sigmoid`), of known shape and adapted amplitude :math:`A_i`:
+
+.. math::
+
+    Y_{f,i} = \Bigl[\dot q_i,\ \sigma\bigl(\alpha_i(\dot q_i + \varphi_i)\bigr)
+              - \sigma(\alpha_i\varphi_i)\Bigr],\qquad \hat a_{f,i} = [\hat F_{v,i},\ \hat A_i],
+
+which reproduces that plant friction exactly (with :math:`F_v = 0`).  As a term of its own it adapts by
 the gradient law of the Slotine-Li model term,
 
 .. math::
@@ -21,7 +30,8 @@ coefficients.  In :class:`~dualadapt.CompositeAdaptation` the same columns join 
 regressor and the prediction error (``friction = FrictionRegressor(...)``).
 
 Its state is ``friction_hat``, per joint ``Fv_<joint>, Fc_<joint>`` (and ``Fst_<joint>``, the
-Stribeck amplitude :math:`F_s - F_c`).  With the smooth sign the columns reproduce the Stribeck
+Stribeck amplitude :math:`F_s - F_c`), or ``Fv_<joint>, A_<joint>`` for the sigmoid.  With the
+smooth sign the columns reproduce the Stribeck
 family of :mod:`dualadapt.friction` exactly when the plant's sign is replaced by
 :math:`\tanh(\dot q / v_c)`; against the plant's discontinuous sign they differ only within a few
 :math:`v_c` of zero velocity.
@@ -47,11 +57,16 @@ __all__ = ["FrictionRegressor", "friction_columns"]
 N_JOINTS = unbound("N_JOINTS")
 
 @helper
-def friction_columns(v, vc, vs, k, out, o):
+def friction_columns(v, vc, vs, k, shape, a, phi, out, o):
     """Write joint velocity ``v``'s ``k`` columns (2: viscous, Coulomb; 3: and Stribeck) into
-    ``out[o:o + k]``."""
-    sgn = math.tanh(v / vc)
+    ``out[o:o + k]``; with ``shape`` 1 the Coulomb column is the sigmoid of steepness ``a`` and
+    offset ``phi`` (module docstring)."""
     out[o] = v
+    if shape > 0.5:
+        x, y = a * (v + phi), a * phi
+        out[o + 1] = 0.5 * (math.tanh(0.5 * x) - math.tanh(0.5 * y))  # (the logistic's difference)
+        return
+    sgn = math.tanh(v / vc)
     out[o + 1] = sgn
     if k == 3:
         r = v / vs
@@ -68,7 +83,7 @@ def _gradient_friction(S, d, z, dz, w, tau, fhat):
     yf, a, da = w.columns, z.friction_hat, dz.friction_hat
     s = S.s
     for i in range(n):
-        friction_columns(S.dq[i], vc, vs[i], k, yf[i], 0)
+        friction_columns(S.dq[i], vc, vs[i], k, d.shape, d.steepness[i], d.offset[i], yf[i], 0)
         f = 0.0
         for j in range(k):
             f += yf[i, j] * a[i, j]
@@ -81,8 +96,8 @@ def _gradient_friction(S, d, z, dz, w, tau, fhat):
             da[i, j] = rate
 
 
-def column_names(k: int) -> tuple[str, ...]:
-    return ("Fv", "Fc", "Fst")[:k]
+def column_names(k: int, sigmoid: bool = False) -> tuple[str, ...]:
+    return ("Fv", "A") if sigmoid else ("Fv", "Fc", "Fst")[:k]
 
 
 class FrictionRegressorSpec(BaseModel):
@@ -90,6 +105,8 @@ class FrictionRegressorSpec(BaseModel):
     gamma: PerJoint | list[list[float]] = 1.0
     smoothing: Annotated[float, Field(gt=0, allow_inf_nan=False)] = 0.01
     stribeck_velocity: PerJoint | None = None
+    steepness: PerJoint | None = None
+    offset: PerJoint = 0.0
     initial: dict[str, PerJoint] | None = None
     nonnegative: bool = False
     anti_windup: bool = False
@@ -108,9 +125,13 @@ class FrictionRegressor(Term):
         :math:`v_c` of the smooth sign :math:`\\tanh(\\dot q / v_c)` (rad/s).
     stribeck_velocity : float or per joint, optional
         :math:`v_s` of a Stribeck column of known shape; ``None``: viscous and Coulomb only.
+    steepness, offset : float or per joint, optional
+        :math:`\\alpha > 0` (s/rad) and :math:`\\varphi` (rad/s) of a sigmoid Coulomb column
+        (module docstring; the Panda's: :data:`dualadapt.friction.sigmoid.PANDA`); ``None``:
+        the smooth sign.
     initial : dict, optional
-        Initial estimates by column name (``Fv``, ``Fc``, ``Fst``), a value or one per joint;
-        default 0 (nothing known).
+        Initial estimates by column name (``Fv``, ``Fc``, ``Fst``; ``Fv``, ``A`` for the
+        sigmoid), a value or one per joint; default 0 (nothing known).
     nonnegative : bool
         Projection onto :math:`\\hat a_f \\ge 0` (friction opposes the motion).
     anti_windup : bool
@@ -120,6 +141,8 @@ class FrictionRegressor(Term):
     gamma: Any = 1.0
     smoothing: float = 0.01
     stribeck_velocity: Any = None
+    steepness: Any = None
+    offset: Any = 0.0
     initial: Any = None
     nonnegative: bool = False
     anti_windup: bool = False
@@ -127,18 +150,36 @@ class FrictionRegressor(Term):
     schema: ClassVar[type] = FrictionRegressorSpec
     tunable: ClassVar[tuple[str, ...]] = ("gamma",)
 
+    def _check_shape(self) -> None:
+        if self.sigmoid and self.stribeck_velocity is not None:
+            raise ValueError("friction regressor: a sigmoid Coulomb column (steepness) has no Stribeck column; "
+                             "give steepness or stribeck_velocity, not both")
+
+    @property
+    def sigmoid(self) -> bool:
+        """Whether the Coulomb column is the sigmoid (a ``steepness`` given)."""
+        return self.steepness is not None
+
     @property
     def columns(self) -> int:
-        """Columns per joint: 2 (viscous, Coulomb), 3 with a Stribeck column."""
+        """Columns per joint: 2 (viscous, Coulomb or sigmoid), 3 with a Stribeck column."""
         return 2 if self.stribeck_velocity is None else 3
 
     def column_data(self, n: int) -> dict:
-        """The data blocks :func:`friction_columns` reads: ``columns`` (k), ``smoothing`` (v_c)
-        and ``stribeck_velocity`` (v_s, n)."""
+        """The data blocks :func:`friction_columns` reads: ``columns`` (k), ``smoothing`` (v_c),
+        ``stribeck_velocity`` (v_s, n), ``shape`` (1: the sigmoid), ``steepness`` and ``offset``
+        (n each)."""
         vc = as_positive("smoothing (v_c of tanh(dq / v_c))", self.smoothing)
         vs = np.ones(n) if self.stribeck_velocity is None else as_positive_vector(
             "stribeck_velocity (v_s of the Stribeck column)", self.stribeck_velocity, n)
-        return {"columns": float(self.columns), "smoothing": vc, "stribeck_velocity": vs}
+        self._check_shape()
+        a = np.ones(n) if not self.sigmoid else as_positive_vector(
+            "steepness (alpha of the sigmoid column, s/rad)", self.steepness, n)
+        phi = as_vector("offset (phi of the sigmoid column, rad/s)", self.offset, n)
+        if not np.all(np.isfinite(phi)):
+            raise ValueError(f"offset (phi of the sigmoid column) must be finite, got {phi.tolist()}")
+        return {"columns": float(self.columns), "smoothing": vc, "stribeck_velocity": vs,
+                "shape": float(self.sigmoid), "steepness": a, "offset": phi}
 
     def gains(self, n: int) -> np.ndarray:
         """The diagonal of :math:`\\Gamma_f`, ``k`` entries per joint."""
@@ -151,7 +192,8 @@ class FrictionRegressor(Term):
                 raise ValueError
         except ValueError:
             raise ValueError(f"friction gamma must be one value, one per joint ({n}) or one per joint and "
-                             f"column ({n} x {k}: {', '.join(column_names(k))}), got {self.gamma!r}") from None
+                             f"column ({n} x {k}: {', '.join(column_names(k, self.sigmoid))}), got "
+                             f"{self.gamma!r}") from None
         if not np.all(np.isfinite(g)) or np.any(g <= 0):
             raise ValueError(f"friction gamma must be > 0 on every entry, got {np.asarray(g).tolist()}")
         return np.ascontiguousarray(g, dtype=np.float64).reshape(-1)
@@ -159,8 +201,9 @@ class FrictionRegressor(Term):
     def state_spec(self, n: int, freeze: bool | None = None) -> StateSpec:
         """``friction_hat``: ``k`` estimates per joint, labelled ``Fv_1, Fc_1, ...``; held while the
         actuator saturates if ``freeze`` (default: this term's ``anti_windup``)."""
+        self._check_shape()
         k = self.columns
-        names = column_names(k)
+        names = column_names(k, self.sigmoid)
         init = np.zeros((n, k))
         given = dict(self.initial or {})
         unknown = sorted(set(given) - set(names))
@@ -187,6 +230,8 @@ class FrictionRegressor(Term):
 
     def describe(self, lowered: LoweredTerm) -> str:
         cols = "viscous + Coulomb tanh(dq/{:g})".format(self.smoothing)
+        if self.sigmoid:
+            cols = "viscous + sigmoid (Gaz et al.)"
         if self.stribeck_velocity is not None:
             cols += " + Stribeck"
         return f"friction regressor {cols} (Gamma_f = {format_gain(lowered.values['gamma'])})"
