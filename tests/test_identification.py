@@ -365,3 +365,77 @@ def test_a_runs_time_series_is_a_log(tmp_path, fmt):
     np.testing.assert_allclose(log.q, res.q, rtol=1e-15)
     np.testing.assert_allclose(log.dq, res.dq, rtol=1e-15)
     np.testing.assert_allclose(log.tau, res.tau, rtol=1e-15)
+
+
+# -- what a review found: the filters' identity, a still joint, URDF transmissions, real files' quirks -----
+def test_the_replays_filtered_model_holds_for_the_true_parameters(panda):
+    """W a + w0 = tau_f at every sample of a noise-free log, the moving start included: both sides
+    filtered alike (the trapezoid rule), from the exact start."""
+    from dualadapt.identification.regressor import FrictionColumns
+    from dualadapt.identification.replay import _filtered_regressor
+
+    model, friction = panda
+    ref = fourier_reference(7, limits=LIMITS, period=10.0, seed=1)
+    log = simulated_log(model, friction, ref, t_final=4.0, encoder_bits=None, velocity=True)
+    x = np.concatenate([model.params, friction.amplitude])
+    for lamf in (10.0, 50.0):
+        W, w0, tf = _filtered_regressor(model, log.q, log.dq, log.tau,
+                                        FrictionColumns("sigmoid", 7, friction.steepness, friction.offset), lamf, 1e-3)
+        err = np.einsum("knm,m->kn", W, x) + w0 - tf
+        assert np.max(np.abs(err)) < 2e-5 * np.max(np.abs(tf))
+
+
+def test_a_joint_that_barely_moves_does_not_raise_the_cutoff():
+    from dualadapt.identification import choose_cutoff
+
+    t = 1e-3 * np.arange(20000)
+    q = np.column_stack([0.5 * np.sin(0.6 * t + k) + 0.2 * np.sin(1.7 * t) for k in range(3)])
+    alone = choose_cutoff(q, 1000.0)
+    step = 2 * np.pi / 2**19
+    still = np.round(1e-4 * np.sin(3.0 * t) / step) * step  # (a few encoder steps of noise-like motion)
+    assert choose_cutoff(np.column_stack([q, still]), 1000.0) == pytest.approx(alone)
+    assert 2.0 <= alone <= 5.0
+
+
+def test_the_urdf_of_a_robot_with_transmissions_is_written_and_loads_back():
+    from dualadapt.identification.robot_files import identified_urdf
+    from dualadapt.models.pinocchio_model import PinocchioModel
+
+    ur = PinocchioModel.from_example_robot("ur10")
+    params = ur.perturbed(0.2, 3).params
+    import tempfile
+    from pathlib import Path
+
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "ur10.urdf"
+        path.write_text(identified_urdf(ur, params))
+        np.testing.assert_allclose(PinocchioModel.from_urdf(path).params, params, rtol=0, atol=1e-12)
+
+
+def test_logs_as_spreadsheets_and_other_tools_write_them(tmp_path):
+    t, q, tau = _small()
+    head = ["t"] + [f"q_{j}" for j in JOINTS] + [f"tau_{j}" for j in JOINTS]
+    rows = "\n".join(",".join(f"{v:.17g}" for v in r) for r in np.column_stack([t, q, tau]))
+    # an Excel BOM, numpy.savetxt's "# " and a text column beside the joints' are all read
+    (tmp_path / "bom.csv").write_text("\ufeff" + ",".join(head + ["note"]) + "\n"
+                                      + "\n".join(r + ",ok" for r in rows.split("\n")) + "\n", encoding="utf-8")
+    (tmp_path / "hash.csv").write_text("# " + ",".join(head) + "\n" + rows + "\n")
+    for name in ("bom.csv", "hash.csv"):
+        assert np.allclose(load_log(tmp_path / name, JOINTS).q, q)
+    # the robot's joints by name beside a gripper's: the gripper is ignored
+    (tmp_path / "gripper.csv").write_text(",".join(head + ["q_panda_finger_joint1"]) + "\n"
+                                          + "\n".join(r + ",0.04" for r in rows.split("\n")) + "\n")
+    assert np.allclose(load_log(tmp_path / "gripper.csv", JOINTS).tau, tau)
+    (tmp_path / "empty.csv").write_text(",".join(head) + "\n")
+    with pytest.raises(LogError, match="no rows under it"):
+        load_log(tmp_path / "empty.csv", JOINTS)
+    np.savez(tmp_path / "twice.npz", t=t, q=q, tau=tau, joint_names=np.array(JOINTS[:6] + JOINTS[:1]))
+    with pytest.raises(LogError, match="repeats a joint"):
+        load_log(tmp_path / "twice.npz", JOINTS)
+    np.save(tmp_path / "one.npy", q)
+    (tmp_path / "one.npy").rename(tmp_path / "one.npz")
+    with pytest.raises(LogError, match="not a NumPy .npz archive"):
+        load_log(tmp_path / "one.npz", JOINTS)
+    (tmp_path / "cut.npz").write_bytes((tmp_path / "twice.npz").read_bytes()[:200])
+    with pytest.raises(LogError, match="not a NumPy .npz archive"):
+        load_log(tmp_path / "cut.npz", JOINTS)

@@ -70,7 +70,7 @@ def identification_benchmark(gaz_log: Path | None = None) -> dict | None:
                 "samples": samples, "filtered_samples": ident["samples"]["fitted"] + ident["samples"]["held_out"],
                 "identify_s": t_id, "replay_s": t_rep, "load_1min": os.getloadavg()[0],
                 "held_out": {k: fits[k]["residual_rms"]["held_out"] for k in fits},
-                "nonphysical": {k: sum(v < -1e-12 for v in fits[k]["min_pseudo_inertia_eigenvalue"]) for k in fits},
+                "nonphysical": {k: len(fits[k]["nonphysical_bodies"]) for k in fits},
                 "replay_held_out": rep["online"]["residual_rms"]["held_out"],
                 "replay_nonphysical_samples": rep["online"]["nonphysical_samples"],
             }

@@ -35,8 +35,13 @@ def _setup(command, robot, sets, log_path, friction, out, overwrite):
     if not joints or model.n_params % 10:
         bad_input(f"{robot}: identification needs a URDF robot (rigid bodies of 10 inertial parameters each); "
                   f"its model is {type(model).__name__}")
+    pm = getattr(model, "pinocchio_model", None)
+    revolute = None
+    if pm is not None:  # (a prismatic or an unbounded joint may sweep more than a turn)
+        kinds = [pm.joints[i].shortname() for i in range(1, pm.njoints)]
+        revolute = [k.startswith("JointModelR") and "UB" not in k and "Unbounded" not in k for k in kinds]
     try:
-        log = load_log(log_path, joints)
+        log = load_log(log_path, joints, revolute=revolute)
     except LogError as exc:
         bad_input(str(exc))
     click.echo(f"log: {log.describe()}", err=True)
@@ -158,12 +163,20 @@ def replay_cmd(robot, log_path, controller, friction, held_out, lamf, initial_ga
         initial = c.model.params
         term = c.term(CompositeAdaptation)
         if term is not None:
-            gamma = np.asarray(term.gamma, dtype=float)
-            p0 = float(gamma.mean()) if gamma.ndim < 2 else float(np.trace(gamma) / gamma.shape[0])
-            settings.update(filter=float(term.filter), weight=float(term.weight), initial_gain=p0,
-                            forgetting=float(term.forgetting) if term.gain == "least_squares" else 0.0)
-            if term.gain_bound is not None:
-                settings["gain_bound"] = float(term.gain_bound)
+            if not term.weight > 0:
+                bad_input(f"--controller {controller}: its composite term has weight 0 (no prediction error): "
+                          f"there is no online estimator to replay")
+            n, g = model.n_joints, np.asarray(term.gamma, dtype=float)
+            inertial = np.diag(g) if g.ndim == 2 else np.broadcast_to(g, (model.n_params,))
+            per_joint = 3 if friction == "viscous_coulomb" else 1  # (the replay's own friction columns)
+            fr = float(np.mean(term.friction.gains(n))) if term.friction is not None else 1.0
+            diag = np.concatenate([inertial, np.full(n * per_joint, fr)])
+            least = term.gain == "least_squares"
+            settings.update(filter=float(term.filter), weight=float(term.weight), initial_gain=tuple(diag),
+                            forgetting=float(term.forgetting) if least else 0.0)
+            if least:  # (the composite law's bound: its own, or the norm of its initial gain)
+                settings["gain_bound"] = float(term.gain_bound) if term.gain_bound is not None else \
+                    float(np.linalg.norm(np.diag(diag)))
     for key, value in (("filter", lamf), ("initial_gain", initial_gain), ("forgetting", forgetting)):
         if value is not None:
             settings[key] = value

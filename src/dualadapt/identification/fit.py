@@ -7,7 +7,8 @@ the log (the rest is held out to judge the fits):
 - **Identifiable parameters.** :math:`\bar W` has rank :math:`r` below its column count: some
   combinations of parameters never move the torque (Gautier and Khalil 1990).  A QR
   decomposition with column pivoting of :math:`\bar W` (columns scaled to unit norm) gives
-  :math:`r`, a set of :math:`r` base columns and their condition number.  The robot's structural
+  :math:`r` and a set of :math:`r` base columns, whose condition number is that of their singular
+  values (the columns scaled to unit norm).  The robot's structural
   rank (the same on random states) tells a log that does not excite the arm enough from one whose
   regressor is rank-deficient by construction: a log below it is refused, naming the parameters
   it leaves unexcited.
@@ -42,7 +43,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..models.physical import BODY_PARAMETERS, min_pseudo_inertia_eigenvalues, pseudo_inertia
+from ..models.physical import BODY_PARAMETERS, min_pseudo_inertia_eigenvalues, nonphysical_bodies, pseudo_inertia
 from .log import LogError, RobotLog
 from .regressor import FrictionColumns, stacked
 from .signals import Signals, prepare
@@ -77,13 +78,19 @@ class Fit:
         return self.x[:self.n_inertial]
 
     @property
+    def nonphysical(self) -> np.ndarray:
+        """The bodies that are not physical (:func:`~dualadapt.models.physical.nonphysical_bodies`)."""
+        return nonphysical_bodies(self.inertial)
+
+    @property
     def physical(self) -> bool:
-        return bool(np.all(self.min_eigenvalues >= -1e-12))
+        return self.nonphysical.size == 0
 
     def as_json(self) -> dict:
         return {"inertial": self.inertial.tolist(), "friction": self.friction,
                 "residual_rms": {"fitted": self.residual_fitted.tolist(), "held_out": self.residual_held_out.tolist()},
-                "min_pseudo_inertia_eigenvalue": self.min_eigenvalues.tolist()}
+                "min_pseudo_inertia_eigenvalue": self.min_eigenvalues.tolist(),
+                "nonphysical_bodies": [int(b) + 1 for b in self.nonphysical]}
 
 
 @dataclass(frozen=True, eq=False)

@@ -96,18 +96,32 @@ class RobotLog:
 def _columns_csv(path: Path) -> dict[str, np.ndarray]:
     import csv
 
-    with open(path, newline="") as fh:
-        header = next(csv.reader(fh), None)
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as fh:  # (utf-8-sig: a spreadsheet's BOM)
+            header = next(csv.reader(fh), None)
+    except UnicodeDecodeError:
+        raise LogError(f"{path}: not a text file; a CSV log is text with a header row") from None
     if not header:
         raise LogError(f"{path}: empty file, expected a CSV header 't, q_1..q_n, [dq_1..dq_n,] tau_1..tau_n'")
     header = [h.strip() for h in header]
+    if header[0].startswith("#"):  # (numpy.savetxt's default comment)
+        header[0] = header[0].lstrip("#").strip()
+    wanted = [j for j, h in enumerate(header) if h == "t" or h.split("_", 1)[0] in ("q", "dq", "tau")]
+    import warnings
+
     try:
-        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2, dtype=np.float64)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # (numpy warns of an empty file: said below)
+            data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2, dtype=np.float64, usecols=wanted or None,
+                              encoding="utf-8-sig")
     except ValueError as exc:
-        raise LogError(f"{path}: a row is not numbers ({exc})") from None
-    if data.shape[1] != len(header):
-        raise LogError(f"{path}: the rows have {data.shape[1]} values, the header names {len(header)}")
-    return {h: data[:, j] for j, h in enumerate(header)}
+        raise LogError(f"{path}: a row is not numbers, or has fewer values than the header names ({exc})") from None
+    if data.size == 0:
+        raise LogError(f"{path}: the header has no rows under it: no samples")
+    names = [header[j] for j in wanted] if wanted else header
+    if data.shape[1] != len(names):
+        raise LogError(f"{path}: the rows have {data.shape[1]} values, the header names {len(names)}")
+    return {h: data[:, j] for j, h in enumerate(names)}
 
 
 def _columns_parquet(path: Path) -> dict[str, np.ndarray]:
@@ -115,8 +129,13 @@ def _columns_parquet(path: Path) -> dict[str, np.ndarray]:
         import pyarrow.parquet as pq
     except ImportError:
         raise LogError(f"{path}: Parquet logs need pyarrow: pip install 'dualadapt[parquet]'") from None
-    table = pq.read_table(path)
-    return {name: np.asarray(table.column(name), dtype=np.float64) for name in table.column_names}
+    try:
+        schema = pq.read_schema(path)
+        names = [c for c in schema.names if c == "t" or c.split("_", 1)[0] in ("q", "dq", "tau")]
+        table = pq.read_table(path, columns=names)
+        return {name: np.asarray(table.column(name), dtype=np.float64) for name in names}
+    except (OSError, ValueError, TypeError) as exc:  # (pyarrow's ArrowInvalid is a ValueError)
+        raise LogError(f"{path}: not a Parquet log this command can read ({exc})") from None
 
 
 def _from_bag(path: Path, joints: tuple[str, ...], topic: str = "/joint_states"):
@@ -143,11 +162,16 @@ def _from_bag(path: Path, joints: tuple[str, ...], topic: str = "/joint_states")
             msg = reader.deserialize(raw, conn.msgtype)
             names = list(msg.name)
             missing = [j for j in joints if j not in names]
+            if len(missing) == len(joints):
+                continue  # (another device's states on the same topic, a gripper's say)
             if missing:
                 raise LogError(f"{path}: a JointState message at {stamp * 1e-9:.6g} s has no joint "
                                f"{', '.join(missing)}; it names {', '.join(names)}")
             idx = [names.index(j) for j in joints]
             pos, vel, eff = (np.asarray(a, dtype=np.float64) for a in (msg.position, msg.velocity, msg.effort))
+            if pos.size != len(names):
+                raise LogError(f"{path}: a JointState message at {stamp * 1e-9:.6g} s has {pos.size} positions for "
+                               f"{len(names)} joints")
             if eff.size != len(names):
                 raise LogError(f"{path}: a JointState message at {stamp * 1e-9:.6g} s has {eff.size} efforts for "
                                f"{len(names)} joints: identification needs the torques")
@@ -159,7 +183,7 @@ def _from_bag(path: Path, joints: tuple[str, ...], topic: str = "/joint_states")
     finally:
         reader.close()
     if not t:
-        raise LogError(f"{path}: the JointState topic has no message")
+        raise LogError(f"{path}: the JointState topic has no message with the robot's joints ({', '.join(joints)})")
     has_dq = all(v is not None for v in dq)
     return np.asarray(t), np.asarray(q), (np.asarray(dq) if has_dq else None), np.asarray(tau)
 
@@ -185,11 +209,12 @@ def _from_columns(cols: dict[str, np.ndarray], joints: tuple[str, ...], path: Pa
 
     extra = [c for c in cols if c.startswith("q_") and c not in {f"q_{i + 1}" for i in range(n)}
              and c[2:] not in joints and not c[2:].isdigit()]
-    if extra and not all(f"q_{i + 1}" in cols for i in range(n)):
+    complete = all(f"q_{i + 1}" in cols for i in range(n)) or all(f"q_{j}" in cols for j in joints)
+    if extra and not complete:
         raise LogError(f"{path}: unknown joint names {', '.join(c[2:] for c in extra)}; the robot's joints are "
                        f"{', '.join(joints)}")
     more = [c for c in cols if c.startswith("q_") and c[2:].isdigit() and int(c[2:]) > n]
-    if more:
+    if more and not all(f"q_{j}" in cols for j in joints):
         raise LogError(f"{path}: the log has joint columns up to {max(more, key=lambda c: int(c[2:]))}, "
                        f"the robot has {n} joints ({', '.join(joints)})")
     return cols["t"], block("q", True), block("dq", False), block("tau", True)
@@ -213,17 +238,24 @@ def load_log(path, joints, *, revolute=None) -> RobotLog:
     if ext in (".bag", "rosbag2"):
         t, q, dq, tau = _from_bag(path, joints)
     elif ext == ".npz":
+        import zipfile
+
         try:
-            with np.load(path, allow_pickle=False) as z:
+            z = np.load(path, allow_pickle=False)
+            if not isinstance(z, np.lib.npyio.NpzFile):
+                raise ValueError("a single array, not an archive of named arrays")
+            with z:
                 arrays = {k: z[k] for k in z.files}
-        except (ValueError, OSError) as exc:
-            raise LogError(f"{path}: not a NumPy .npz archive ({exc})") from None
+        except (ValueError, OSError, zipfile.BadZipFile, EOFError) as exc:
+            raise LogError(f"{path}: not a NumPy .npz archive of t, q, tau ({exc})") from None
         for k in ("t", "q", "tau"):
             if k not in arrays:
                 raise LogError(f"{path}: no array '{k}'; an .npz log holds t (N,), q (N, n), tau (N, n) "
                                f"and optionally dq (N, n), joint_names (n,)")
         if "joint_names" in arrays:
-            names = tuple(str(x) for x in arrays["joint_names"])
+            names = tuple(x.decode() if isinstance(x, bytes) else str(x) for x in arrays["joint_names"])
+            if len(set(names)) != len(names):
+                raise LogError(f"{path}: joint_names repeats a joint ({', '.join(names)})")
             unknown = [j for j in names if j not in joints]
             if unknown:
                 raise LogError(f"{path}: unknown joint names {', '.join(unknown)}; the robot's joints are "
@@ -233,9 +265,12 @@ def load_log(path, joints, *, revolute=None) -> RobotLog:
             order = [names.index(j) for j in joints]
         else:
             order = None
-        t = np.asarray(arrays["t"], dtype=np.float64).reshape(-1)
-        q, tau = (np.asarray(arrays[k], dtype=np.float64) for k in ("q", "tau"))
-        dq = np.asarray(arrays["dq"], dtype=np.float64) if "dq" in arrays else None
+        try:
+            t = np.asarray(arrays["t"], dtype=np.float64).reshape(-1)
+            q, tau = (np.asarray(arrays[k], dtype=np.float64) for k in ("q", "tau"))
+            dq = np.asarray(arrays["dq"], dtype=np.float64) if "dq" in arrays else None
+        except (ValueError, TypeError) as exc:
+            raise LogError(f"{path}: t, q, dq and tau must be numbers ({exc})") from None
         for name, a in (("q", q), ("tau", tau), ("dq", dq)):
             if a is not None and (a.ndim != 2 or a.shape[0] != t.shape[0]):
                 raise LogError(f"{path}: '{name}' has shape {a.shape}, expected ({t.shape[0]}, {n}): one row a "

@@ -42,7 +42,7 @@ def residual_table(ident: Identification) -> str:
             f = ident.fits[k]
             row += f"{f.residual_fitted[j]:>17.4f}{f.residual_held_out[j]:>9.4f}"
         lines.append(row)
-    phys = "  ".join(f"{_LABEL[k]}: {int(np.sum(ident.fits[k].min_eigenvalues < -1e-12))}" for k in FITS)
+    phys = "  ".join(f"{_LABEL[k]}: {ident.fits[k].nonphysical.size}" for k in FITS)
     lines.append(f"non-physical bodies (pseudo-inertia not positive semi-definite)  {phys}")
     return "\n".join(lines)
 
@@ -102,7 +102,7 @@ def _html(ident: Identification) -> str:
         cells = "".join(f"<td>{ident.fits[k].residual_fitted[j]:.4f}</td><td>{ident.fits[k].residual_held_out[j]:.4f}"
                         f"</td>" for k in FITS)
         rows.append(f"<tr><th>{html.escape(name)}</th>{cells}</tr>")
-    bad = "".join(f"<td colspan=2>{int(np.sum(ident.fits[k].min_eigenvalues < -1e-12))} of "
+    bad = "".join(f"<td colspan=2>{ident.fits[k].nonphysical.size} of "
                   f"{ident.fits[k].min_eigenvalues.size}</td>" for k in FITS)
     heads = "".join(f"<th colspan=2>{_LABEL[k]}</th>" for k in FITS)
     return f"""<!doctype html>

@@ -14,7 +14,8 @@ derivative so that no acceleration is needed:
     \dot\tau_f = \lambda_f(\tau - \tau_f),
 
 from :math:`Z(0) = \lambda_f[P(q_0,\dot q_0) \mid 0 \mid p_0]`, :math:`\tau_f(0) = 0` (exact for a
-log that starts in motion), discretised with a zero-order hold at the log's step :math:`T`.  Only
+log that starts in motion), discretised by the trapezoid rule at the log's step :math:`T`, the
+same on both sides.  Only
 the past enters: the velocity is the log's own or, where it has none, the package's causal Kalman
 estimate (:class:`~dualadapt.Sensor`, ``velocity="kalman"``).
 
@@ -84,13 +85,19 @@ class OnlineSettings:
     weight: float = 1.0
     forgetting: float = 0.0
     gain_bound: float | None = None
-    initial_gain: float = 1.0
+    initial_gain: float | tuple = 1.0
     prior: float = 0.01
     bandwidth: float = 50.0
     retraction_every: int = 1
 
     def __post_init__(self):
-        for name in ("filter", "weight", "initial_gain", "prior", "bandwidth"):
+        g = np.asarray(self.initial_gain, dtype=np.float64)
+        if g.ndim > 1 or g.size == 0 or not np.all(np.isfinite(g)) or np.any(g <= 0):
+            raise ValueError(f"initial_gain must be a finite number > 0 or one per parameter, got "
+                             f"{self.initial_gain!r}")
+        if g.ndim == 1:
+            object.__setattr__(self, "initial_gain", tuple(float(v) for v in g))
+        for name in ("filter", "weight", "prior", "bandwidth"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
@@ -134,6 +141,20 @@ class Replay:
                            "min_pseudo_inertia_eigenvalue": self.min_eigenvalues.tolist(),
                            "nonphysical_samples": self.nonphysical_samples},
                 "batch_consistent": b.as_json()}
+
+
+def _physical(a: np.ndarray) -> np.ndarray:
+    """``a`` with every body's pseudo-inertia made positive definite where it is not (its
+    eigenvalues raised to a millionth of its trace), as the batch fit's prior does."""
+    from ..models.physical import params_from_pseudo_inertia, pseudo_inertia
+
+    J = pseudo_inertia(a)
+    w, V = np.linalg.eigh(J)
+    floor = 1e-6 * np.maximum(np.trace(J, axis1=1, axis2=2), 1e-12)[:, None]
+    if np.all(w > floor):
+        return a
+    w = np.maximum(w, floor)
+    return params_from_pseudo_inertia(V @ (w[..., None] * np.swapaxes(V, 1, 2))).reshape(-1)
 
 
 def _prior_terms(a0, nb):
@@ -232,15 +253,17 @@ def _filtered_regressor(model, q, dq, tau, columns: FrictionColumns, lamf, T):
     cols = columns.columns(dq)
     for i in range(n):
         U[:, i, p + i * k:p + (i + 1) * k] -= cols[:, i, :]
+    # both filters by the trapezoid rule on the same samples (a filter that took the input a sample
+    # late on one side only would leave lambda_f T / 2 of the momentum's rate between them):
+    # Z_k = beta Z_{k-1} + (1 - beta) (U_k + U_{k-1}) / 2, from Z_0 = lambda_f M_0 and tau_f,0 = 0
     beta = math.exp(-lamf * T)
-    b, a = [0.0, 1.0 - beta], [1.0, -beta]
-    Z0 = lamf * M[0]
-    # Z_k = beta Z_{k-1} + (1 - beta) U_{k-1}, Z_0 given: lfilter's state carries Z_0
-    Z = lfilter(b, a, U.reshape(N, -1), axis=0, zi=(beta * Z0).reshape(1, -1))[0]
-    Z[0] = Z0.reshape(-1)
-    Z = Z.reshape(N, n, m + 1)
+    half = 0.5 * (1.0 - beta)
+    b, a = [half, half], [1.0, -beta]
+    flat = U.reshape(N, -1)
+    Z0 = (lamf * M[0]).reshape(-1)
+    Z = lfilter(b, a, flat, axis=0, zi=(Z0 - half * flat[0]).reshape(1, -1))[0].reshape(N, n, m + 1)
     W = lamf * M - Z
-    tf = lfilter(b, a, tau, axis=0)
+    tf = lfilter(b, a, tau, axis=0, zi=(-half * tau[0]).reshape(1, -1))[0]
     return np.ascontiguousarray(W[:, :, :m]), np.ascontiguousarray(W[:, :, m]), tf
 
 
@@ -248,8 +271,9 @@ def replay(model, log: RobotLog, *, friction: str = "viscous_coulomb", plant_fri
            settings: OnlineSettings = OnlineSettings(), initial=None, cutoff: float | None = None,
            prior_weight: float = PRIOR_WEIGHT, robot: str = "robot", every: int = 10) -> Replay:
     """Stream ``log`` through the online estimator (module docstring) from ``initial`` (inertial
-    parameters, default the model's) and identify it in batch with the same options
-    (:func:`~.fit.identify`)."""
+    parameters, default the model's; a body that is not physical made so) and the plant's
+    friction where it is of the fitted family (else none), and identify it in batch with the same
+    friction columns, held-out part, cut-off and prior weight (:func:`~.fit.identify`)."""
     import pinocchio as pin
 
     batch = identify(model, log, friction=friction, plant_friction=plant_friction, held_out=held_out, cutoff=cutoff,
@@ -265,8 +289,10 @@ def replay(model, log: RobotLog, *, friction: str = "viscous_coulomb", plant_fri
         start = int(math.ceil(5.0 / (settings.bandwidth * T)))
     W, w0, tf = _filtered_regressor(model, q, dq, tau, columns, settings.filter, T)
     N, n, m = W.shape
-    a0 = np.asarray(model.params if initial is None else initial, dtype=np.float64)
-    phi = batch.fits["urdf"].x[p:].copy()
+    a0 = _physical(np.asarray(model.params if initial is None else initial, dtype=np.float64))
+    known = columns.vector(plant_friction)  # (the plant's friction where it is of this family; else none)
+    phi = np.maximum(np.zeros(columns.size) if known is None else known, np.where(np.isfinite(columns.lower),
+                                                                                  columns.lower, -np.inf))
     theta = to_log_cholesky(a0)
     lower = columns.lower
     boundary = float(batch.signals.t[batch.n_fitted - 1])
@@ -274,7 +300,10 @@ def replay(model, log: RobotLog, *, friction: str = "viscous_coulomb", plant_fri
     rec_t, rec_e, rec_x = [], [], []
     final = None
     nonphysical = 0
-    A = np.eye(m) / settings.initial_gain  # the information (P^-1) and its right-hand side
+    g0 = np.asarray(settings.initial_gain, dtype=np.float64)
+    if g0.ndim == 1 and g0.size != m:
+        raise ValueError(f"initial_gain has {g0.size} entries; this estimator has {m} parameters")
+    A = np.diag(1.0 / np.broadcast_to(g0, (m,)))  # the information (P^-1) and its right-hand side
     x0 = np.concatenate([a0, phi])
     rhs = A @ x0
     gain = settings.weight * T

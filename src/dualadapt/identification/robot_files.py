@@ -28,7 +28,7 @@ def identified_urdf(model, params) -> str:
     urdf, _, _ = _urdf_source(model)
     tree = ET.parse(urdf)
     root = tree.getroot()
-    child_of = {j.find("child").get("link"): j for j in root.iter("joint")}
+    child_of = {j.find("child").get("link"): j for j in root.findall("joint") if j.find("child") is not None}
     moving = {name: i for i, name in enumerate(model.joint_names)}
     params = np.asarray(params, dtype=np.float64)
     for link in root.iter("link"):

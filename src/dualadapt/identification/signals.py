@@ -11,7 +11,8 @@ friction (the velocity a torque is paired with would be late); the zero-phase de
 
 The cut-off is chosen from the data unless given: :math:`f_c = \min(\max(5 f_{99.9}, 2\,
 \mathrm{Hz}), 0.2 f_s)` with :math:`f_{99.9}` the frequency below which 99.9 % of the detrended
-positions' power lies (Welch's estimate, the largest over the joints): five times the motion's
+positions' power lies (Welch's estimate, the largest over the joints that move, those with at
+least 1e-4 of the most moving joint's power): five times the motion's
 own bandwidth, well under the sampling rate.  Samples within three cut-off periods of either end,
 where the filter's start-up transient lies, are dropped.
 
@@ -34,6 +35,9 @@ __all__ = ["Signals", "prepare", "uniform", "choose_cutoff"]
 ORDER = 4
 #: the relative spread of the steps above which the stamps are resampled
 JITTER = 0.01
+#: joints whose positions' power is below this fraction of the most moving joint's are not asked
+#: for the motion's bandwidth (their spectrum is the encoder's noise)
+MOVING = 1e-4
 #: the shortest log (s): its spectrum resolved to 0.25 Hz for the cut-off, a few periods of motion
 MIN_DURATION = 4.0
 #: cut-off periods dropped at each end (the forward-backward filter's start-up transients)
@@ -76,9 +80,8 @@ def choose_cutoff(q: np.ndarray, rate: float) -> float:
     f, p = welch(x, fs=rate, nperseg=min(q.shape[0], int(8 * rate)), axis=0)
     total = p.sum(axis=0)
     band = 0.0
-    for j in range(q.shape[1]):
-        if total[j] <= 0:
-            continue
+    moving = total >= MOVING * total.max()  # (a joint that barely moves has only its noise to show)
+    for j in np.flatnonzero(moving):
         c = np.cumsum(p[:, j]) / total[j]
         band = max(band, float(f[min(np.searchsorted(c, 0.999), f.size - 1)]))
     return float(min(max(5.0 * band, 2.0), 0.2 * rate))
