@@ -87,11 +87,14 @@ def _figure(ident: Identification, path: Path) -> None:
             ax.plot(t, ident.predictions[k][held, j], color=c, ls=ls, lw=0.9, label=_LABEL[k])
         ax.set_ylabel(f"$\\tau_{{{j + 1}}}$ (N m)")
         ax.grid(alpha=0.3)
-    fig.suptitle(f"{ident.robot}: torque on the held-out {ident.held_out_fraction:.0%} of the log")
+    top = 1.0 - 0.75 / fig.get_figheight()  # (the title and the legend above the panels, in inches)
+    fig.suptitle(f"{ident.robot}: torque on the held-out {ident.held_out_fraction:.0%} of the log",
+                 y=1.0 - 0.12 / fig.get_figheight(), va="top")
     handles, labels = axes[0, 0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, 0.985), ncol=4, fontsize=8, frameon=False)
+    fig.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, 1.0 - 0.42 / fig.get_figheight()), ncol=4,
+               fontsize=8, frameon=False)
     axes[-1, 0].set_xlabel("time $t$ (s)")
-    fig.tight_layout(rect=(0, 0, 1, 0.965))
+    fig.tight_layout(rect=(0, 0, 1, top))
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
