@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pydantic import BaseModel, ConfigDict
 
-from .._jit import kernel
+from .._jit import helper, kernel
 from .._validate import as_vector
 from .model import FrictionModel, register_friction
 from .stribeck import PerJoint, _per_joint
@@ -39,24 +39,21 @@ from .stribeck import PerJoint, _per_joint
 __all__ = ["SigmoidFriction", "sigmoid_friction", "sigmoid_column", "PANDA"]
 
 
+@helper
+def logistic(x):
+    """:math:`1 / (1 + e^{-x})`, without overflow for either sign."""
+    if x >= 0.0:
+        return 1.0 / (1.0 + math.exp(-x))
+    e = math.exp(x)
+    return e / (1.0 + e)
+
+
 @kernel
 def sigmoid_friction(q, dq, d, z, dz, F):
     """Friction torque of every joint from ``d.amplitude``, ``d.steepness`` and ``d.offset``."""
     for i in range(dq.shape[0]):
         a, phi = d.steepness[i], d.offset[i]
-        x = a * (dq[i] + phi)
-        y = a * phi
-        if x >= 0.0:
-            s = 1.0 / (1.0 + math.exp(-x))
-        else:
-            e = math.exp(x)
-            s = e / (1.0 + e)
-        if y >= 0.0:
-            s0 = 1.0 / (1.0 + math.exp(-y))
-        else:
-            e = math.exp(y)
-            s0 = e / (1.0 + e)
-        F[i] = d.amplitude[i] * (s - s0)
+        F[i] = d.amplitude[i] * (logistic(a * (dq[i] + phi)) - logistic(a * phi))
 
 
 def sigmoid_column(dq, steepness, offset) -> np.ndarray:

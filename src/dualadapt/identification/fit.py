@@ -43,7 +43,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..models.physical import BODY_PARAMETERS, min_pseudo_inertia_eigenvalues, nonphysical_bodies, pseudo_inertia
+from ..models.physical import (
+    BODY_PARAMETERS,
+    made_definite,
+    min_pseudo_inertia_eigenvalues,
+    nonphysical_bodies,
+    pseudo_inertia,
+)
+from ..models.pinocchio_model import PARAMETER_NAMES
 from .log import LogError, RobotLog
 from .regressor import FrictionColumns, stacked
 from .signals import Signals, prepare
@@ -207,8 +214,7 @@ def identify(model, log: RobotLog, *, friction: str = "viscous_coulomb", plant_f
     p = model.n_params
     names = tuple(model.param_names)
     if p % BODY_PARAMETERS or not all(nm.endswith("." + k) for nm, k in
-                                      zip(names, ("m", "mcx", "mcy", "mcz", "Ixx", "Ixy", "Iyy", "Ixz", "Iyz",
-                                                  "Izz") * (p // BODY_PARAMETERS))):
+                                      zip(names, PARAMETER_NAMES * (p // BODY_PARAMETERS))):
         raise ValueError(f"identification needs a robot of rigid bodies (10 inertial parameters each, a URDF "
                          f"robot); {robot}'s model has {p} parameters ({', '.join(names[:4])}...)")
     if not 0 < held_out < 0.9:
@@ -267,11 +273,7 @@ def identify(model, log: RobotLog, *, friction: str = "viscous_coulomb", plant_f
 
     Q, Rw = np.linalg.qr(Ww)
     cw = Q.T @ bw
-    prior = pseudo_inertia(a0)
-    for k, J0 in enumerate(prior):  # a degenerate body of the URDF: its prior made definite
-        lo = np.linalg.eigvalsh(J0)[0]
-        if lo <= 1e-9 * np.trace(J0):
-            prior[k] = J0 + (1e-6 * np.trace(J0) - min(lo, 0.0)) * np.eye(4)
+    prior = made_definite(pseudo_inertia(a0))  # (a degenerate body of the URDF: its prior made definite)
     x_con, solver = _consistent(Rw, cw, prior, columns.lower, p // BODY_PARAMETERS, W.shape[1], prior_weight, n_fit)
 
     fits, predictions = {}, {}

@@ -60,7 +60,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..models.physical import BODY_PARAMETERS, from_log_cholesky, min_pseudo_inertia_eigenvalues, to_log_cholesky
+from ..models.physical import (
+    BODY_PARAMETERS,
+    from_log_cholesky,
+    min_pseudo_inertia_eigenvalues,
+    to_log_cholesky,
+)
 from .fit import PRIOR_WEIGHT, Identification, _residuals, identify
 from .log import RobotLog
 from .regressor import FrictionColumns, regressor_batch, stacked
@@ -144,28 +149,24 @@ class Replay:
 
 
 def _physical(a: np.ndarray) -> np.ndarray:
-    """``a`` with every body's pseudo-inertia made positive definite where it is not (its
-    eigenvalues raised to a millionth of its trace), as the batch fit's prior does."""
-    from ..models.physical import params_from_pseudo_inertia, pseudo_inertia
+    """``a`` with every body that is not positive definite (not physical, or a degenerate one, which
+    has no log-Cholesky coordinates) made so, as the batch fit's prior is
+    (:func:`~dualadapt.models.physical.made_definite`)."""
+    from ..models.physical import made_definite, params_from_pseudo_inertia, pseudo_inertia
 
     J = pseudo_inertia(a)
-    w, V = np.linalg.eigh(J)
-    floor = 1e-6 * np.maximum(np.trace(J, axis1=1, axis2=2), 1e-12)[:, None]
-    if np.all(w > floor):
-        return a
-    w = np.maximum(w, floor)
-    return params_from_pseudo_inertia(V @ (w[..., None] * np.swapaxes(V, 1, 2))).reshape(-1)
+    definite = made_definite(J)
+    return a if np.array_equal(J, definite) else params_from_pseudo_inertia(definite).reshape(-1)
 
 
 def _prior_terms(a0, nb):
     r"""``(c, d)``: the log-det prior's :math:`\operatorname{tr}(J_0^{-1} J(\pi)) = c^T \pi` and
     :math:`-\log\det J = d^T \theta` per body (module docstring)."""
-    from ..models.physical import pseudo_inertia
+    from ..models.physical import made_definite, pseudo_inertia
 
-    J0 = pseudo_inertia(a0)
+    J0 = made_definite(pseudo_inertia(a0))  # (the batch fit's prior)
     unit = pseudo_inertia(np.eye(BODY_PARAMETERS))
-    c = np.concatenate([np.einsum("ij,lji->l", np.linalg.inv(J0[b] + 1e-12 * np.trace(J0[b]) * np.eye(4)), unit)
-                        for b in range(nb)])
+    c = np.concatenate([np.einsum("ij,lji->l", np.linalg.inv(J0[b]), unit) for b in range(nb)])
     d = np.tile([-8.0, -2.0, -2.0, -2.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], nb)
     return c, d
 
@@ -316,7 +317,7 @@ def replay(model, log: RobotLog, *, friction: str = "viscous_coulomb", plant_fri
         Wk = W[k]
         y = tf[k] - w0[k]
         e = y - Wk @ x
-        window.append(float(np.sqrt(np.mean(e * e))))
+        window.append(float(np.mean(e * e)))
         if k < start:
             continue
         if decay != 1.0:
@@ -335,7 +336,7 @@ def replay(model, log: RobotLog, *, friction: str = "viscous_coulomb", plant_fri
             final = x.copy()
         if k % every == 0 or k == N - 1:
             rec_t.append(t[k])
-            rec_e.append(float(np.sqrt(np.mean(np.square(window)))))
+            rec_e.append(math.sqrt(sum(window) / len(window)))
             window = []
             rec_x.append(x.copy())
             if min_pseudo_inertia_eigenvalues(x[:p]).min() <= 0:

@@ -113,6 +113,14 @@ class ExcitationLimits:
                 as_positive_vector("dq_max", self.dq_max, n), as_positive_vector("ddq_max", self.ddq_max, n))
 
 
+def _coefficient_sums(x, n, harmonics, l, smooth: float = 0.0):
+    """Per joint the bounds of ``|q - centre|``, ``|dq|`` and ``|ddq|`` of the coefficients ``x``:
+    the sums of each harmonic's amplitude, times ``l``, times ``l^2`` (module docstring)."""
+    a, b = x[:n * harmonics].reshape(n, harmonics), x[n * harmonics:].reshape(n, harmonics)
+    c = np.sqrt(a * a + b * b + smooth) / l
+    return c.sum(axis=1), (c * l).sum(axis=1), (c * l * l).sum(axis=1)
+
+
 def _as_sines(x, centre, n, harmonics, w):
     a, b = x[:n * harmonics].reshape(n, harmonics), x[n * harmonics:].reshape(n, harmonics)
     l = w * np.arange(1, harmonics + 1)
@@ -137,11 +145,9 @@ def fourier_reference(n: int, *, limits: ExcitationLimits = ExcitationLimits(), 
     w = 2 * math.pi / period
     l = w * np.arange(1, harmonics + 1)
     x = np.random.default_rng(seed).normal(size=2 * n * harmonics)
-    a, b = x[:n * harmonics].reshape(n, harmonics), x[n * harmonics:].reshape(n, harmonics)
-    c = np.hypot(a, b) / l
-    use = np.max(np.column_stack([c.sum(1) / q_range, (c * l).sum(1) / dq_max, (c * l * l).sum(1) / ddq_max]),
-                 axis=1)
-    x = np.concatenate([(a * (fill / use)[:, None]).ravel(), (b * (fill / use)[:, None]).ravel()])
+    qs, vs, acs = _coefficient_sums(x, n, harmonics, l)
+    use = np.max(np.column_stack([qs / q_range, vs / dq_max, acs / ddq_max]), axis=1)
+    x = (x.reshape(2, n, harmonics) * (fill / use)[None, :, None]).ravel()
     return _as_sines(x, centre, n, harmonics, w)
 
 
@@ -162,9 +168,7 @@ def exciting_reference(model, *, limits: ExcitationLimits = ExcitationLimits(), 
     l = w * np.arange(1, harmonics + 1)
 
     def coefficient_sums(x):
-        a, b = x[:n * harmonics].reshape(n, harmonics), x[n * harmonics:].reshape(n, harmonics)
-        c = np.sqrt(a * a + b * b + 1e-12) / l  # each harmonic's amplitude (smooth at 0)
-        return c.sum(axis=1), (c * l).sum(axis=1), (c * l * l).sum(axis=1)
+        return _coefficient_sums(x, n, harmonics, l, smooth=1e-12)  # (smooth at 0 for SLSQP)
 
     def margins(x):  # >= 0 where the limits hold
         qs, vs, acs = coefficient_sums(x)

@@ -33,7 +33,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["pseudo_inertia", "params_from_pseudo_inertia", "min_pseudo_inertia_eigenvalues",
-           "nonphysical_bodies", "from_log_cholesky", "to_log_cholesky", "BODY_PARAMETERS"]
+           "nonphysical_bodies", "made_definite", "from_log_cholesky", "to_log_cholesky", "BODY_PARAMETERS"]
 
 #: entries of one body's parameter vector
 BODY_PARAMETERS = 10
@@ -83,6 +83,18 @@ def nonphysical_bodies(params, rtol: float = 1e-9, floor: float = 0.0) -> np.nda
     J = pseudo_inertia(params)
     scale = np.maximum(np.abs(J).reshape(J.shape[0], -1).max(axis=1), max(floor, 1e-300))
     return np.flatnonzero(np.linalg.eigvalsh(J)[:, 0] < -rtol * scale)
+
+
+def made_definite(J, floor: float = 1e-6) -> np.ndarray:
+    """Pseudo-inertias ``(k, 4, 4)`` with every one whose smallest eigenvalue is at most a
+    thousandth of ``floor`` times its trace (a degenerate or impossible body) shifted by a multiple
+    of the identity up to ``floor`` times its trace; the others as they are."""
+    J = np.array(J, dtype=np.float64).reshape(-1, 4, 4)
+    for k, Jk in enumerate(J):
+        lo, tr = np.linalg.eigvalsh(Jk)[0], np.trace(Jk)
+        if lo <= 1e-3 * floor * tr:
+            J[k] = Jk + (floor * tr - min(lo, 0.0)) * np.eye(4)
+    return J
 
 
 def _upper_factor(theta) -> np.ndarray:
