@@ -156,6 +156,11 @@ class SimulationResult:
             )
         cut = lambda a: a[:keep]  # noqa: E731  (views of the freshly allocated record: no copy)
         named = layout.states
+        states = named.split(x)
+        labels = {sl.name: sl.labels for sl in named.slices}
+        controller_states = {k: v for k, v in states.items() if k not in layout.plant.names}
+        for name, (values, names) in controller.reported_states(controller_states).items():
+            states[name], labels[name] = values, names
         return cls(
             t=t,
             q=x[:, :n],
@@ -163,7 +168,7 @@ class SimulationResult:
             q_d=cut(rec.q_d), dq_d=cut(rec.dq_d), ddq_d=cut(rec.ddq_d),
             tau=cut(rec.tau), s=cut(rec.s),
             friction_estimate=cut(rec.fhat), friction=cut(rec.f),
-            states=named.split(x), state_labels={sl.name: sl.labels for sl in named.slices},
+            states=states, state_labels=labels,
             status=status, dt=dt * every, t_final=nsteps * dt, controller_name=controller.name,
             param_names=tuple(controller.model.param_names), model_params=np.asarray(controller.model.params),
             a_true=a_true, diverged_at=diverged_at, message=message,

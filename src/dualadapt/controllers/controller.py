@@ -263,6 +263,18 @@ class Controller:
                 started.update(lt.start(q, dq))
         return state.replace(**started) if started else state
 
+    def reported_states(self, states: dict) -> dict:
+        """``{name: (values, labels)}``: what the terms' states stand for, from the recorded rows
+        ``states`` (:attr:`LoweredTerm.reports`), for a result to hold beside them."""
+        out = {}
+        for lt in self.lowered:
+            if lt.reports is not None:
+                for name, (values, labels) in lt.reports(states).items():
+                    if name in states or name in out:
+                        raise ValueError(f"{self.name!r}: a term reports {name!r}, which is already a state")
+                    out[name] = (values, tuple(labels))
+        return out
+
     def state(self, **slices) -> ControllerState:
         """A controller state from every named slice (``a_hat=..., theta=...``)."""
         missing = sorted(set(self.state_layout.names) - set(slices))

@@ -91,6 +91,11 @@ class LoweredTerm:
         depend on where the arm starts (the first measurement, e.g. a filter of the momentum
         started at ``D(q0) dq0``), for :meth:`~dualadapt.Controller.initial_state`; the others keep
         their declared initial value.  Python, called once.
+    reports : callable, optional
+        ``reports(states) -> {name: (values, labels)}``: what its states stand for, computed from
+        the recorded rows of every state (``states``, by name, time-major) and added to a result
+        beside them (the physical parameters ``a_hat`` of a log-Cholesky estimate).  Python,
+        called once a run.
     """
 
     kernel: Callable
@@ -100,6 +105,7 @@ class LoweredTerm:
     values: dict = field(default_factory=dict)
     finish: Callable | None = None
     start: Callable | None = None
+    reports: Callable | None = None
     data_layout: BlockLayout = field(init=False, repr=False)
     scratch_layout: BlockLayout = field(init=False, repr=False)
     packed: np.ndarray = field(init=False, repr=False)

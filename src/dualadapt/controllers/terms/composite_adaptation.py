@@ -79,7 +79,16 @@ from ..._validate import as_gain_matrix, as_positive
 from ...layout import StateSpec
 from ..term import LoweredTerm, Term, format_gain, register_term
 from .friction_regressor import FrictionRegressor, FrictionRegressorSpec, friction_columns
-from .model_compensation import _bounds, bounds_by_name
+from .geometry import (
+    BODY_PARAMETERS,
+    body_params,
+    geometry_code,
+    log_cholesky_jacobian,
+    log_cholesky_rate,
+    natural_rate,
+    physical_estimates,
+)
+from .model_compensation import _bounds, bounds_by_name, consistent_gain, consistent_scratch, consistent_state
 
 __all__ = ["CompositeAdaptation"]
 
@@ -94,6 +103,11 @@ COLUMNS = unbound("COLUMNS")
 #: change of the arm re-opens the gain (state ``change_monitor``, data ``reset_threshold``)
 NORMALISED = unbound("NORMALISED")
 RESETTING = unbound("RESETTING")
+#: bound per term: 1 where the bodies move by the natural law (data ``body_gamma``, one per body)
+#: or by the log-Cholesky one (state ``log_cholesky`` in place of ``a_hat``, in both)
+NATURAL_LAW = unbound("NATURAL_LAW")
+LOG_CHOLESKY_LAW = unbound("LOG_CHOLESKY_LAW")
+CONSISTENT = unbound("CONSISTENT")
 #: covariance resetting: the gain is pulled back to P(0) at this many times the filter's rate
 #: while a change is detected
 RESET_RATE = 10.0
@@ -115,7 +129,13 @@ def _composite(S, d, z, dz, w, tau, fhat):
     m = p + k * n
     m1 = m + 1
     lo, hi = d.lower, d.upper
-    a, da = z.a_hat, dz.a_hat
+    if CONSISTENT:  # the physical parameters of the log-Cholesky state
+        a, da = w.a, dz.log_cholesky
+        th = z.log_cholesky
+        for o in range(0, p, BODY_PARAMETERS):
+            body_params(th, a, o, w.U, w.J)
+    else:
+        a, da = z.a_hat, dz.a_hat
     if COLUMNS:
         fh, dfh = z.friction_hat, dz.friction_hat
     else:
@@ -220,12 +240,23 @@ def _composite(S, d, z, dz, w, tau, fhat):
             i = (j - p) // k
             acc += yf[i, (j - p) % k] * s[i]
         g[j] = acc
-    for u in range(m):
+    gt = g
+    if NATURAL_LAW:  # the bodies by the natural law, the friction columns below
+        for b in range(p // BODY_PARAMETERS):
+            natural_rate(th, g, BODY_PARAMETERS * b, d.body_gamma[b, 0], da, w.U, w.J, w.V)
+    elif LOG_CHOLESKY_LAW:  # the gradient in theta: J^T g for the bodies
+        gt = w.gt
+        for o in range(0, p, BODY_PARAMETERS):
+            log_cholesky_jacobian(th, o, w.jac, o, w.U, w.J, w.V)
+            log_cholesky_rate(w.jac, g, o, gt)
+        for j in range(p, m):
+            gt[j] = g[j]
+    for u in range(p if NATURAL_LAW else 0, m):
         acc = 0.0
         for j in range(m):
-            acc -= gain[u, j] * g[j]
-        th = _theta(a, fh, u, p, k)
-        if (th >= hi[u] and acc > 0.0) or (th <= lo[u] and acc < 0.0):
+            acc -= gain[u, j] * gt[j]
+        th_u = _theta(a, fh, u, p, k)
+        if (th_u >= hi[u] and acc > 0.0) or (th_u <= lo[u] and acc < 0.0):
             acc = 0.0
         if u < p:
             da[u] = acc
@@ -239,12 +270,31 @@ def _composite(S, d, z, dz, w, tau, fhat):
             for j in range(m):
                 norm += gain[u, j] * gain[u, j]
         forget = d.forgetting * (1.0 - math.sqrt(norm) / d.gain_bound)
-        for i in range(n):
-            for j in range(m):
-                acc = 0.0
+        if LOG_CHOLESKY_LAW:  # the regressor of theta: W [J 0; 0 1]
+            Wt = w.Wt
+            for i in range(n):
                 for u in range(m):
-                    acc += (lamf * Pe[i, u] - Z[i, u]) * gain[u, j]
-                Q[i, j] = acc
+                    if u < p:
+                        o = u - u % BODY_PARAMETERS
+                        acc = 0.0
+                        for r in range(BODY_PARAMETERS):
+                            acc += (lamf * Pe[i, o + r] - Z[i, o + r]) * w.jac[o + r, u - o]
+                        Wt[i, u] = acc
+                    else:
+                        Wt[i, u] = lamf * Pe[i, u] - Z[i, u]
+            for i in range(n):
+                for j in range(m):
+                    acc = 0.0
+                    for u in range(m):
+                        acc += Wt[i, u] * gain[u, j]
+                    Q[i, j] = acc
+        else:
+            for i in range(n):
+                for j in range(m):
+                    acc = 0.0
+                    for u in range(m):
+                        acc += (lamf * Pe[i, u] - Z[i, u]) * gain[u, j]
+                    Q[i, j] = acc
         for u in range(m):
             for j in range(m):
                 acc = forget * gain[u, j]
@@ -299,6 +349,7 @@ class CompositeAdaptationSpec(BaseModel):
     anti_windup: bool = False
     normalisation: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.0
     reset_threshold: Annotated[float, Field(gt=0, allow_inf_nan=False)] | None = None
+    geometry: Literal["euclidean", "natural", "log_cholesky"] = "euclidean"
 
 
 @register_term
@@ -343,6 +394,14 @@ class CompositeAdaptation(Term):
         covariance resetting (Goodwin and Sin, *Adaptive Filtering, Prediction and Control*, 1984,
         section 3.3.4), made continuous so that the same law runs in both loops.  ``None``
         (default): off.
+    geometry : {"euclidean", "natural", "log_cholesky"}
+        How the model's estimate moves under :math:`g = \\bar Y^T s + \\kappa W^T\\varepsilon`
+        (:mod:`~dualadapt.controllers.terms.geometry`): the law above (default); the natural law
+        :math:`\\dot{\\hat J}_b = -\\gamma_b\\hat J_b S_b(g)\\hat J_b` (``gain = "constant"``,
+        ``gamma`` one per body); the log-Cholesky law, constant or least squares in each body's
+        log-Cholesky parameters, with the regressor :math:`W\\mathcal J` (``gamma`` then
+        :math:`\\Gamma_\\theta`).  The last two keep every body physical at every sample and
+        need a URDF robot's model without ``bounds``; the friction columns stay Euclidean.
 
     The filters start from the first measurement (:meth:`~dualadapt.Controller.initial_state`
     with ``q, dq``): :math:`Z(0) = \\lambda_f [P(q_0, \\dot q_0) \\mid 0 \\mid p_0]`, so that
@@ -361,6 +420,7 @@ class CompositeAdaptation(Term):
     anti_windup: bool = False
     normalisation: float = 0.0
     reset_threshold: float | None = None
+    geometry: str = "euclidean"
     kind: ClassVar[str] = "composite_adaptation"
     schema: ClassVar[type] = CompositeAdaptationSpec
     tunable: ClassVar[tuple[str, ...]] = ("gamma", "filter", "weight", "forgetting")
@@ -372,19 +432,35 @@ class CompositeAdaptation(Term):
         if self.friction is not None and not isinstance(self.friction, FrictionRegressor):
             raise TypeError(f"CompositeAdaptation.friction must be a FrictionRegressor, got "
                             f"{type(self.friction).__name__}")
+        law = geometry_code(self.geometry, "CompositeAdaptation")
+        natural, log_cholesky = law == 1, law == 2
+        if law and self.bounds is not None:
+            raise ValueError(f"CompositeAdaptation: geometry = {self.geometry!r} keeps every body physical by itself; "
+                             "bounds belong to the Euclidean law (leave them out)")
+        if natural and self.gain != "constant":
+            raise ValueError("CompositeAdaptation: the natural law has one gain per body (gain = \"constant\"); "
+                             "least squares in a physically consistent geometry is geometry = \"log_cholesky\"")
         _check_christoffel(model)
         lamf = as_positive("filter (lambda_f of the composite law's filter)", self.filter)
         kappa = float(self.weight)
         if not (math.isfinite(kappa) and kappa >= 0):
             raise ValueError(f"weight (kappa of the prediction error) must be a finite number >= 0, "
                              f"got {self.weight!r}")
-        gamma = as_gain_matrix("gamma (adaptation gain Gamma)", self.gamma, p)
+        body_gamma = None
+        if natural:
+            body_gamma = consistent_gain(self.geometry, self.gamma, model)
+            gamma = np.diag(np.repeat(body_gamma[:, 0], 10))  # (what the report shows; the law uses body_gamma)
+        elif log_cholesky:
+            gamma = consistent_gain(self.geometry, self.gamma, model)
+        else:
+            gamma = as_gain_matrix("gamma (adaptation gain Gamma)", self.gamma, p)
         fr = self.friction
         k = 0 if fr is None else fr.columns
         m = p + k * n
         P0 = np.zeros((m, m))
         P0[:p, :p] = gamma
-        states = [StateSpec("a_hat", model.params, tuple(model.param_names), freeze_when_saturated=self.anti_windup)]
+        states = [consistent_state(model, self.geometry, self.anti_windup) if law else
+                  StateSpec("a_hat", model.params, tuple(model.param_names), freeze_when_saturated=self.anti_windup)]
         lo, hi = np.full(m, -np.inf), np.full(m, np.inf)
         if self.bounds is not None:
             lo[:p], hi[:p] = _bounds(self.bounds, p)
@@ -427,16 +503,20 @@ class CompositeAdaptation(Term):
         data = {"filter": lamf, "weight": kappa, "forgetting": lam0, "gain_bound": k0,
                 **({} if fr is None else {k_: column[k_] for k_ in ("smoothing", "stribeck_velocity", "shape",
                                                                     "steepness", "offset")}),
-                "gamma": P0, "lower": lo, "upper": hi,
+                "gamma": P0, "lower": lo, "upper": hi, **({"body_gamma": body_gamma} if natural else {}),
                 **({"normalisation": nu} if nu > 0 else {}), **({"reset_threshold": rho} if rho else {})}
         scratch = {"Y": (n, p), "y0": (n,), "B": (n, p), "b0": (n,), "Yg": (n, p), "yg0": (n,),
                    "Pe": (n, m + 1), "He": (n, m + 1), "eps": (n,), "g": (m,), "va": (n,), "ra": (n,), "aa": (n,),
-                   "yf": (n, k), **({"Q": (n, m)} if least_squares else {})}
+                   "yf": (n, k), **({"Q": (n, m)} if least_squares else {}),
+                   **(consistent_scratch(p) if law else {}),
+                   **({"gt": (m,), **({"Wt": (n, m)} if least_squares else {})} if log_cholesky else {})}
         values = {"gamma": gamma, "filter": lamf, "weight": kappa, "gain": self.gain, "forgetting": lam0,
                   "gain_bound": k0, "columns": k, "initial_gain": P0, "normalisation": nu,
-                  "reset_threshold": rho}
+                  "reset_threshold": rho, "geometry": self.geometry}
         kernel, finish = (bound_template(f, LEAST_SQUARES=int(least_squares), COLUMNS=int(k),
-                                         NORMALISED=int(nu > 0), RESETTING=int(rho is not None))
+                                         NORMALISED=int(nu > 0), RESETTING=int(rho is not None),
+                                         NATURAL_LAW=int(natural), LOG_CHOLESKY_LAW=int(log_cholesky),
+                                         CONSISTENT=int(law != 0))
                           for f in (_composite, _composite_finish))
 
         def start(q, dq):
@@ -449,7 +529,8 @@ class CompositeAdaptation(Term):
             Z0[:, m] = lamf * (ym0 - yg0)
             return {"regressor_filter": Z0}
 
-        return LoweredTerm(kernel, data, tuple(states), scratch=scratch, values=values, finish=finish, start=start)
+        return LoweredTerm(kernel, data, tuple(states), scratch=scratch, values=values, finish=finish, start=start,
+                           reports=physical_estimates(model) if law else None)
 
     def describe(self, lowered: LoweredTerm) -> str:
         v = lowered.values
@@ -459,6 +540,12 @@ class CompositeAdaptation(Term):
         fr = "" if self.friction is None else " + friction columns"
         extra = (f", normalised (nu = {v['normalisation']:g})" if v["normalisation"] > 0 else "") + (
             f", gain re-opened above {v['reset_threshold']:g} relative error" if v["reset_threshold"] else "")
+        if self.geometry != "euclidean":
+            law = (f"natural law, gamma = {format_gain(np.diag(v['gamma'])[::10])} a body" if self.geometry == "natural"
+                   else f"log-Cholesky {law}")
+            return (f"composite adaptation Y a^ + y0{fr}, physically consistent ({law}; "
+                    f"{'' if self.geometry == 'natural' else 'Gamma_theta = ' + format_gain(v['gamma']) + ', '}"
+                    f"filter {v['filter']:g} rad/s, weight {v['weight']:g}{extra})")
         return (f"composite adaptation Y a^ + y0{fr} ({law}; Gamma = {format_gain(v['gamma'])}, "
                 f"filter {v['filter']:g} rad/s, weight {v['weight']:g}{extra})")
 

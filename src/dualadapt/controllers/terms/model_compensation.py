@@ -14,6 +14,14 @@ pointing out of it at its faces, and the estimate clamped into it after each ste
 anti-windup (the estimate holds while the actuator saturates).  Without ``gamma`` the estimate
 stays at the controller model's parameters: a fixed nominal model with no state.
 
+With ``geometry = "natural"`` or ``"log_cholesky"`` (a URDF robot) the same tracking gradient
+:math:`g = Y^T s` moves the estimate by the natural law
+:math:`\dot{\hat J}_b = -\gamma_b\hat J_b S_b(g)\hat J_b` of Lee, Wensing and Park, or by the
+Euclidean law in each body's log-Cholesky parameters :math:`\dot\theta = -\Gamma_\theta
+\mathcal J^T g` (Rucker and Wensing), and every body stays physical at every sample
+(:mod:`~dualadapt.controllers.terms.geometry`).  The state is then ``log_cholesky``
+(:math:`\theta`, ten a body) and a result reports ``a_hat`` :math:`= \pi(\theta)` beside it.
+
 References
 ----------
 Slotine, J.-J. E. and Li, W., "On the adaptive control of robot manipulators", IJRR 6(3), 1987.
@@ -23,23 +31,35 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Annotated, Any, ClassVar
+from typing import Annotated, Any, ClassVar, Literal
 
 import numpy as np
 from pydantic import BaseModel, Field
 
-from ..._jit import higher_order, unbound
+from ..._jit import bound_template, higher_order, unbound
 from ..._linalg import matvec_add
 from ..._schema import Gain, strict_config
 from ..._validate import as_gain_matrix, as_nonnegative, is_diagonal
 from ...layout import StateSpec
 from ..term import LoweredTerm, Term, format_gain, register_term
+from .geometry import (
+    BODY_PARAMETERS,
+    body_params,
+    consistent_gain,
+    consistent_rate,
+    consistent_scratch,
+    consistent_state,
+    geometry_code,
+    physical_estimates,
+)
 
 __all__ = ["ModelCompensation"]
 
 REGRESSOR = unbound("REGRESSOR")
 N_JOINTS = unbound("N_JOINTS")
 N_PARAMS = unbound("N_PARAMS")
+#: bound per term: 1 for the natural law, 0 for the log-Cholesky one (:func:`_consistent_model`)
+NATURAL_LAW = unbound("NATURAL_LAW")
 
 
 @higher_order
@@ -114,6 +134,37 @@ def _plain_adaptive_model(S, d, z, dz, w, tau, fhat):
         da[j] = -gamma[j] * acc
 
 
+@higher_order
+def _consistent_model(S, d, z, dz, w, tau, fhat):
+    """``tau += Y pi(theta) + y0`` and ``dz.log_cholesky``: the natural or the log-Cholesky law
+    driven by ``Y^T s`` (``d``: ``dead_zone``, ``diagonal``, ``gamma``)."""
+    n, p = N_JOINTS, N_PARAMS
+    Y, y0, a, g = w.Y, w.y0, w.a, w.g
+    th, dth = z.log_cholesky, dz.log_cholesky
+    U, J, V = w.U, w.J, w.V
+    s = S.s
+    for o in range(0, p, BODY_PARAMETERS):
+        body_params(th, a, o, U, J)
+    REGRESSOR(S.q, S.dq, S.dq_r, S.ddq_r, S.constants, Y, y0)
+    for i in range(n):
+        tau[i] += y0[i]
+    matvec_add(Y, a, 1.0, tau, n, p)
+    s_max = 0.0
+    for i in range(n):
+        if abs(s[i]) > s_max:
+            s_max = abs(s[i])
+    if s_max >= d.dead_zone:
+        for j in range(p):
+            acc = 0.0
+            for i in range(n):
+                acc += Y[i, j] * s[i]
+            g[j] = acc
+        consistent_rate(NATURAL_LAW, th, g, d.gamma, d.diagonal != 0.0, dth, w.jac, w.gt, U, J, V, p)
+    else:
+        for j in range(p):
+            dth[j] = 0.0
+
+
 def _bounds(bounds, p: int):
     try:
         lo, hi = bounds
@@ -138,6 +189,7 @@ class ModelCompensationSpec(BaseModel):
     lower: dict[str, float] | None = None
     upper: dict[str, float] | None = None
     anti_windup: bool = False
+    geometry: Literal["euclidean", "natural", "log_cholesky"] = "euclidean"
 
 
 def bounds_by_name(lower: dict | None, upper: dict | None, names) -> tuple | None:
@@ -175,8 +227,15 @@ class ModelCompensation(Term):
         ``-inf``/``inf`` leave a component free).  The estimate never leaves the box.
     anti_windup : bool
         Hold :math:`\\hat a` while the actuator clips any joint's torque.
+    geometry : {"euclidean", "natural", "log_cholesky"}
+        How the estimate moves (:mod:`~dualadapt.controllers.terms.geometry`): the paper's law
+        (default); the natural law, ``gamma`` one :math:`\\gamma_b` per body (or one for all);
+        the log-Cholesky law, ``gamma`` :math:`\\Gamma_\\theta` on each body's log-Cholesky
+        parameters.  The last two keep every body physical and need a URDF robot's model, with
+        neither ``sigma`` nor ``bounds``.
 
-    Its state is ``a_hat`` (the model's parameters, labelled by their names).
+    Its state is ``a_hat`` (the model's parameters, labelled by their names), or
+    ``log_cholesky`` with a consistent geometry (its results report ``a_hat`` beside it).
     """
 
     gamma: Any = None
@@ -184,6 +243,7 @@ class ModelCompensation(Term):
     dead_zone: float = 0.0
     bounds: Any = None
     anti_windup: bool = False
+    geometry: str = "euclidean"
     kind: ClassVar[str] = "model_compensation"
     schema: ClassVar[type] = ModelCompensationSpec
     tunable: ClassVar[tuple[str, ...]] = ("gamma",)
@@ -191,14 +251,17 @@ class ModelCompensation(Term):
     def lower(self, model) -> LoweredTerm:
         n, p = model.n_joints, model.n_params
         a0 = np.asarray(model.params, dtype=np.float64)
+        consistent = geometry_code(self.geometry, "ModelCompensation")
         if self.gamma is None:
-            if self.sigma or self.dead_zone or self.bounds is not None or self.anti_windup:
-                raise ValueError("ModelCompensation: sigma, dead_zone, bounds and anti_windup need an adaptation "
-                                 "gain gamma")
+            if self.sigma or self.dead_zone or self.bounds is not None or self.anti_windup or consistent:
+                raise ValueError("ModelCompensation: sigma, dead_zone, bounds, anti_windup and geometry need an "
+                                 "adaptation gain gamma")
             return LoweredTerm(_fixed_model, {"a": a0}, scratch={"Y": (n, p), "y0": (n,)}, values={"params": a0})
+        dead = as_nonnegative("dead_zone (of the a^ law)", self.dead_zone)
+        if consistent:
+            return self._lower_consistent(model, dead)
         gamma = as_gain_matrix("gamma (adaptation gain Gamma)", self.gamma, p)
         sigma = as_nonnegative("sigma (leakage of the a^ law)", self.sigma)
-        dead = as_nonnegative("dead_zone (of the a^ law)", self.dead_zone)
         lo, hi = (np.full(p, -np.inf), np.full(p, np.inf)) if self.bounds is None else _bounds(self.bounds, p)
         outside = np.nonzero((a0 < lo) | (a0 > hi))[0]
         if outside.size:
@@ -214,10 +277,30 @@ class ModelCompensation(Term):
                 "lower": lo, "upper": hi}
         return LoweredTerm(_adaptive_model, data, state, scratch={"Y": (n, p), "y0": (n,), "g": (p,)}, values=values)
 
+    def _lower_consistent(self, model, dead: float) -> LoweredTerm:
+        if self.sigma or self.bounds is not None:
+            raise ValueError(f"ModelCompensation: geometry = {self.geometry!r} keeps every body physical by itself; "
+                             "sigma and bounds belong to the Euclidean law (leave them out)")
+        n, p = model.n_joints, model.n_params
+        gamma = consistent_gain(self.geometry, self.gamma, model)
+        natural = self.geometry == "natural"
+        data = {"dead_zone": dead, "diagonal": float(natural or is_diagonal(gamma)), "gamma": gamma}
+        kernel = bound_template(_consistent_model, NATURAL_LAW=int(natural))
+        return LoweredTerm(kernel, data, consistent_state(model, self.geometry, self.anti_windup),
+                           scratch={"Y": (n, p), "y0": (n,), "g": (p,), **consistent_scratch(p)},
+                           values={"gamma": gamma, "dead_zone": dead, "geometry": self.geometry},
+                           reports=physical_estimates(model))
+
     def describe(self, lowered: LoweredTerm) -> str:
         v = lowered.values
         if self.gamma is None:
             return "model compensation Y a^ + y0 (fixed nominal model)"
+        if self.geometry != "euclidean":
+            law = ("natural law dJ/dt = -gamma J S J, gamma" if self.geometry == "natural"
+                   else "log-Cholesky law dtheta/dt = -Gamma J^T Y^T s, Gamma")
+            gain = format_gain(v["gamma"].ravel() if self.geometry == "natural" else v["gamma"])
+            dead = f"; dead zone |s| < {self.dead_zone:g}" if self.dead_zone else ""
+            return f"model compensation Y a^ + y0, physically consistent ({law} = {gain}{dead})"
         extra = []
         if self.sigma:
             extra.append(f"sigma = {self.sigma:g}")
