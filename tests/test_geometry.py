@@ -47,7 +47,8 @@ def test_the_body_algebra_is_the_numpy_definitions_and_their_derivatives(seed):
     dth = np.empty(10)
     G.natural_rate(th, g, 0, 0.7, dth, U, J, V)
     h = 1e-6
-    dJ = (pseudo_inertia(from_log_cholesky(th + h * dth))[0] - pseudo_inertia(from_log_cholesky(th - h * dth))[0]) / (2 * h)
+    J_of = lambda t: pseudo_inertia(from_log_cholesky(t))[0]  # noqa: E731
+    dJ = (J_of(th + h * dth) - J_of(th - h * dth)) / (2 * h)
     Jhat = pseudo_inertia(a)[0]
     np.testing.assert_allclose(dJ, -0.7 * Jhat @ S @ Jhat, atol=1e-7 * np.abs(dJ).max())
     # the Jacobian d pi / d theta against central differences, and J^T g
