@@ -25,7 +25,7 @@ def _composite(name="composite", **kw):
 
 
 def _run(plant, c, t_final=20.0, dt=1e-3):
-    res = da.simulate(plant, c, REF, t_final=t_final, dt=dt, q0=Q0, dq0=DQ0)
+    res = da.simulate(plant, c, REF, t_final=t_final, dt=dt, q0=Q0, dq0=DQ0, sparse_every=1)  # (every row)
     assert res.status == da.Status.OK, res.status
     return res
 
@@ -259,7 +259,8 @@ def test_composite_runs_on_a_urdf_robot_and_its_filter_identity_holds():
                       name="composite")
     panda, p = sc.plant.model, sc.plant.model.n_params
     # frictionless and from rest: the identity is exact (friction would need its columns)
-    res = da.simulate(da.Plant(panda), c, sc.reference, t_final=0.3, dt=1e-3, q0=sc.q0, dq0=np.zeros(7))
+    res = da.simulate(da.Plant(panda), c, sc.reference, t_final=0.3, dt=1e-3, q0=sc.q0, dq0=np.zeros(7),
+                      sparse_every=1)
     assert res.status == da.Status.OK
     for k in (100, 299):
         W = _filtered(panda, res, k, 10.0, p)

@@ -28,7 +28,8 @@ def test_step_api_gives_the_simulator_trajectory_step_for_step(name):
     plant = da.Plant(ARM, FRICTION, actuator=da.Actuator([120.0, 60.0]))
     sensor = da.Sensor(q_noise=1e-3, dq_noise=1e-2, seed=7)
     period = 2e-3
-    res = da.simulate(plant, c, REF, t_final=0.4, dt=1e-3, q0=[0.5, 0.5], control_period=period, sensor=sensor)
+    res = da.simulate(plant, c, REF, t_final=0.4, dt=1e-3, q0=[0.5, 0.5], control_period=period, sensor=sensor,
+                      sparse_every=1)  # (the least-squares gain at every row too)
     assert res.ok and res.t.shape == (201,)
     noise = sensor.noise(len(res.t), 2)
     rt = RealTimeController(c, period, reference=REF, torque_limit=[120.0, 60.0])

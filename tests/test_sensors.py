@@ -145,7 +145,7 @@ def test_a_normalised_prediction_error_still_learns_and_shrinks_the_gain_less():
         assert res.ok
         assert np.linalg.norm(res.states["a_hat"][-1] - ARM.params) / np.linalg.norm(ARM.params) < 1e-2
     # the gain shrinks by kappa / m^2 P W^T W P: less where the regressor is large
-    kept = {nu: np.trace(r.states["gain"][-1]) for nu, r in runs.items()}
+    kept = {nu: np.trace(r.gain[-1]) for nu, r in runs.items()}
     assert kept[1e-2] > 1.05 * kept[0.0]
     with pytest.raises(ValueError, match="normalisation"):
         _composite(normalisation=-1.0)

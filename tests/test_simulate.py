@@ -30,14 +30,18 @@ def test_every_controller_runs_on_every_model(model, controller_name):
     assert res.ok, res.message
     assert res.t.shape == (1001,) and res.q.shape == (1001, 2)
     for spec in c.state_specs:  # every term's state, by name, time-major in its shape
-        assert res.states[spec.name].shape == (1001,) + spec.shape
-        np.testing.assert_array_equal(res.states[spec.name][0], spec.initial)
+        held = res.sparse_states if spec.sparse else res.states  # (a large one at every 100th row)
+        assert held[spec.name].shape == ((11,) if spec.sparse else (1001,)) + spec.shape
+        np.testing.assert_array_equal(held[spec.name][0], spec.initial)
+    if res.sparse_states:
+        np.testing.assert_array_equal(res.sparse_t, res.t[::100])
     for name, arr in res.columns().items():
         assert np.all(np.isfinite(arr)), name
     np.testing.assert_allclose(res.t[-1], 1.0)
     # the recorded torque is the controller's output at the recorded state
     k = 500
-    state = c.state(**{name: res.states[name][k] for name in c.state_layout.names})
+    state = c.state(**{name: res.states[name][k] if name in res.states else res.sparse_states[name][k // 100]
+                       for name in c.state_layout.names})
     out = c.output(res.q[k], res.dq[k], state, res.q_d[k], res.dq_d[k], res.ddq_d[k])
     np.testing.assert_allclose(out.tau, res.tau[k], rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(out.s, res.s[k], rtol=1e-12, atol=1e-12)

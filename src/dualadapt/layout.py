@@ -50,6 +50,10 @@ class StateSpec:
         A box the state is kept in (projection after every integrator step; default unbounded).
     freeze_when_saturated : bool
         Anti-windup: the state stops changing while the actuator clips any joint's torque.
+    sparse : bool
+        A large internal state (a least-squares gain): a run records it at every
+        ``sparse_every``-th recorded row and the last (:func:`~dualadapt.simulate`, default
+        :data:`SPARSE_EVERY`), not at every row, and a result holds it in ``sparse_states``.
     """
 
     name: str
@@ -58,6 +62,7 @@ class StateSpec:
     lower: np.ndarray | None = None
     upper: np.ndarray | None = None
     freeze_when_saturated: bool = False
+    sparse: bool = False
 
     def __post_init__(self):
         if not isinstance(self.name, str) or not _NAME.match(self.name) or self.name in RESERVED_NAMES:
@@ -83,6 +88,7 @@ class StateSpec:
         for name, value in (("initial", init), ("labels", labels), ("lower", lo), ("upper", hi)):
             object.__setattr__(self, name, value)
         object.__setattr__(self, "freeze_when_saturated", bool(self.freeze_when_saturated))
+        object.__setattr__(self, "sparse", bool(self.sparse))
 
     @property
     def shape(self) -> tuple[int, ...]:
@@ -287,13 +293,41 @@ def _block_name_ok(name) -> bool:
     return isinstance(name, str) and _BLOCK_NAME.match(name) is not None
 
 
+#: a sparse state is recorded at every this many recorded rows (and the last) by default
+SPARSE_EVERY = 100
+
+
 @dataclass(frozen=True)
 class ClosedLoopLayout:
-    """``x = [q, dq, plant parts' states, controller terms' states]`` (module docstring)."""
+    """``x = [q, dq, plant parts' states, controller terms' states]`` (module docstring);
+    ``sparse``: the names of the controller's states a run may record sparsely."""
 
     n: int
     plant: StateLayout
     controller: StateLayout
+    sparse: tuple[str, ...] = ()
+
+    def recorded(self, sparse: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """``(dense, sparse)``: the indices of ``x`` recorded at every row and those of the sparse
+        states (empty where ``sparse`` is false: every entry then at every row)."""
+        if not (sparse and self.sparse):
+            return np.arange(self.size, dtype=np.int64), np.zeros(0, dtype=np.int64)
+        keep = np.ones(self.size, dtype=bool)
+        for name in self.sparse:
+            sl = self.controller[name]
+            keep[sl.start:sl.stop] = False
+        idx = np.arange(self.size, dtype=np.int64)
+        return idx[keep], np.concatenate([idx[self.controller[name].start:self.controller[name].stop]
+                                          for name in self.controller.names if name in self.sparse])
+
+    def recorded_states(self, sparse: bool = True) -> tuple[StateLayout, StateLayout]:
+        """The named slices of a dense recorded row (beyond ``q, dq``) and of a sparse one."""
+        if not (sparse and self.sparse):
+            return self.states, StateLayout()
+        dense = [sl for sl in self.states.slices if sl.name not in self.sparse]
+        thin = [sl for sl in self.controller.slices if sl.name in self.sparse]
+        return (StateLayout.of([(sl.name, sl.shape, sl.labels) for sl in dense], 2 * self.n),
+                StateLayout.of([(sl.name, sl.shape, sl.labels) for sl in thin]))
 
     @property
     def size(self) -> int:
@@ -318,4 +352,4 @@ def closed_loop_layout(n: int, plant_states, controller_states) -> ClosedLoopLay
     clash = set(plant.names) & set(controller.names)
     if clash:
         raise ValueError(f"the plant and the controller both have a state named {sorted(clash)}")
-    return ClosedLoopLayout(n, plant, controller)
+    return ClosedLoopLayout(n, plant, controller, tuple(s.name for s in controller_states if s.sparse))

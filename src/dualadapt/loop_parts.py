@@ -14,7 +14,7 @@ import numpy as np
 from ._jit import helper
 from .metrics import step_accumulators
 
-__all__ = ["Record", "state_status", "measure", "hold_one_sample"]
+__all__ = ["Record", "state_status", "measure", "hold_one_sample", "record_state", "sparse_rows"]
 
 
 class Record(NamedTuple):
@@ -33,19 +33,57 @@ class Record(NamedTuple):
     every: np.ndarray
     acc: np.ndarray
     clock: np.ndarray
+    #: the entries of the state recorded at every row (``x`` holds them), and the sparse ones
+    #: (``xs`` holds them at every ``sparse_every[0]``-th row and the last)
+    dense: np.ndarray
+    sparse: np.ndarray
+    xs: np.ndarray
+    sparse_every: np.ndarray
 
     def series(self) -> tuple:
         """The time-major arrays (a row each recorded step)."""
         return self[:8]
 
     @staticmethod
-    def allocate(steps: int, n: int, nx: int, every: int = 1, step: float = 1.0) -> "Record":
-        """For a run of ``steps`` steps of ``step`` (a multiple of ``every``)."""
+    def allocate(steps: int, n: int, nx: int, every: int = 1, step: float = 1.0, dense=None, sparse=None,
+                 sparse_every: int = 1) -> "Record":
+        """For a run of ``steps`` steps of ``step`` (a multiple of ``every``), the state's entries
+        ``dense`` at every row (default all) and ``sparse`` at every ``sparse_every``-th."""
         rows = steps // every + 1
         z = lambda: np.empty((rows, n))  # noqa: E731
         acc, clock = step_accumulators(n, step, steps * step)
-        return Record(np.empty((rows, nx)), z(), z(), z(), z(), z(), z(), z(), np.array([every], dtype=np.int64),
-                      acc, clock)
+        dense = np.arange(nx, dtype=np.int64) if dense is None else np.asarray(dense, dtype=np.int64)
+        sparse = np.zeros(0, dtype=np.int64) if sparse is None else np.asarray(sparse, dtype=np.int64)
+        return Record(np.empty((rows, dense.shape[0])), z(), z(), z(), z(), z(), z(), z(),
+                      np.array([every], dtype=np.int64), acc, clock, dense, sparse,
+                      np.empty((sparse_rows(rows, sparse_every) if sparse.size else 0, sparse.shape[0])),
+                      np.array([sparse_every], dtype=np.int64))
+
+
+def sparse_rows(rows: int, every: int) -> int:
+    """Rows of a sparse record of ``rows`` rows: every ``every``-th and the last."""
+    last = rows - 1
+    return last // every + 1 + (1 if last % every else 0)
+
+
+@helper
+def record_state(k, x, R):
+    """Row ``k``'s state: the dense entries into ``R.x[k]``, the sparse ones into their row of
+    ``R.xs`` where ``k`` is a multiple of ``R.sparse_every`` or the last row."""
+    Rx, dense, sparse = R.x, R.dense, R.sparse
+    if dense.shape[0] == x.shape[0]:
+        for j in range(x.shape[0]):
+            Rx[k, j] = x[j]
+    else:
+        for j in range(dense.shape[0]):
+            Rx[k, j] = x[dense[j]]
+    if sparse.shape[0] > 0:
+        every = R.sparse_every[0]
+        last = Rx.shape[0] - 1
+        if k % every == 0 or k == last:
+            row = k // every if k % every == 0 else R.xs.shape[0] - 1
+            for j in range(sparse.shape[0]):
+                R.xs[row, j] = x[sparse[j]]
 
 
 @helper

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import csv
 import enum
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -101,11 +101,15 @@ class SimulationResult:
     #: where ``record_every > 1``: ``(accumulators, steps, step)`` of the metrics taken over every
     #: step in the loop (:func:`dualadapt.metrics.metrics_from_steps`)
     step_metrics: tuple | None = None
+    #: the controller's sparse states (:attr:`~dualadapt.layout.StateSpec.sparse`) by name, at
+    #: the times ``sparse_t`` (every ``sparse_every``-th row and the last)
+    sparse_states: dict = field(default_factory=dict)
+    sparse_t: np.ndarray | None = None
 
     def __post_init__(self):
         for name in ("t", "q", "dq", "q_d", "dq_d", "ddq_d", "tau", "s", "friction_estimate", "friction"):
             getattr(self, name).setflags(write=False)
-        for arr in self.states.values():
+        for arr in (*self.states.values(), *self.sparse_states.values()):
             arr.setflags(write=False)
 
     def __getattr__(self, name: str):
@@ -115,11 +119,15 @@ class SimulationResult:
         states = self.__dict__.get("states")
         if states is not None and name in states:
             return states[name]
+        sparse = self.__dict__.get("sparse_states") or {}
+        if name in sparse:
+            return sparse[name]
         raise AttributeError(f"{type(self).__name__} has no attribute or state {name!r}"
-                             + (f"; its states are {list(states)}" if states is not None else ""))
+                             + (f"; its states are {list(states) + list(sparse)}" if states is not None else ""))
 
     @classmethod
-    def from_record(cls, rec, rows, status, *, dt, layout, plant, controller, divergence_bound, every: int = 1):
+    def from_record(cls, rec, rows, status, *, dt, layout, plant, controller, divergence_bound, every: int = 1,
+                    sparse_every: int = 1):
         """The result of a loop that ran ``rows`` steps of ``dt`` (recording every ``every``-th
         into ``rec``) and ended with ``status``."""
         nsteps = (rec.x.shape[0] - 1) * every
@@ -155,9 +163,16 @@ class SimulationResult:
                 f"(bound {divergence_bound:g}); data kept up to t = {t[-1]:.4g} s"
             )
         cut = lambda a: a[:keep]  # noqa: E731  (views of the freshly allocated record: no copy)
-        named = layout.states
+        named, thin = layout.recorded_states(sparse_every > 1)
         states = named.split(x)
         labels = {sl.name: sl.labels for sl in named.slices}
+        sparse_states, sparse_t = {}, None
+        if thin.names:  # every sparse_every-th row of those kept, and the last
+            rows_kept = np.arange(keep)
+            at = rows_kept[(rows_kept % sparse_every == 0) | (rows_kept == rec.x.shape[0] - 1)]
+            slots = np.where(at % sparse_every == 0, at // sparse_every, rec.xs.shape[0] - 1)
+            sparse_states = thin.split(rec.xs[slots])
+            sparse_t = t[at]
         controller_states = {k: v for k, v in states.items() if k not in layout.plant.names}
         for name, (values, names) in controller.reported_states(controller_states).items():
             states[name], labels[name] = values, names
@@ -168,7 +183,7 @@ class SimulationResult:
             q_d=cut(rec.q_d), dq_d=cut(rec.dq_d), ddq_d=cut(rec.ddq_d),
             tau=cut(rec.tau), s=cut(rec.s),
             friction_estimate=cut(rec.fhat), friction=cut(rec.f),
-            states=states, state_labels=labels,
+            states=states, state_labels=labels, sparse_states=sparse_states, sparse_t=sparse_t,
             status=status, dt=dt * every, t_final=nsteps * dt, controller_name=controller.name,
             param_names=tuple(controller.model.param_names), model_params=np.asarray(controller.model.params),
             a_true=a_true, diverged_at=diverged_at, message=message,

@@ -32,8 +32,8 @@ from ._linalg import all_finite
 from ._validate import as_positive, as_vector, as_whole
 from .controllers.controller import Controller, ControllerState
 from .controllers.law import N_JOINTS, LawWork, control_law, controller_step, project
-from .layout import closed_loop_layout, stacked
-from .loop_parts import Record, hold_one_sample, measure, state_status
+from .layout import SPARSE_EVERY, closed_loop_layout, stacked
+from .loop_parts import Record, hold_one_sample, measure, record_state, state_status
 from .metrics import accumulate_step
 from .plant import Plant, PlantWork, plant_acceleration, plant_bindings, plant_friction
 from .result import SimulationResult, Status
@@ -74,10 +74,9 @@ def closed_loop_rhs(t, new_t, x, dx, PD, r, L, W, P):
 @helper
 def record_row(k, x, P, R):
     """Row ``k`` of the record: the state and the signals of this step."""
-    Rx, Rqd, Rdqd, Rddqd, Rtau, Rs, Rfhat, Rf = R.x, R.q_d, R.dq_d, R.ddq_d, R.tau, R.s, R.fhat, R.f
+    Rqd, Rdqd, Rddqd, Rtau, Rs, Rfhat, Rf = R.q_d, R.dq_d, R.ddq_d, R.tau, R.s, R.fhat, R.f
     q_d, dq_d, ddq_d, tau, s, fhat, F = P.q_d, P.dq_d, P.ddq_d, P.tau, P.s, P.fhat, P.F
-    for j in range(x.shape[0]):
-        Rx[k, j] = x[j]
+    record_state(k, x, R)
     for i in range(tau.shape[0]):
         Rqd[k, i] = q_d[i]
         Rdqd[k, i] = dq_d[i]
@@ -260,6 +259,7 @@ def simulate(
     delay: bool = False,
     sensor: Sensor | None = None,
     record_every: int = 1,
+    sparse_every: int = SPARSE_EVERY,
     loop_with: tuple[Controller, ...] = (),
 ) -> SimulationResult:
     """Simulate ``plant`` under ``controller`` tracking ``reference`` from ``t = 0`` to ``t_final``.
@@ -294,6 +294,12 @@ def simulate(
         (it must divide their number); the metrics are still taken over every step, accumulated
         in the loop (:func:`~dualadapt.metrics.accumulate_step`), and equal those of a full
         record.
+    sparse_every : int
+        The controller's sparse states (:attr:`~dualadapt.layout.StateSpec.sparse`: the
+        least-squares gain of composite adaptation and its regressor filter, ``m^2`` and
+        ``n (m + 1)`` numbers a sample) are recorded at every ``sparse_every``-th recorded row and
+        the last, into ``result.sparse_states`` (times ``result.sparse_t``); 1 records them at
+        every row, in ``result.states`` with the others.
     loop_with : tuple of Controller
         Controllers to compile into one loop with ``controller`` (which is added where it is not
         among them): one compiled loop then serves each of them, its law chosen at run time
@@ -326,6 +332,7 @@ def simulate(
         raise ValueError("a torque-rate limit (Actuator.rate_limit) limits the change from one sample to the next: "
                          "give control_period (a digital controller)")
     record_every = as_whole("record_every", record_every)
+    sparse_every = as_whole("sparse_every", sparse_every)
     if sampled:
         control_period = as_positive("control_period", control_period)
         nsub = int(round(control_period / dt))
@@ -367,7 +374,7 @@ def simulate(
                                period=control_period, x0=x0, layout=layout, divergence_bound=divergence_bound,
                                noise=noise,
                                velocity_mode=sensor.mode, coef=sensor.coefficients(control_period, n), delay=delay,
-                               record_every=record_every)
+                               record_every=record_every, sparse_every=sparse_every)
     work = LawWork.allocate(n, controller.scratch_size)
     pwork = PlantWork.allocate(n, layout.plant.size)
     pdata = plant.data()
@@ -380,7 +387,8 @@ def simulate(
     if len(members) > 1:
         law = chosen(law, index)
     if not sampled:
-        rec = Record.allocate(nsteps, n, x0.shape[0], record_every, dt)
+        rec = Record.allocate(nsteps, n, x0.shape[0], record_every, dt, *layout.recorded(sparse_every > 1),
+                              sparse_every)
         loop = instantiate(simulate_loop, bindings, compiled)
         code, rows = loop(x0.copy(), 0.0, dt, nsteps, divergence_bound, pdata, reference.data, law,
                           work, pwork, np.zeros((5, x0.shape[0])), rec)
@@ -392,7 +400,8 @@ def simulate(
             sensor.coefficients(control_period, n), np.zeros(n), np.zeros(n), np.zeros(3 * n), np.zeros(n),
             np.zeros(controller.n_states),
         )
-        rec = Record.allocate(nsamples, n, x0.shape[0], record_every, control_period)
+        rec = Record.allocate(nsamples, n, x0.shape[0], record_every, control_period,
+                              *layout.recorded(sparse_every > 1), sparse_every)
         loop = instantiate(sampled_loop, bindings, compiled)
         code, rows = loop(x0.copy(), 0.0, dt, nsub, nsamples, divergence_bound, pdata, reference.data,
                           law, work, pwork, np.zeros((6, x0.shape[0])), rec, sdata)
@@ -404,4 +413,5 @@ def simulate(
     return SimulationResult.from_record(
         rec, rows, Status.from_code(int(code)), dt=step, layout=layout,
         plant=plant, controller=controller, divergence_bound=divergence_bound, every=record_every,
+        sparse_every=sparse_every,
     )

@@ -28,7 +28,7 @@ import numpy as np
 from .._jit import higher_order, instantiate, jit_enabled, unbound
 from ..controllers.law import LawWork, controller_step, law_views, pack_law, work_views
 from ..friction.model import flat_kernel
-from ..loop_parts import Record, hold_one_sample, measure, state_status
+from ..loop_parts import Record, hold_one_sample, measure, sparse_rows, state_status
 from ..metrics import accumulate_step, step_accumulators
 from ..plant import event_row
 from ..result import SimulationResult, Status
@@ -43,14 +43,15 @@ PLANT_FRICTION = unbound("PLANT_FRICTION")
 
 @higher_order
 def mujoco_sample(k, t, period, qpos, qvel, act, x, pe, LF, LI, B, nw, r, friction, event_times, limit, noise,
-                  flags, coef, bound, every, REC, SCRATCH, ctrl, acc, clock):
+                  flags, coef, bound, every, REC, SCRATCH, ctrl, acc, clock, dense, sparse, XS, sparse_every):
     """One control sample: ``x = [q, dq, z_plant, z]`` from ``qpos, qvel``, MuJoCo's activations
     ``act`` (the plant's friction state, ``x[2 n:pe]``: LuGre's bristles) and the controller state; returns
     the state's status (0 good, 1 not finite, 2 beyond ``bound``); on 0 it has recorded the
     sample (``x, q_d, dq_d, ddq_d, tau, s, fhat, F`` end to end) as row ``k // every`` of ``REC``
     where ``every`` divides ``k`` (else in ``SCRATCH``), accumulated its metrics when ``every > 1``
     (:func:`~dualadapt.metrics.accumulate_step`), written the torque to ``ctrl`` and the next
-    controller state to ``x``.
+    controller state to ``x``.  Of ``x`` the row holds the entries ``dense``; the entries
+    ``sparse`` go into their row of ``XS`` at every ``sparse_every``-th recorded row and the last.
 
     ``B`` holds the law's work (``nw`` entries of term scratch), then ``q_d, dq_d, ddq_d, tau,
     s, fhat, F, qm, dqm`` (``n`` each), the velocity estimator's state (``3 n``), ``held`` and
@@ -90,9 +91,14 @@ def mujoco_sample(k, t, period, qpos, qvel, act, x, pe, LF, LI, B, nw, r, fricti
     kept = k % every == 0
     R = REC if kept else SCRATCH
     row = k // every if kept else 0
-    for j in range(nx):
-        R[row, j] = x[j]
-    c = nx
+    nd = dense.shape[0]
+    for j in range(nd):
+        R[row, j] = x[dense[j]]
+    if kept and sparse.shape[0] > 0 and (row % sparse_every == 0 or row == REC.shape[0] - 1):
+        slot = row // sparse_every if row % sparse_every == 0 else XS.shape[0] - 1
+        for j in range(sparse.shape[0]):
+            XS[slot, j] = x[sparse[j]]
+    c = nd
     for part in range(7):
         src = B[o + part * n:o + (part + 1) * n]
         for i in range(n):
@@ -123,7 +129,8 @@ def _native_friction(mj, d, F):
 
 @higher_order
 def mujoco_samples(k0, k1, first, nsub, engine, stop, period, qpos, qvel, act, x, pe, LF, LI, B, nw, r, friction,
-                   event_times, limit, noise, flags, coef, bound, every, REC, SCRATCH, ctrl, acc, clock):
+                   event_times, limit, noise, flags, coef, bound, every, REC, SCRATCH, ctrl, acc, clock, dense, sparse,
+                   XS, sparse_every):
     """Samples ``k0 .. k1 - 1`` of the loop (:func:`mujoco_sample`), MuJoCo stepped ``nsub`` times
     before each, from the sample before it, with the torque held (``engine = [mj_step, model,
     data]`` addresses), except before ``k0`` unless ``first``.
@@ -139,7 +146,8 @@ def mujoco_samples(k0, k1, first, nsub, engine, stop, period, qpos, qvel, act, x
                 if stop[0] != 0:
                     return k, 1
         c = mujoco_sample(k, k * period, period, qpos, qvel, act, x, pe, LF, LI, B, nw, r, friction, event_times,
-                          limit, noise, flags, coef, bound, every, REC, SCRATCH, ctrl, acc, clock)
+                          limit, noise, flags, coef, bound, every, REC, SCRATCH, ctrl, acc, clock, dense, sparse, XS,
+                          sparse_every)
         if c != 0:
             return k, c
     return k1, 0
@@ -160,7 +168,7 @@ def _ends(events, nsamples: int, period: float, pace: bool):
 
 def simulate_mujoco(plant, controller, reference, *, nsub: int, nsamples: int, dt: float, period: float,
                     x0: np.ndarray, layout, divergence_bound: float, noise, velocity_mode: int, coef: np.ndarray,
-                    delay: bool, record_every: int = 1) -> SimulationResult:
+                    delay: bool, record_every: int = 1, sparse_every: int = 1) -> SimulationResult:
     """Run the sampled-data loop of :func:`dualadapt.simulate.simulate` on MuJoCo (its arguments
     already checked there).  With ``record_every > 1`` one sample in that many is recorded and the
     metrics of every sample are accumulated (:func:`dualadapt.metrics.accumulate_step`).
@@ -188,7 +196,6 @@ def simulate_mujoco(plant, controller, reference, *, nsub: int, nsamples: int, d
     nz = controller.n_states
     B = np.zeros(LawWork.size(n, nw) + 13 * n + 2 * nz)
     F_slot = B[LawWork.size(n, nw) + 6 * n:LawWork.size(n, nw) + 7 * n]
-    nx = x0.shape[0]
     x = x0.copy()  # [q, dq, z_plant, z]: the plant's friction state is MuJoCo's (its activations)
     pe = 2 * n + layout.plant.size
     act = d.act
@@ -196,11 +203,15 @@ def simulate_mujoco(plant, controller, reference, *, nsub: int, nsamples: int, d
         raise ValueError(f"the MuJoCo model has {act.shape[0]} activations, the plant {pe - 2 * n} friction states")
     act[:] = x0[2 * n:pe]
     every = record_every
-    REC = np.empty((nsamples // every + 1, nx + 7 * n))
+    dense, sparse = layout.recorded(sparse_every > 1)
+    nd = dense.shape[0]
+    REC = np.empty((nsamples // every + 1, nd + 7 * n))
     SCRATCH = np.empty((1, REC.shape[1]))  # (the samples that are not recorded)
-    cols = [slice(0, nx)] + [slice(nx + i * n, nx + (i + 1) * n) for i in range(7)]
+    XS = np.empty((sparse_rows(REC.shape[0], sparse_every) if sparse.size else 0, sparse.shape[0]))
+    cols = [slice(0, nd)] + [slice(nd + i * n, nd + (i + 1) * n) for i in range(7)]
     acc, clock = step_accumulators(n, period, nsamples * period)
-    rec = Record(*(REC[:, c] for c in cols), np.array([every], dtype=np.int64), acc, clock)
+    rec = Record(*(REC[:, c] for c in cols), np.array([every], dtype=np.int64), acc, clock, dense, sparse, XS,
+                 np.array([sparse_every], dtype=np.int64))
     flags = np.array([velocity_mode, int(bool(delay)), int(exact)], dtype=np.int64)
     engine = engine_addresses(m, d, exact and compiled)
     compiled_steps = engine[0] != 0
@@ -223,7 +234,8 @@ def simulate_mujoco(plant, controller, reference, *, nsub: int, nsamples: int, d
                 _native_friction(mj, d, F_slot)
             done, c = samples(k0, end + 1, k0 > 0 and compiled_steps, nsub, engine, stop, period, qpos, qvel,
                               act, x, pe, LF, LI, B, nw, ref_data, friction, event_times, limit, noise, flags,
-                              coef, divergence_bound, every, REC, SCRATCH, ctrl, acc, clock)
+                              coef, divergence_bound, every, REC, SCRATCH, ctrl, acc, clock, dense, sparse, XS,
+                              sparse_every)
             if c != 0:
                 code, rows = int(c), int(done)
                 break
@@ -239,7 +251,7 @@ def simulate_mujoco(plant, controller, reference, *, nsub: int, nsamples: int, d
     rows = max(rows, 1)
     result = SimulationResult.from_record(rec, rows, Status.from_code(code), dt=period, layout=layout,
                                           plant=plant, controller=controller, divergence_bound=divergence_bound,
-                                          every=every)
+                                          every=every, sparse_every=sparse_every)
     if hooks.warnings:
         result = dataclasses.replace(result, message=f"{result.message}; MuJoCo: {hooks.warnings[0]}")
     return result

@@ -36,6 +36,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .._version import __version__
+from ..layout import SPARSE_EVERY
 from ..metrics import METRIC_NAMES, Metrics, compute_metrics
 from ..result import SimulationResult
 from ..scenario import Scenario
@@ -153,7 +154,15 @@ def _rows_and_columns(scenario: Scenario, names):
     rows = int(round(scenario.t_final / scenario.record_step)) + 1
     n = scenario.plant.n_joints
     plant_states = sum(spec.size for spec in scenario.plant.state_specs)
-    return rows, [1 + 9 * n + scenario.controller(name).n_states + plant_states for name in names]
+    return rows, [1 + 9 * n + _recorded_states(scenario.controller(name)) + plant_states for name in names]
+
+
+def _recorded_states(c) -> float:
+    """Values a row of a run records of the controller's states, on average: the sparse ones at
+    one row in :data:`~dualadapt.layout.SPARSE_EVERY`, and what its terms report beside them."""
+    sparse = sum(s.size for s in c.state_specs if s.sparse)
+    reported = sum(c.model.n_params for lt in c.lowered if lt.reports is not None)
+    return c.n_states - sparse + sparse / SPARSE_EVERY + reported
 
 
 #: bytes a ``run`` holds per recorded value (8, about 3.2 times over) and for the process itself

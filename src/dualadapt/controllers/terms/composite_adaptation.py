@@ -56,6 +56,9 @@ it refuses a model whose ``C`` is not the Christoffel form (the paper's printed 
 States, in order: ``a_hat`` (the model's parameters), ``friction_hat`` (with ``friction``), ``gain``
 (:math:`P_\theta`, least squares only), ``regressor_filter`` (:math:`Z`, ``n x (m + 1)``) and
 ``torque_filter`` (:math:`\tau_f`, the filtered applied torque: after the actuator's clipping).
+The gain and the regressor filter (:math:`m^2` and :math:`n(m + 1)` numbers: 7,056 and 595 on
+the Panda with friction columns) are sparse states: a run records them at every 100th row and
+the last (``simulate(sparse_every=...)``), in ``result.sparse_states``.
 
 References
 ----------
@@ -484,9 +487,9 @@ class CompositeAdaptation(Term):
         if not (math.isfinite(lam0) and lam0 >= 0):
             raise ValueError(f"forgetting (lambda_0) must be a finite number >= 0, got {self.forgetting!r}")
         if least_squares:
-            states.append(StateSpec("gain", P0, freeze_when_saturated=self.anti_windup))
+            states.append(StateSpec("gain", P0, freeze_when_saturated=self.anti_windup, sparse=True))
         labels = tuple(f"{i + 1}_{j + 1}" for i in range(n) for j in range(m + 1))
-        states.append(StateSpec("regressor_filter", np.zeros((n, m + 1)), labels))
+        states.append(StateSpec("regressor_filter", np.zeros((n, m + 1)), labels, sparse=True))
         states.append(StateSpec("torque_filter", np.zeros(n)))
         nu = float(self.normalisation)
         if not (math.isfinite(nu) and nu >= 0):
