@@ -50,6 +50,10 @@ def test_benchmark_baselines_agree_on_the_answer():
         for v in data["dynamics_check"].values():
             assert v["states"] == 20 and max(v["worst"].values()) <= 1e-12
         assert "compiled rigid-body dynamics against Pinocchio" in text and "panda 20 s run, dual" in text
+        gs = data["geometry_step_us"]  # the step of each adaptive law, the natural law's extra cost beside it
+        assert set(gs["us"]) == {"slotine_li_euclidean", "slotine_li_natural", "slotine_li_log_cholesky",
+                                 "composite_ls_euclidean", "composite_ls_log_cholesky"}
+        assert all(v > 0 for v in gs["us"].values()) and "natural law over the Euclidean gradient law" in text
     rt = data["realtime"]  # the harness's runs: every cycle, nothing allocated
     assert "two_link_dual" in rt and all(v["cycles"] == 200 and v["status"] == 0 and v["allocations_per_step"] == 0
                                          and v["p50_us"] <= v["max_us"] for v in rt.values())

@@ -52,6 +52,13 @@ def format_report(data: dict) -> str:
                          f"(x{su['panda_dual_callbacks'] / su['panda_dual']:.1f}), the law from compiled code "
                          f"{su['panda_law_callbacks']:.1f} us, of which the regressor's two Pinocchio calls "
                          f"{calls:.1f} us")
+    gs = data.get("geometry_step_us")
+    if gs:
+        us, extra = gs["us"], gs["natural_over_euclidean_us"]
+        lines += ["", f"  Panda step API by adaptive law (best of {gs['rounds']} alternated rounds of {gs['steps']}): "
+                  + ", ".join(f"{k} {v:.1f} us" for k, v in us.items()),
+                  f"  natural law over the Euclidean gradient law: {extra:+.1f} us "
+                  f"(target at most +{gs['target_us']:.0f} us{_met(extra <= gs['target_us'])})"]
     dc = data.get("dynamics_check")
     if dc:
         tg = data["targets"]["dynamics_check_rel"]
@@ -91,6 +98,10 @@ def format_report(data: dict) -> str:
                   f"{st['learning_warm_cache_s']:.0f} s with it filled (target: {tg['learning_study_s']:.0f} s)",
                   f"  tune paper --controller dual --trials 200: {st['tune_200_trials_s']:.0f} s "
                   f"(target: {tg['tune_200_trials_s']:.0f} s)"]
+        if "panda_learning_s" in st:
+            want = tg.get("panda_learning_s", 600.0)
+            lines.append(f"  study learning --robot panda (12 runs of 60 s, 300 starts of 20 s): "
+                         f"{st['panda_learning_s']:.0f} s (target: {want:.0f} s{_met(st['panda_learning_s'] <= want)})")
     if data.get("mujoco"):
         lines += format_mujoco(data["mujoco"])
     if data.get("realtime"):

@@ -21,6 +21,7 @@ from ..paper import paper_scenario
 from ..simulate import simulate
 from .dynamics import TARGET as DYNAMICS_TARGET
 from .dynamics import dynamics_checks
+from .geometry import GEOMETRY_TARGET_US, geometry_step_costs
 from .identification import identification_benchmark
 from .mujoco import mujoco_benchmarks
 from .realtime import realtime_benchmarks
@@ -342,8 +343,9 @@ def _montecarlo(samples: int, rounds: int = 3) -> dict:
 
 def _studies() -> dict:
     """The long commands end to end in fresh processes: ``dualadapt study learning`` with an empty
-    compilation cache (a first run) and again with the cache that run filled, and ``dualadapt
-    tune paper --controller dual --trials 200`` (with the cache filled: its loop is the paper's)."""
+    compilation cache (a first run) and again with the cache that run filled, ``dualadapt
+    tune paper --controller dual --trials 200`` (with the cache filled: its loop is the paper's),
+    and with the robots extra ``dualadapt study learning --robot panda``."""
     out = {}
     with tempfile.TemporaryDirectory(prefix="dualadapt-bench-studies-") as d:
         env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(d) / "cache"))
@@ -353,6 +355,13 @@ def _studies() -> dict:
             "tune_200_trials_s": ["tune", "paper", "--controller", "dual", "--trials", "200", "--out",
                                   str(Path(d) / "tune")],
         }
+        try:
+            import pinocchio  # noqa: F401
+
+            commands["panda_learning_s"] = ["study", "learning", "--robot", "panda", "--out",
+                                            str(Path(d) / "learning-panda")]
+        except ImportError:
+            pass
         for key, args in commands.items():
             t0 = time.perf_counter()
             subprocess.run([sys.executable, "-m", "dualadapt", *args], env=env, check=True, capture_output=True)
@@ -362,12 +371,14 @@ def _studies() -> dict:
 
 def run_benchmarks(*, repeat: int = 7, numpy_seconds: float = 2.0, cold: bool = True, mc_samples: int = 0,
                    studies: bool = False, mujoco: bool = True, dynamics_states: int = 10000,
-                   realtime_seconds: float = 60.0, identification: bool = True, gaz_log=None) -> dict:
+                   realtime_seconds: float = 60.0, identification: bool = True, gaz_log=None,
+                   geometry: bool = True) -> dict:
     """Run every benchmark; returns a JSON-ready dict (see :func:`format_report`).
     ``dynamics_states``: random states of the compiled dynamics' check against Pinocchio, per
     robot (0 skips it); ``realtime_seconds``: each real-time harness run (0 skips them);
     ``identification``: ``dualadapt identify`` and ``replay`` on a simulated log, and on
-    ``gaz_log`` (the real Panda log, converted) where given."""
+    ``gaz_log`` (the real Panda log, converted) where given; ``geometry``: the Panda's step for
+    each adaptive law (:mod:`dualadapt.bench.geometry`)."""
     sc = paper_scenario()
     rows: list[Row] = []
     warm = {}
@@ -415,6 +426,7 @@ def run_benchmarks(*, repeat: int = 7, numpy_seconds: float = 2.0, cold: bool = 
                     [j.rms_error_second_half for j in compute_metrics(res).joints],
                     note="1 kHz control, plant RK4 at 0.5 ms"))
     step_us = _step_cost(sc, c)
+    geometry_info = geometry_step_costs() if geometry else None
 
     mc_info = _montecarlo(mc_samples) if mc_samples else None
     studies_info = _studies() if studies else None
@@ -445,6 +457,7 @@ def run_benchmarks(*, repeat: int = 7, numpy_seconds: float = 2.0, cold: bool = 
         ],
         "cold": cold_info,
         "step_api_us": step_us,
+        "geometry_step_us": geometry_info,
         "montecarlo": mc_info,
         "studies": studies_info,
         "mujoco": mujoco_info,
@@ -455,7 +468,8 @@ def run_benchmarks(*, repeat: int = 7, numpy_seconds: float = 2.0, cold: bool = 
                     "panda_run_s": {"dual": 0.4, "ctc": 0.25}, "dynamics_check_rel": DYNAMICS_TARGET,
                     "montecarlo_1000_samples_2_workers_s": 30.0, "montecarlo_speedup_2_workers": 1.8,
                     "montecarlo_sample_overhead": 0.10, "learning_study_s": 120.0,
-                    "tune_200_trials_s": 60.0},
+                    "tune_200_trials_s": 60.0, "panda_learning_s": 600.0,
+                    "natural_over_euclidean_step_us": GEOMETRY_TARGET_US},
         "reference": reference,
         "fused_dual": fused,
     }

@@ -226,33 +226,56 @@ def drift_cmd(out, t_final, seed, overwrite):
 
 
 @study_group.command("learning")
+@click.option("--robot", type=click.Choice(["paper", "panda"]), default="paper", show_default=True,
+              help="The paper's two-link arm, or the 7-joint Panda with the friction of Gaz et al. (needs the "
+                   "robots extra).")
 @click.option("--out", type=click.Path(path_type=Path), default=None,
               help="Folder to write (default results/learning-<timestamp>/); must not exist.")
-@click.option("--t-final", type=FiniteRange(min=2.0), default=20.0, show_default=True,
-              help="Simulated time of each run, s.")
+@click.option("--t-final", type=FiniteRange(min=2.0), default=None,
+              help="Simulated time of each run, s (default 20 for the paper's arm, 60 for the Panda).")
+@click.option("--runs", type=click.IntRange(min=1, max=10_000), default=100, show_default=True,
+              help="The Panda: Monte-Carlo starts of 20 s per law.")
 @click.option("--workers", type=click.IntRange(min=1), default=None,
               help="Processes to run on (default: every CPU this process may use).")
 @click.option("--overwrite", is_flag=True, help="Replace an existing output folder.")
-def learning_cmd(out, t_final, workers, overwrite):
-    """Which law learns the arm and its friction: the gradient (Slotine-Li) and dual laws against
-    composite adaptation and friction columns, on the paper's reference and an exciting one, with
-    and without friction, in a realistic digital loop with LuGre friction, from 19- and 16-bit
-    encoders, switched on in motion, and through a payload change.  Writes learning.json,
-    learning.md, the figures and report.html."""
+def learning_cmd(robot, out, t_final, runs, workers, overwrite):
+    """Which law learns the arm and its friction.  The paper's arm: the gradient (Slotine-Li) and
+    dual laws against composite adaptation and friction columns, on the paper's reference and an
+    exciting one, with and without friction, in a realistic digital loop with LuGre friction, from
+    19- and 16-bit encoders, switched on in motion, and through a payload change; writes
+    learning.json, learning.md, the figures and report.html.  The Panda: the Euclidean,
+    log-Cholesky and natural laws (composite and gradient), with exact velocity and from a 19-bit
+    encoder, and each gradient law from --runs perturbed starts; writes learning.json,
+    learning.md and identifiable.png."""
     try:
         import matplotlib  # noqa: F401
 
-        from ..learning.report import format_table
+        from ..learning.report import format_panda_table, format_table
         from ..learning.study import run_learning_study
     except ImportError:
         bad_input("the study draws figures: pip install 'dualadapt[plot]'")
+    if robot == "panda":
+        try:
+            import pinocchio  # noqa: F401
+        except ImportError:
+            bad_input("the Panda study needs Pinocchio: pip install 'dualadapt[robots]'")
     if out is None:
-        out = Path("results") / f"learning-{time.strftime('%Y%m%d-%H%M%S')}"
+        out = Path("results") / f"learning-{robot + '-' if robot != 'paper' else ''}{time.strftime('%Y%m%d-%H%M%S')}"
     if out.exists() and not overwrite:
         bad_input(f"--out {out} exists; choose another folder or pass --overwrite")
     check_out(out)
     t0 = time.perf_counter()
-    doc = run_learning_study(out, t_final=t_final, workers=workers or available_cpus(), overwrite=overwrite,
-                             progress=lambda msg: click.echo(msg, err=True))
+    progress = lambda msg: click.echo(msg, err=True)  # noqa: E731
+    workers = workers or available_cpus()
+    if robot == "panda":
+        from ..learning.panda import run_panda_study
+
+        doc = run_panda_study(out, t_final=60.0 if t_final is None else t_final, runs=runs, workers=workers,
+                              overwrite=overwrite, progress=progress)
+        click.echo(format_panda_table(doc), nl=False)
+        click.echo(f"wrote {out / 'learning.json'} ({time.perf_counter() - t0:.0f} s)")
+        return
+    doc = run_learning_study(out, t_final=20.0 if t_final is None else t_final, workers=workers,
+                             overwrite=overwrite, progress=progress)
     click.echo(format_table(doc), nl=False)
     click.echo(f"wrote {out / 'report.html'} ({time.perf_counter() - t0:.0f} s)")

@@ -120,7 +120,7 @@ def excite_cmd(scenario, out, harmonics, period, q_range, dq_max, ddq_max, frict
     import numpy as np
 
     from ..config import dumps
-    from ..learning.excitation import ExcitationLimits, condition_number, exciting_reference
+    from ..learning.excitation import ExcitationLimits, condition_number, exciting_reference, structural_rank
 
     if out.exists() and not overwrite:
         bad_input(f"--out {out} exists; choose another file or pass --overwrite")
@@ -134,14 +134,15 @@ def excite_cmd(scenario, out, harmonics, period, q_range, dq_max, ddq_max, frict
     samples = max(200, int(20 * horizon))
     centre = sc.reference.sample(np.linspace(0.0, horizon, samples))[0].mean(axis=0)
     limits = ExcitationLimits(centre=centre, q_range=q_range, dq_max=dq_max, ddq_max=ddq_max)
-    before = condition_number(model, sc.reference, period=horizon, samples=samples, friction=friction)
+    rank = structural_rank(model, friction=friction)
+    before = condition_number(model, sc.reference, period=horizon, samples=samples, friction=friction, rank=rank)
     click.echo(f"optimising {2 * model.n_joints * harmonics} Fourier coefficients ...", err=True)
     try:
         ref, _ = exciting_reference(model, limits=limits, harmonics=harmonics, period=period, friction=friction,
                                     seed=seed)
     except ValueError as exc:  # (limits no reference meets)
         bad_input(str(exc))
-    after = condition_number(model, ref, period=horizon, samples=samples, friction=friction)
+    after = condition_number(model, ref, period=horizon, samples=samples, friction=friction, rank=rank)
     q, dq, _ = ref(0.0)
     doc = dict(doc, name=f"{doc['name']}-exciting",
                reference={"kind": "sum_of_sines", "amplitudes": ref.amplitudes.tolist(),
@@ -158,7 +159,9 @@ def excite_cmd(scenario, out, harmonics, period, q_range, dq_max, ddq_max, frict
         tmp.unlink(missing_ok=True)
         click.echo(f"error: cannot write {out}: {exc.strerror or exc}", err=True)
         sys.exit(EXIT_ENVIRONMENT)
-    what = "stacked regressor" + (" with friction columns" if friction else "")
+    columns = model.n_params + (2 * model.n_joints if friction else 0)
+    what = "stacked regressor" + (" with friction columns" if friction else "") + (
+        f" over the {rank} of its {columns} directions a motion can excite" if rank < columns else "")
     click.echo(f"condition number of the {what} over {horizon:g} s: {sc.reference.describe()}: {before:.4g}; "
                f"exciting reference: {after:.4g}")
     click.echo(f"wrote {out}")
@@ -192,8 +195,10 @@ def excite_cmd(scenario, out, harmonics, period, q_range, dq_max, ddq_max, frict
 @click.option("--gaz-log", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
               help="Also identify and replay the real Panda log of Gaz et al. (converted to .npz by "
                    "docs/scripts/gaz_log.py; docs/identification.md).")
+@click.option("--no-geometry", is_flag=True,
+              help="Skip the Panda's step API for each adaptive law (Euclidean, natural, log-Cholesky).")
 def bench_cmd(repeat, json_path, no_cold, mc_samples, baseline, rounds, ab_samples, realtime_seconds, studies,
-              no_identification, gaz_log):
+              no_identification, gaz_log, no_geometry):
     """Time the simulator against a NumPy loop, solve_ivp and two hand-written numba loops (the
     calibration loop and the fused dual law), measured in the same run."""
     from ..bench.compare import check_checkout, compare_checkouts, format_comparison
@@ -208,7 +213,8 @@ def bench_cmd(repeat, json_path, no_cold, mc_samples, baseline, rounds, ab_sampl
     except ValueError as err:
         bad_input(str(err))
     data = run_benchmarks(repeat=repeat, cold=not no_cold, mc_samples=mc_samples, studies=studies,
-                          realtime_seconds=realtime_seconds, identification=not no_identification, gaz_log=gaz_log)
+                          realtime_seconds=realtime_seconds, identification=not no_identification, gaz_log=gaz_log,
+                          geometry=not no_geometry)
     click.echo(format_report(data))  # first: a failed write below does not lose the figures
     if baseline is not None:
         data["comparison"] = compare_checkouts(baseline, rounds=rounds, repeat=repeat, cold=not no_cold,

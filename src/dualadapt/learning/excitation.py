@@ -44,7 +44,8 @@ from ..controllers.law import size_bindings
 from ..controllers.terms.friction_regressor import friction_columns
 from ..trajectories import SumOfSines, Trajectory
 
-__all__ = ["stacked_regressor", "condition_number", "exciting_reference", "fourier_reference", "ExcitationLimits"]
+__all__ = ["stacked_regressor", "condition_number", "structural_rank", "exciting_reference", "fourier_reference",
+           "ExcitationLimits"]
 
 REGRESSOR = unbound("REGRESSOR")
 N_JOINTS = unbound("N_JOINTS")
@@ -90,12 +91,39 @@ def stacked_regressor(model, reference: Trajectory, *, period: float, samples: i
     return out
 
 
+def structural_rank(model, *, friction: bool = False, seed: int = 0) -> int:
+    """The rank of the regressor over random states: how many combinations of the parameters any
+    motion can excite (the robot's base parameters; 43 of the Panda's 70, all 4 of the paper's
+    arm), the friction columns included with ``friction``."""
+    n, p = model.n_joints, model.n_params
+    k = 2 if friction else 0
+    m = 4 * (p + k * n) // n + 20
+    rng = np.random.default_rng(seed)
+    Q, DQ, DDQ = (np.ascontiguousarray(rng.uniform(-np.pi, np.pi, (m, n)) if j == 0 else rng.normal(size=(m, n)))
+                  for j in range(3))
+    out = np.empty((m * n, p + k * n))
+    fn = instantiate(_stack, (("REGRESSOR", model.kernels.regressor),) + size_bindings(model),
+                     model.compiled and jit_enabled())
+    fn(Q, DQ, DDQ, np.require(model.constants, np.float64, "C"), 0.01, k, np.empty((n, p)), np.empty(n),
+       np.empty(2), out)
+    model.raise_kernel_error()
+    scale = np.linalg.norm(out, axis=0)
+    scale[scale == 0] = 1.0
+    sv = np.linalg.svd(out / scale, compute_uv=False)
+    return int(np.sum(sv > 1e-9 * sv[0]))
+
+
 def condition_number(model, reference: Trajectory, *, period: float, samples: int = 200,
-                     friction: bool = False) -> float:
-    """:math:`\\kappa(\\Phi)` of :func:`stacked_regressor` (``inf`` where a direction is not excited)."""
+                     friction: bool = False, rank: int | None = None) -> float:
+    """:math:`\\kappa(\\Phi)` of :func:`stacked_regressor` over the directions a motion can excite:
+    :math:`\\sigma_1/\\sigma_r` with :math:`r` the :func:`structural_rank` (all of them where every
+    parameter is identifiable; ``inf`` where one of those directions is not excited); ``rank``: that
+    rank where known."""
     sv = np.linalg.svd(stacked_regressor(model, reference, period=period, samples=samples, friction=friction),
                        compute_uv=False)
-    return float(sv[0] / sv[-1]) if sv[-1] > sv[0] * 1e-14 else math.inf
+    r = structural_rank(model, friction=friction) if rank is None else rank
+    low = sv[min(r, sv.shape[0]) - 1]
+    return float(sv[0] / low) if low > sv[0] * 1e-14 else math.inf
 
 
 @dataclass(frozen=True)
@@ -174,9 +202,11 @@ def exciting_reference(model, *, limits: ExcitationLimits = ExcitationLimits(), 
         qs, vs, acs = coefficient_sums(x)
         return np.concatenate([1 - qs / q_range, 1 - vs / dq_max, 1 - acs / ddq_max])
 
+    rank = structural_rank(model, friction=friction)
+
     def cost(x):
         ref = _as_sines(x, centre, n, harmonics, w)
-        k = condition_number(model, ref, period=period, samples=samples, friction=friction)
+        k = condition_number(model, ref, period=period, samples=samples, friction=friction, rank=rank)
         return math.log(k) if math.isfinite(k) else 50.0
 
     rng = np.random.default_rng(seed)
@@ -198,4 +228,4 @@ def exciting_reference(model, *, limits: ExcitationLimits = ExcitationLimits(), 
                          f"|dq| <= {shown(dq_max)} rad/s, |ddq| <= {shown(ddq_max)} rad/s^2 over a {period:g} s "
                          "period): widen them, or lengthen the period")
     ref = _as_sines(best[1], centre, n, harmonics, w)
-    return ref, condition_number(model, ref, period=period, samples=samples, friction=friction)
+    return ref, condition_number(model, ref, period=period, samples=samples, friction=friction, rank=rank)

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["write_report", "format_table", "verdicts"]
+__all__ = ["write_report", "format_table", "format_panda_table", "panda_figure", "verdicts"]
 
 _LABELS = {
     "slotine_li": "Slotine-Li (gradient)",
@@ -103,20 +103,72 @@ def _fmt(x, spec=".3g"):
 
 def format_table(doc: dict) -> str:
     """The metrics table (Markdown), one row per case and controller."""
-    lines = ["| case | controller | param error (end) | Fv, Fc learnt (per joint) | friction curve RMS error "
-             "[N m] | 2nd-half RMS e [rad] |", "|---|---|---|---|---|---|"]
+    lines = ["| case | controller | param error (end) | identifiable | non-physical samples | torque prediction "
+             "(held out) | Fv, Fc learnt (per joint) | friction curve RMS error [N m] | 2nd-half RMS e [rad] |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for cn, case in doc["cases"].items():
         for name, r in case["controllers"].items():
             if r["status"] != "ok":
-                lines.append(f"| {cn} | {name} | {r['status']} | | | |")
+                lines.append(f"| {cn} | {name} | {r['status']} | | | | | | |")
                 continue
             fp = "-" if r["friction_params"] is None else "; ".join(
-                f"{fv:.3f}, {fc:.3f}" for fv, fc in r["friction_params"])
+                ", ".join(f"{x:.3f}" for x in row) for row in r["friction_params"])
             fe = "-" if r["friction_curve_rms_error"] is None else ", ".join(
                 f"{x:.3f}" for x in r["friction_curve_rms_error"])
             e2 = ", ".join(f"{x:.2e}" for x in r["rms_error_second_half"])
-            lines.append(f"| {cn} | {name} | {_fmt(r['param_error_final'], '.2e')} | {fp} | {fe} | {e2} |")
+            lines.append(f"| {cn} | {name} | {_fmt(r['param_error_final'], '.2e')} | "
+                         f"{_fmt(r.get('param_error_identifiable_final'), '.2e')} | "
+                         f"{_fmt(r.get('nonphysical_fraction'), '.1%')} | "
+                         f"{_fmt(r.get('torque_prediction_error'), '.2e')} | {fp} | {fe} | {e2} |")
     return "\n".join(lines) + "\n"
+
+
+def format_panda_table(doc: dict) -> str:
+    """The Panda study's tables (Markdown): per case and law the identifiable error, the friction
+    amplitudes' errors, the non-physical samples and the held-out torque; then the Monte-Carlo."""
+    lines = [f"Panda (panda-gaz), {doc['t_final']:g} s, every body of the start moved by up to "
+             f"{doc['start_spread']:.0%}.", "",
+             "| case | controller | identifiable error | friction amplitudes, worst error | non-physical samples | "
+             "torque prediction (held out) | 2nd-half RMS e, worst joint [rad] |", "|---|---|---|---|---|---|---|"]
+    for cn, case in doc["cases"].items():
+        for name, r in case["controllers"].items():
+            if r["status"] != "ok":
+                lines.append(f"| {cn} | {name} | {r['status']} | | | | |")
+                continue
+            amp = [row[1] for row in r["friction_error"]] if r.get("friction_error") else None
+            worst = "-" if not amp else f"{max(abs(x) for x in amp):.1%}"
+            lines.append(f"| {cn} | {name} | {r['param_error_identifiable_final']:.2e} | {worst} | "
+                         f"{r['nonphysical_fraction']:.1%} | {r['torque_prediction_error']:.2e} | "
+                         f"{max(r['rms_error_second_half']):.2e} |")
+    lines += ["", "| law (Monte-Carlo, gradient form) | starts | completed | with a non-physical body | "
+              "non-physical samples |", "|---|---|---|---|---|"]
+    for law, m in doc["montecarlo"].items():
+        frac = "-" if m["nonphysical_fraction"] is None else f"{m['nonphysical_fraction']:.1%}"
+        lines.append(f"| {law} ({m['t_final']:g} s) | {m['runs']} | {m['runs_completed']} | {m['runs_nonphysical']} | "
+                     f"{frac} |")
+    return "\n".join(lines) + "\n"
+
+
+def panda_figure(tmp: Path, results: dict) -> None:
+    """``identifiable.png`` / ``.svg``: each law's error in the identifiable directions over time,
+    one panel per case."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(len(results), 1, figsize=(8, 2.6 * len(results) + 0.8), sharex=True)
+    axes = np.atleast_1d(axes)
+    for ax, (cn, by_name) in zip(axes, results.items()):
+        for k, (name, r) in enumerate(by_name.items()):
+            if r.get("identifiable"):
+                ax.semilogy(r["identifiable"]["t"], r["identifiable"]["error"], lw=1.2, color=f"C{k}",
+                            ls="-" if name.startswith("composite") else "--", label=name)
+        ax.set_title(cn.replace("_", " "), fontsize=9)
+        ax.set_ylabel(r"$\|\bar Y(\hat a - a)\| \,/\, \|\bar Y a\|$", fontsize=8)
+        ax.grid(True, which="both", alpha=0.3)
+    axes[-1].set_xlabel("time $t$ [s]")
+    _publish(fig, axes[0], tmp, "identifiable", top=0.7)
 
 
 def verdicts(doc: dict) -> list[str]:

@@ -32,8 +32,11 @@ distance of the learnt friction curve from the plant's steady-state curve over t
 reference visits (every controller with a friction estimate), the relative error of each
 parameter at the end (``param_bias``: the norm hides which way each goes), the error in the
 directions the reference identifies (``param_error_identifiable_final``: the rigid-body torque
-the estimate mispredicts along the reference, relative, :func:`identifiable_error`), the time to come back
-within 1 % after a payload (``reconverge_s``), and the second-half RMS error.
+the estimate mispredicts along the reference, relative, :func:`identifiable_error`), the fraction of
+recorded samples outside the physical set (``nonphysical_fraction``, :func:`nonphysical_rows`), the
+relative error of the torque the final estimate predicts over 5 s of the reference after the run
+(``torque_prediction_error``), the time to come back within 1 % after a payload
+(``reconverge_s``), and the second-half RMS error.
 """
 
 from __future__ import annotations
@@ -58,6 +61,7 @@ from ..controllers.terms.friction_regressor import friction_columns
 from ..friction import LuGre, NoFriction, ViscousCoulomb
 from ..fuzzy import FuzzyBasis
 from ..models import PAPER_PHYSICAL, TwoLinkArm
+from ..models.physical import BODY_PARAMETERS, pseudo_inertia
 from ..plant import Plant
 from ..plant_parts import PlantEvent
 from ..sensors import Sensor
@@ -65,7 +69,8 @@ from ..simulate import simulate
 from ..trajectories import Sinusoid, Trajectory
 from .excitation import condition_number, exciting_reference
 
-__all__ = ["CASES", "CONTROLLERS", "run_learning_study", "Case"]
+__all__ = ["CASES", "CONTROLLERS", "run_learning_study", "Case", "learning_metrics", "nonphysical_rows",
+           "torque_prediction_error", "identifiable_error"]
 
 CASES = ("sin", "sin_friction", "exciting", "exciting_friction", "realistic", "encoder", "encoder16",
          "moving_start", "payload")
@@ -199,13 +204,44 @@ def identifiable_error(model, reference: Trajectory, t_final: float, a_hat: np.n
     return float(np.linalg.norm(Y @ (a_hat - a)) / np.linalg.norm(Y @ a))
 
 
-def run_one(case: Case, name: str, t_final: float) -> dict:
-    """One run, reduced to what the study reports (the time series it plots, subsampled)."""
-    c = controller(name, case, t_final)
-    kw = dict(t_final=t_final, dt=case.dt, q0=case.q0, dq0=np.zeros(2) if case.dq0 is None else case.dq0)
-    if case.control_period is not None:
-        kw.update(control_period=case.control_period, sensor=case.sensor)
-    res = simulate(case.plant, c, case.reference, **kw)
+def nonphysical_rows(a_hat: np.ndarray, param_names=None) -> np.ndarray:
+    """Per recorded row of the estimate ``a_hat`` (``(N, p)``), whether it is outside the physical
+    set: a body whose pseudo-inertia is not positive semi-definite (ten parameters a body), or for
+    the paper's arm ``[alpha, beta, eps, eta]`` an inertia matrix that is not positive definite
+    for every ``q`` (:math:`\\beta > 0`, :math:`\\beta(\\alpha - \\beta) > \\epsilon^2 + \\eta^2`)."""
+    a = np.asarray(a_hat, dtype=np.float64)
+    if param_names is not None and tuple(param_names) == ("alpha", "beta", "eps", "eta"):
+        alpha, beta, eps, eta = a.T
+        return ~((beta > 0) & (beta * (alpha - beta) > eps * eps + eta * eta))
+    J = pseudo_inertia(a.reshape(-1, BODY_PARAMETERS))
+    scale = np.abs(J).reshape(J.shape[0], -1).max(axis=1)
+    bad = np.linalg.eigvalsh(J)[:, 0] < -1e-9 * scale
+    return bad.reshape(a.shape[0], -1).any(axis=1)
+
+
+def torque_prediction_error(case, c: Controller, res, t_final: float, a: np.ndarray, horizon: float = 5.0,
+                            points: int = 501) -> float:
+    r"""The relative error of the torque the final estimate predicts over the ``horizon`` seconds
+    of the reference after the run (a stretch it did not learn on),
+    :math:`\lVert \hat\tau - \tau\rVert / \lVert\tau\rVert` stacked over ``points`` times: the rigid
+    body :math:`Y(q_d, \dot q_d, \dot q_d, \ddot q_d)\,\hat a + y_0` plus the learnt friction,
+    against the plant's parameters ``a`` and its steady-state friction."""
+    t = np.linspace(t_final, t_final + horizon, points)
+    q, dq, ddq = case.reference.sample(t)
+    model = case.plant.model
+    Y = [model.regressor(q[k], dq[k], dq[k], ddq[k]) for k in range(points)]
+    rigid_hat = np.stack([Yk @ res.final_params + y0 for Yk, y0 in Y])
+    rigid = np.stack([Yk @ a + y0 for Yk, y0 in Y])
+    friction = np.stack([case.plant.friction_model.steady_state(row) for row in dq])
+    learnt = learnt_friction(c, res, dq)
+    predicted = rigid_hat + (0.0 if learnt is None else learnt)
+    true = rigid + friction
+    return float(np.linalg.norm(predicted - true) / np.linalg.norm(true))
+
+
+def learning_metrics(case, c: Controller, res, t_final: float, friction_truth=None) -> dict:
+    """What the study reports of one run (the time series it plots, subsampled); ``friction_truth``
+    (per joint, the coefficients the friction columns should learn) gives ``friction_error``."""
     a = case.plant.model.params
     in_force = np.tile(a, (len(res.t), 1))  # the parameters in force at each time
     for ev in case.plant.events:
@@ -217,23 +253,44 @@ def run_one(case: Case, name: str, t_final: float) -> dict:
     out = {"status": "ok" if res.ok else res.message, "t": res.t[::step].tolist(), "param_error": err[::step].tolist()}
     if not res.ok:
         return dict(out, param_error_final=None, param_error_identifiable_final=None, param_bias=None,
-                    reconverge_s=None, friction_params=None,
-                    friction_curve_rms_error=None, rms_error_second_half=None, curve=None)
+                    nonphysical_fraction=None, torque_prediction_error=None, reconverge_s=None, friction_params=None,
+                    friction_error=None, friction_curve_rms_error=None, rms_error_second_half=None, curve=None,
+                    identifiable=None)
     v = _visited(case.reference, t_final)
     truth = np.stack([case.plant.friction_model.steady_state(row) for row in v])
     curve = learnt_friction(c, res, v)
     half = res.t >= t_final / 2
+    friction = res.states["friction_hat"][-1] if "friction_hat" in res.states else None
+    rows = np.arange(0, len(res.t), step)
+    ident = [identifiable_error(case.plant.model, case.reference, t_final, res.a_hat[k], in_force[k], points=201)
+             for k in rows[:: max(1, len(rows) // 40)]]
     return dict(
         out,
         param_error_final=float(err[-1]),
         param_error_identifiable_final=identifiable_error(case.plant.model, case.reference, t_final, res.a_hat[-1], a),
         param_bias=[None if ai == 0 else float((ah - ai) / abs(ai)) for ah, ai in zip(res.a_hat[-1], a)],
+        nonphysical_fraction=float(nonphysical_rows(res.a_hat, res.param_names).mean()),
+        torque_prediction_error=torque_prediction_error(case, c, res, t_final, a),
         reconverge_s=_reconverge(res.t, err, case),
-        friction_params=(res.states["friction_hat"][-1].tolist() if "friction_hat" in res.states else None),
+        friction_params=None if friction is None else friction.tolist(),
+        friction_error=(None if friction is None or friction_truth is None else
+                        [[None if ti == 0 else float((fi - ti) / abs(ti)) for fi, ti in zip(f_row, t_row)]
+                         for f_row, t_row in zip(friction.tolist(), friction_truth)]),
         friction_curve_rms_error=(None if curve is None else np.sqrt(np.mean((curve - truth) ** 2, axis=0)).tolist()),
         rms_error_second_half=np.sqrt(np.mean(res.e[half] ** 2, axis=0)).tolist(),
         curve=None if curve is None else {"v": v.tolist(), "learnt": curve.tolist(), "true": truth.tolist()},
+        identifiable={"t": res.t[rows[:: max(1, len(rows) // 40)]].tolist(), "error": ident},
     )
+
+
+def run_one(case: Case, name: str, t_final: float) -> dict:
+    """One run, reduced to what the study reports."""
+    c = controller(name, case, t_final)
+    kw = dict(t_final=t_final, dt=case.dt, q0=case.q0, dq0=np.zeros(2) if case.dq0 is None else case.dq0)
+    if case.control_period is not None:
+        kw.update(control_period=case.control_period, sensor=case.sensor)
+    res = simulate(case.plant, c, case.reference, **kw)
+    return learning_metrics(case, c, res, t_final)
 
 
 def run_learning_study(out, *, t_final: float = 20.0, workers: int = 1, overwrite: bool = False,
@@ -256,8 +313,9 @@ def run_learning_study(out, *, t_final: float = 20.0, workers: int = 1, overwrit
     runs = {cn: {} for cn in CASES}
     for (label, _, (case, name, _)), r in zip(jobs, done):
         runs[case.name][name] = r
-    keys = ("param_error_final", "param_error_identifiable_final", "param_bias", "reconverge_s", "friction_params",
-            "friction_curve_rms_error", "rms_error_second_half", "status")
+    keys = ("param_error_final", "param_error_identifiable_final", "param_bias", "nonphysical_fraction",
+            "torque_prediction_error", "reconverge_s", "friction_params", "friction_curve_rms_error",
+            "rms_error_second_half", "status")
     doc = {
         "t_final": t_final,
         "condition_number": {"sin": kappa_sin, "exciting": kappa},

@@ -264,16 +264,16 @@ def natural_rate(th, g, o, gamma, dth, U, S, X):
     for i in range(4):
         S[i, i] *= 0.5
     # dU = U M (upper triangular), then the parameters' rates
-    e = U[3, 3]
+    inv_e = math.exp(-th[o])  # (1 / U[3, 3], and no division: an overflow is a NaN the loop reports)
     da = S[3, 3]
     dth[o] = da
     for i in range(3):
         dth[o + 1 + i] = S[i, i] - da
-    dth[o + 4] = (_upper_product(U, S, 0, 1) - da * U[0, 1]) / e
-    dth[o + 5] = (_upper_product(U, S, 1, 2) - da * U[1, 2]) / e
-    dth[o + 6] = (_upper_product(U, S, 0, 2) - da * U[0, 2]) / e
+    dth[o + 4] = (_upper_product(U, S, 0, 1) - da * U[0, 1]) * inv_e
+    dth[o + 5] = (_upper_product(U, S, 1, 2) - da * U[1, 2]) * inv_e
+    dth[o + 6] = (_upper_product(U, S, 0, 2) - da * U[0, 2]) * inv_e
     for i in range(3):
-        dth[o + 7 + i] = (_upper_product(U, S, i, 3) - da * U[i, 3]) / e
+        dth[o + 7 + i] = (_upper_product(U, S, i, 3) - da * U[i, 3]) * inv_e
 
 
 @helper(inline=True)
