@@ -552,3 +552,18 @@ def test_a_callbacks_exception_is_recognised_where_python_names_no_object():
     assert _ours(args(ours))
     assert not _ours(args(theirs))  # (a frame of this test file)
     assert not _ours(args(ours, "Exception ignored in: <function __del__>"))  # (not a ctypes callback)
+
+
+def test_a_sparse_state_is_recorded_sparsely_with_mujoco_as_the_plant_too():
+    from dualadapt.config import load_scenario
+
+    sc, _ = load_scenario("paper-mujoco")
+    arm = da.TwoLinkArm.paper()
+    c = da.Controller(arm.with_params(0.7 * arm.params), (da.CompositeAdaptation(gamma=10.0), da.SlidingFeedback(50.0)),
+                      lam=5.0, name="ls")
+    kw = dict(t_final=1.0, dt=sc.dt, q0=sc.q0, control_period=sc.control_period)
+    thin = da.simulate(sc.plant, c, sc.reference, **kw)
+    full = da.simulate(sc.plant, c, sc.reference, sparse_every=1, **kw)
+    assert thin.ok and set(thin.sparse_states) == {"gain", "regressor_filter"}
+    np.testing.assert_array_equal(thin.gain, full.gain[::100])
+    np.testing.assert_array_equal(thin.a_hat, full.a_hat)

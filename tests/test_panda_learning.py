@@ -28,7 +28,9 @@ def study(tmp_path_factory):
 def test_the_panda_study_writes_the_layout_it_promises(study):
     out, doc = study
     assert sorted(p.name for p in out.iterdir()) == ["identifiable.png", "identifiable.svg", "learning.json",
-                                                     "learning.md"]
+                                                     "learning.md", "report.html"]
+    page = (out / "report.html").read_text()
+    assert "<table>" in page and "identifiable.png" in page and "starts left the physical set" in page
     again = json.loads((out / "learning.json").read_text())
     assert again == json.loads(json.dumps(doc))
     rows = again["cases"]["panda_exact"]["controllers"]
@@ -55,3 +57,13 @@ def test_the_consistent_laws_never_leave_the_physical_set_and_the_euclidean_one_
     assert mc["natural"]["runs_nonphysical"] == 0 and mc["log_cholesky"]["runs_nonphysical"] == 0
     assert mc["natural"]["nonphysical_fraction"] == 0.0 and mc["log_cholesky"]["nonphysical_fraction"] == 0.0
     assert mc["euclidean"]["runs_nonphysical"] == 2
+
+
+def test_the_study_command_refuses_runs_for_the_papers_arm(tmp_path):
+    from click.testing import CliRunner
+
+    from dualadapt.cli import main
+
+    r = CliRunner().invoke(main, ["study", "learning", "--runs", "3", "--out", str(tmp_path / "x")])
+    assert r.exit_code == 2 and "--runs counts the Panda study's Monte-Carlo starts" in r.output
+    assert not (tmp_path / "x").exists()

@@ -257,3 +257,24 @@ def test_projection_needs_a_start_inside_the_box():
     arm = da.TwoLinkArm.paper()
     with pytest.raises(ValueError, match=r"outside the projection bounds in \['alpha'\]"):
         da.dual_adaptive(arm, safeguards=da.Safeguards(bounds=([10, 0, 0, -1], [20, 5, 5, 1])))
+
+
+@pytest.mark.parametrize("period", [None, 1e-3], ids=["continuous", "sampled"])
+def test_a_sparse_state_is_every_hundredth_row_and_the_last_of_the_full_record(period):
+    """The least-squares gain (a sparse state) at every 100th row and the last, the same numbers as
+    a run that records it at every row; the other states at every row, the same run."""
+    arm = da.TwoLinkArm.paper()
+    c = da.Controller(arm.with_params(0.7 * arm.params), (da.CompositeAdaptation(gamma=10.0), da.SlidingFeedback(50.0)),
+                      lam=5.0, name="ls")
+    kw = dict(t_final=1.05, q0=[0.5, 0.5], control_period=period)
+    thin = da.simulate(da.Plant(arm), c, da.Sinusoid(2), **kw)
+    full = da.simulate(da.Plant(arm), c, da.Sinusoid(2), sparse_every=1, **kw)
+    assert set(thin.sparse_states) == {"gain", "regressor_filter"} and "gain" not in thin.states
+    assert not full.sparse_states and full.sparse_t is None
+    rows = np.r_[np.arange(0, len(full.t), 100), len(full.t) - 1]
+    np.testing.assert_array_equal(thin.sparse_t, full.t[rows])
+    for name in ("gain", "regressor_filter"):
+        np.testing.assert_array_equal(thin.sparse_states[name], full.states[name][rows])
+        np.testing.assert_array_equal(getattr(thin, name), thin.sparse_states[name])
+    np.testing.assert_array_equal(thin.a_hat, full.a_hat)
+    np.testing.assert_array_equal(thin.q, full.q)

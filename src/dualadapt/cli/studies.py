@@ -246,7 +246,7 @@ def learning_cmd(robot, out, t_final, runs, workers, overwrite):
     learning.json, learning.md, the figures and report.html.  The Panda: the Euclidean,
     log-Cholesky and natural laws (composite and gradient), with exact velocity and from a 19-bit
     encoder, and each gradient law from --runs perturbed starts; writes learning.json,
-    learning.md and identifiable.png."""
+    learning.md, identifiable.png and report.html."""
     try:
         import matplotlib  # noqa: F401
 
@@ -254,6 +254,9 @@ def learning_cmd(robot, out, t_final, runs, workers, overwrite):
         from ..learning.study import run_learning_study
     except ImportError:
         bad_input("the study draws figures: pip install 'dualadapt[plot]'")
+    ctx = click.get_current_context()
+    if robot == "paper" and ctx.get_parameter_source("runs") is not click.core.ParameterSource.DEFAULT:
+        bad_input("--runs counts the Panda study's Monte-Carlo starts: give it with --robot panda")
     if robot == "panda":
         try:
             import pinocchio  # noqa: F401
@@ -273,7 +276,7 @@ def learning_cmd(robot, out, t_final, runs, workers, overwrite):
         doc = run_panda_study(out, t_final=60.0 if t_final is None else t_final, runs=runs, workers=workers,
                               overwrite=overwrite, progress=progress)
         click.echo(format_panda_table(doc), nl=False)
-        click.echo(f"wrote {out / 'learning.json'} ({time.perf_counter() - t0:.0f} s)")
+        click.echo(f"wrote {out / 'report.html'} ({time.perf_counter() - t0:.0f} s)")
         return
     doc = run_learning_study(out, t_final=20.0 if t_final is None else t_final, workers=workers,
                              overwrite=overwrite, progress=progress)

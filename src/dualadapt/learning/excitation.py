@@ -107,9 +107,11 @@ def structural_rank(model, *, friction: bool = False, seed: int = 0) -> int:
     fn(Q, DQ, DDQ, np.require(model.constants, np.float64, "C"), 0.01, k, np.empty((n, p)), np.empty(n),
        np.empty(2), out)
     model.raise_kernel_error()
+    # columns scaled to unit norm (parameters of very different units), but a column of round-off
+    # (a parameter no motion moves, computed as 1e-17s) is a zero column, not a direction
     scale = np.linalg.norm(out, axis=0)
-    scale[scale == 0] = 1.0
-    sv = np.linalg.svd(out / scale, compute_uv=False)
+    live = scale > 1e-9 * scale.max()
+    sv = np.linalg.svd(out[:, live] / scale[live], compute_uv=False)
     return int(np.sum(sv > 1e-9 * sv[0]))
 
 

@@ -148,11 +148,11 @@ def run_panda_study(out, *, t_final: float = 60.0, runs: int = 100, mc_t_final: 
                     overwrite: bool = False, progress=None, case_names=PANDA_CASES,
                     controllers=PANDA_CONTROLLERS) -> dict:
     """Run the Panda cases and the Monte-Carlo starts, write ``out`` (``learning.json``,
-    ``learning.md`` and ``identifiable.png``; all or nothing) and return the JSON document
+    ``learning.md``, ``identifiable.png`` and ``report.html``; all or nothing) and return the JSON document
     (``case_names`` and ``controllers``: a part of the study)."""
     from .._forked import run_jobs
     from ..report.output import staged_folder
-    from .report import format_panda_table, panda_figure
+    from .report import format_panda_table, write_panda_report
 
     out = Path(out)
     cases = panda_cases()
@@ -194,5 +194,5 @@ def run_panda_study(out, *, t_final: float = 60.0, runs: int = 100, mc_t_final: 
     with staged_folder(out, overwrite=overwrite) as tmp:
         (tmp / "learning.json").write_text(json.dumps(doc, indent=1))
         (tmp / "learning.md").write_text(format_panda_table(doc))
-        panda_figure(tmp, results)
+        write_panda_report(tmp, doc, results)
     return doc

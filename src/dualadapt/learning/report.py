@@ -8,7 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["write_report", "format_table", "format_panda_table", "panda_figure", "verdicts"]
+__all__ = ["write_report", "write_panda_report", "format_table", "format_panda_table", "panda_figure", "verdicts",
+           "panda_verdicts"]
 
 _LABELS = {
     "slotine_li": "Slotine-Li (gradient)",
@@ -198,27 +199,91 @@ def verdicts(doc: dict) -> list[str]:
     return out
 
 
+def _html_tables(markdown: str) -> str:
+    """The Markdown tables of ``markdown`` as HTML tables (other lines as paragraphs)."""
+    out, rows = [], []
+
+    def flush():
+        if rows:
+            head = [c.strip() for c in rows[0].strip("|").split("|")]
+            body = [[c.strip() for c in r.strip("|").split("|")] for r in rows[2:]]
+            out.append("<table><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in head) + "</tr>"
+                       + "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>" for r in body)
+                       + "</table>")
+            rows.clear()
+
+    for line in markdown.splitlines():
+        if line.startswith("|"):
+            rows.append(line)
+            continue
+        flush()
+        if line.strip():
+            out.append(f"<p>{html.escape(line)}</p>")
+    flush()
+    return "\n".join(out)
+
+
+def _page(title: str, intro: str, said: list[str], figures, tables: str, closing: str) -> str:
+    return f"""<!doctype html><html><head><meta charset="utf-8"><title>dualadapt: {html.escape(title)}</title>
+<style>body{{font-family:sans-serif;max-width:1000px;margin:2em auto;line-height:1.4}}
+table{{border-collapse:collapse;font-size:0.85em;margin-bottom:1em}}td,th{{border:1px solid #ccc;padding:3px 6px}}
+img{{max-width:100%}}figcaption{{font-size:0.9em;color:#444}}</style></head><body>
+<h1>{html.escape(title)}</h1>
+<p>{intro}</p>
+<h2>What the numbers say</h2><ul>{''.join(f'<li>{html.escape(v)}</li>' for v in said)}</ul>
+{''.join(f'<figure><img src="{f}" alt="{html.escape(cap)}"><figcaption>{html.escape(cap)}</figcaption></figure>'
+         for f, cap in figures)}
+<h2>Metrics</h2>{tables}
+<p>{closing}</p></body></html>
+"""
+
+
 def write_report(tmp: Path, doc: dict, runs: dict) -> None:
     """``report.html`` and its figures in ``tmp``."""
     figures = _figures(tmp, runs)
-    rows = format_table(doc).splitlines()
-    head = [c.strip() for c in rows[0].strip("|").split("|")]
-    body = [[c.strip() for c in r.strip("|").split("|")] for r in rows[2:]]
-    table = ("<table><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in head) + "</tr>"
-             + "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>" for r in body)
-             + "</table>")
     kappa = doc["condition_number"]
-    page = f"""<!doctype html><html><head><meta charset="utf-8"><title>dualadapt: learning study</title>
-<style>body{{font-family:sans-serif;max-width:1000px;margin:2em auto;line-height:1.4}}
-table{{border-collapse:collapse;font-size:0.85em}}td,th{{border:1px solid #ccc;padding:3px 6px}}
-img{{max-width:100%}}figcaption{{font-size:0.9em;color:#444}}</style></head><body>
-<h1>Learning study: estimates that converge, friction that is learnt</h1>
-<p>The paper's arm, {doc['t_final']:g} s per run, every controller from a 0.7-scaled model. Condition number of
-the stacked regressor: sin t {kappa['sin']:.3g}, the exciting reference {kappa['exciting']:.3g}.</p>
-<h2>What the numbers say</h2><ul>{''.join(f'<li>{html.escape(v)}</li>' for v in verdicts(doc))}</ul>
-{''.join(f'<figure><img src="{f}" alt="{html.escape(cap)}"><figcaption>{html.escape(cap)}</figcaption></figure>'
-         for f, cap in figures)}
-<h2>Metrics</h2>{table}
-<p>learning.json holds these numbers; docs/beyond-the-paper.md explains them.</p></body></html>
-"""
+    intro = (f"The paper's arm, {doc['t_final']:g} s per run, every controller from a 0.7-scaled model. Condition "
+             f"number of the stacked regressor: sin t {kappa['sin']:.3g}, the exciting reference "
+             f"{kappa['exciting']:.3g}.")
+    page = _page("Learning study: estimates that converge, friction that is learnt", intro, verdicts(doc), figures,
+                 _html_tables(format_table(doc)), "learning.json holds these numbers; docs/beyond-the-paper.md "
+                 "explains them.")
+    (tmp / "report.html").write_text(page, encoding="utf-8")
+
+
+def panda_verdicts(doc: dict) -> list[str]:
+    """Plain sentences read off the Panda study's numbers: who learns the identifiable part, who
+    keeps the bodies physical."""
+    out = []
+    for cn, case in doc["cases"].items():
+        ok = {k: r for k, r in case["controllers"].items() if r["status"] == "ok"}
+        if not ok:
+            out.append(f"{cn}: every controller diverged.")
+            continue
+        best = min(ok, key=lambda k: ok[k]["param_error_identifiable_final"])
+        physical = {k: r for k, r in ok.items() if r["nonphysical_fraction"] == 0.0}
+        line = (f"{cn}: the identifiable parameters are learnt best by {best} "
+                f"({ok[best]['param_error_identifiable_final']:.2e}, "
+                + ("every sample physical)" if best in physical else
+                   f"{ok[best]['nonphysical_fraction']:.1%} of the samples non-physical)"))
+        if physical and best not in physical:
+            bp = min(physical, key=lambda k: physical[k]["param_error_identifiable_final"])
+            err = physical[bp]["param_error_identifiable_final"]
+            line += f"; among the laws that stay physical, by {bp} ({err:.2e})"
+        out.append(line + ".")
+    for law, m in doc["montecarlo"].items():
+        out.append(f"Monte-Carlo, the {law} gradient law: {m['runs_nonphysical']} of {m['runs']} starts left the "
+                   f"physical set.")
+    return out
+
+
+def write_panda_report(tmp: Path, doc: dict, results: dict) -> None:
+    """``identifiable.png`` and ``report.html`` of the Panda study in ``tmp``."""
+    panda_figure(tmp, results)
+    figures = [("identifiable.png", "error in the identifiable directions against time, per law")]
+    intro = (f"The Panda (panda-gaz), {doc['t_final']:g} s per run, every body of the start moved by up to "
+             f"{doc['start_spread']:.0%}; the non-physical fraction is of every {doc['record_every']}th step.")
+    page = _page("Panda learning study: laws that keep every body physical", intro, panda_verdicts(doc), figures,
+                 _html_tables(format_panda_table(doc)), "learning.json holds these numbers; docs/beyond-the-paper.md "
+                 "explains them.")
     (tmp / "report.html").write_text(page, encoding="utf-8")
