@@ -14,13 +14,18 @@ import numpy as np
 from ._jit import helper
 from .metrics import step_accumulators
 
-__all__ = ["Record", "state_status", "measure", "hold_one_sample", "record_state", "sparse_rows"]
+__all__ = ["Record", "state_status", "measure", "hold_one_sample", "record_state", "record_meta", "sparse_record"]
 
 
 class Record(NamedTuple):
     """Time-major arrays the loop fills, a row every ``every[0]``-th step; where that is more than
     one, ``acc`` and ``clock`` accumulate the metrics over every step
-    (:func:`dualadapt.metrics.accumulate_step`)."""
+    (:func:`dualadapt.metrics.accumulate_step`).
+
+    ``every`` is ``[every]``, or with sparse states ``[every, sparse_every, i_1, ..., i_s]``: the
+    state's entries ``i`` (ascending) are then kept out of ``x``, whose rows hold the others in
+    order, and go into ``xs`` at every ``sparse_every``-th row and the last.  (Twelve fields: a
+    thirteenth slows the compiled loops by a third.)"""
 
     x: np.ndarray
     q_d: np.ndarray
@@ -33,57 +38,67 @@ class Record(NamedTuple):
     every: np.ndarray
     acc: np.ndarray
     clock: np.ndarray
-    #: the entries of the state recorded at every row (``x`` holds them), and the sparse ones
-    #: (``xs`` holds them at every ``sparse_every[0]``-th row and the last)
-    dense: np.ndarray
-    sparse: np.ndarray
     xs: np.ndarray
-    sparse_every: np.ndarray
 
     def series(self) -> tuple:
         """The time-major arrays (a row each recorded step)."""
         return self[:8]
 
     @staticmethod
-    def allocate(steps: int, n: int, nx: int, every: int = 1, step: float = 1.0, dense=None, sparse=None,
+    def allocate(steps: int, n: int, nx: int, every: int = 1, step: float = 1.0, sparse=None,
                  sparse_every: int = 1) -> "Record":
         """For a run of ``steps`` steps of ``step`` (a multiple of ``every``), the state's entries
-        ``dense`` at every row (default all) and ``sparse`` at every ``sparse_every``-th."""
+        ``sparse`` (ascending indices) at every ``sparse_every``-th row and the last, the others at
+        every row."""
         rows = steps // every + 1
         z = lambda: np.empty((rows, n))  # noqa: E731
         acc, clock = step_accumulators(n, step, steps * step)
-        dense = np.arange(nx, dtype=np.int64) if dense is None else np.asarray(dense, dtype=np.int64)
         sparse = np.zeros(0, dtype=np.int64) if sparse is None else np.asarray(sparse, dtype=np.int64)
-        return Record(np.empty((rows, dense.shape[0])), z(), z(), z(), z(), z(), z(), z(),
-                      np.array([every], dtype=np.int64), acc, clock, dense, sparse,
-                      np.empty((sparse_rows(rows, sparse_every) if sparse.size else 0, sparse.shape[0])),
-                      np.array([sparse_every], dtype=np.int64))
+        return Record(np.empty((rows, nx - sparse.shape[0])), z(), z(), z(), z(), z(), z(), z(),
+                      record_meta(every, sparse, sparse_every), acc, clock, sparse_record(rows, sparse, sparse_every))
 
 
-def sparse_rows(rows: int, every: int) -> int:
-    """Rows of a sparse record of ``rows`` rows: every ``every``-th and the last."""
+def record_meta(every: int, sparse, sparse_every: int) -> np.ndarray:
+    """``Record.every``: ``[every]``, or ``[every, sparse_every, sparse indices...]``."""
+    sparse = np.asarray(sparse, dtype=np.int64)
+    if not sparse.size:
+        return np.array([every], dtype=np.int64)
+    return np.concatenate([[every, sparse_every], np.sort(sparse)]).astype(np.int64)
+
+
+def sparse_record(rows: int, sparse, sparse_every: int) -> np.ndarray:
+    """``Record.xs`` for ``rows`` rows: every ``sparse_every``-th and the last."""
+    ns = len(sparse)
+    if not ns:
+        return np.empty((0, 0))
     last = rows - 1
-    return last // every + 1 + (1 if last % every else 0)
+    return np.empty((last // sparse_every + 1 + (1 if last % sparse_every else 0), ns))
 
 
 @helper
 def record_state(k, x, R):
-    """Row ``k``'s state: the dense entries into ``R.x[k]``, the sparse ones into their row of
-    ``R.xs`` where ``k`` is a multiple of ``R.sparse_every`` or the last row."""
-    Rx, dense, sparse = R.x, R.dense, R.sparse
-    if dense.shape[0] == x.shape[0]:
+    """Row ``k``'s state: the dense entries into ``R.x[k]``, the sparse ones (``R.every[2:]``) into
+    their row of ``R.xs`` where ``k`` is a multiple of ``R.every[1]`` or the last row."""
+    Rx, meta = R.x, R.every
+    if meta.shape[0] == 1:
         for j in range(x.shape[0]):
             Rx[k, j] = x[j]
-    else:
-        for j in range(dense.shape[0]):
-            Rx[k, j] = x[dense[j]]
-    if sparse.shape[0] > 0:
-        every = R.sparse_every[0]
-        last = Rx.shape[0] - 1
-        if k % every == 0 or k == last:
-            row = k // every if k % every == 0 else R.xs.shape[0] - 1
-            for j in range(sparse.shape[0]):
-                R.xs[row, j] = x[sparse[j]]
+        return
+    ns = meta.shape[0] - 2
+    p = 0
+    c = 0
+    for j in range(x.shape[0]):
+        if p < ns and meta[2 + p] == j:
+            p += 1
+        else:
+            Rx[k, c] = x[j]
+            c += 1
+    every = meta[1]
+    last = Rx.shape[0] - 1
+    if k % every == 0 or k == last:
+        row = k // every if k % every == 0 else R.xs.shape[0] - 1
+        for p in range(ns):
+            R.xs[row, p] = x[meta[2 + p]]
 
 
 @helper

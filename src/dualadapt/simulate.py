@@ -387,7 +387,7 @@ def simulate(
     if len(members) > 1:
         law = chosen(law, index)
     if not sampled:
-        rec = Record.allocate(nsteps, n, x0.shape[0], record_every, dt, *layout.recorded(sparse_every > 1),
+        rec = Record.allocate(nsteps, n, x0.shape[0], record_every, dt, layout.recorded(sparse_every > 1)[1],
                               sparse_every)
         loop = instantiate(simulate_loop, bindings, compiled)
         code, rows = loop(x0.copy(), 0.0, dt, nsteps, divergence_bound, pdata, reference.data, law,
@@ -401,7 +401,7 @@ def simulate(
             np.zeros(controller.n_states),
         )
         rec = Record.allocate(nsamples, n, x0.shape[0], record_every, control_period,
-                              *layout.recorded(sparse_every > 1), sparse_every)
+                              layout.recorded(sparse_every > 1)[1], sparse_every)
         loop = instantiate(sampled_loop, bindings, compiled)
         code, rows = loop(x0.copy(), 0.0, dt, nsub, nsamples, divergence_bound, pdata, reference.data,
                           law, work, pwork, np.zeros((6, x0.shape[0])), rec, sdata)

@@ -212,7 +212,7 @@ def exciting_reference(model, *, limits: ExcitationLimits = ExcitationLimits(), 
         return math.log(k) if math.isfinite(k) else 50.0
 
     rng = np.random.default_rng(seed)
-    best = None
+    best = fallback = None
     for _ in range(max(1, int(starts))):
         x0 = rng.normal(size=2 * n * harmonics)
         x0 *= 0.5 / max(1e-9, np.max(1 - margins(x0) + 1e-9))  # start well inside the limits
@@ -220,10 +220,20 @@ def exciting_reference(model, *, limits: ExcitationLimits = ExcitationLimits(), 
                        options={"maxiter": 200, "ftol": 1e-6})
         x = res.x
         if np.min(margins(x)) < -1e-6:
+            # SLSQP ended outside the limits (on a 7-joint arm it may): scaled back inside (the
+            # limits are linear in the scale), a fallback should no start end inside
+            qs, vs, acs = coefficient_sums(x)
+            use = np.max(np.concatenate([qs / q_range, vs / dq_max, acs / ddq_max]))
+            if np.isfinite(use) and use > 0:
+                x = x * ((1 - 1e-9) / use)
+                value = cost(x)
+                if fallback is None or value < fallback[0]:
+                    fallback = (value, x)
             continue
         value = cost(x)
         if best is None or value < best[0]:
             best = (value, x)
+    best = best or fallback
     if best is None:
         shown = lambda x: f"{x[0]:g}" if np.all(x == x[0]) else "[" + ", ".join(f"{v:g}" for v in x) + "]"  # noqa: E731
         raise ValueError(f"no exciting reference found within the limits (|q - centre| <= {shown(q_range)} rad, "

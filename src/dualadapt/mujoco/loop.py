@@ -28,7 +28,7 @@ import numpy as np
 from .._jit import higher_order, instantiate, jit_enabled, unbound
 from ..controllers.law import LawWork, controller_step, law_views, pack_law, work_views
 from ..friction.model import flat_kernel
-from ..loop_parts import Record, hold_one_sample, measure, sparse_rows, state_status
+from ..loop_parts import Record, hold_one_sample, measure, record_meta, sparse_record, state_status
 from ..metrics import accumulate_step, step_accumulators
 from ..plant import event_row
 from ..result import SimulationResult, Status
@@ -207,11 +207,10 @@ def simulate_mujoco(plant, controller, reference, *, nsub: int, nsamples: int, d
     nd = dense.shape[0]
     REC = np.empty((nsamples // every + 1, nd + 7 * n))
     SCRATCH = np.empty((1, REC.shape[1]))  # (the samples that are not recorded)
-    XS = np.empty((sparse_rows(REC.shape[0], sparse_every) if sparse.size else 0, sparse.shape[0]))
+    XS = sparse_record(REC.shape[0], sparse, sparse_every)
     cols = [slice(0, nd)] + [slice(nd + i * n, nd + (i + 1) * n) for i in range(7)]
     acc, clock = step_accumulators(n, period, nsamples * period)
-    rec = Record(*(REC[:, c] for c in cols), np.array([every], dtype=np.int64), acc, clock, dense, sparse, XS,
-                 np.array([sparse_every], dtype=np.int64))
+    rec = Record(*(REC[:, c] for c in cols), record_meta(every, sparse, sparse_every), acc, clock, XS)
     flags = np.array([velocity_mode, int(bool(delay)), int(exact)], dtype=np.int64)
     engine = engine_addresses(m, d, exact and compiled)
     compiled_steps = engine[0] != 0
