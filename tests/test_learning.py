@@ -32,7 +32,7 @@ def test_the_papers_controller_made_to_learn_on_the_papers_study(sin_friction):
     assert sin_friction["dual"]["param_error_final"] >= 0.10
     # adaptation that learns does not cost tracking here: it tracks better than the gradient law
     assert max(learner["rms_error_second_half"]) < max(grad["rms_error_second_half"])
-    # it predicts the torque of the 5 s after the run to 0.05 %, the gradient law to 6 %; both leave
+    # it predicts the torque of the 5 s after the run to 0.03 %, the gradient law to 6 %; both leave
     # the admissible set (an inertia matrix positive definite at every q) while they learn fast,
     # the gradient law for 17 % of the run
     assert learner["torque_prediction_error"] < 1e-3 and 0.03 < grad["torque_prediction_error"] < 0.1

@@ -198,10 +198,16 @@ def identifiable_error(model, reference: Trajectory, t_final: float, a_hat: np.n
     ``[0, t_final]``: the rigid-body torque the estimate mispredicts along the motion it learnt on,
     blind to the directions that motion does not excite (where :math:`\lVert\hat a - a\rVert`
     counts them)."""
+    Y = reference_regressor(model, reference, t_final, points)
+    return float(np.linalg.norm(Y @ (a_hat - a)) / np.linalg.norm(Y @ a))
+
+
+def reference_regressor(model, reference: Trajectory, t_final: float, points: int) -> np.ndarray:
+    """:math:`\\bar Y`: :math:`Y(q_d, \\dot q_d, \\dot q_d, \\ddot q_d)` stacked over ``points``
+    times of ``[0, t_final]``, ``(n points, p)``."""
     t = np.linspace(0.0, t_final, points)
     q, dq, ddq = reference.sample(t)
-    Y = np.concatenate([model.regressor(q[k], dq[k], dq[k], ddq[k])[0] for k in range(points)])
-    return float(np.linalg.norm(Y @ (a_hat - a)) / np.linalg.norm(Y @ a))
+    return np.concatenate([model.regressor(q[k], dq[k], dq[k], ddq[k])[0] for k in range(points)])
 
 
 def nonphysical_rows(a_hat: np.ndarray, param_names=None) -> np.ndarray:
@@ -220,7 +226,7 @@ def nonphysical_rows(a_hat: np.ndarray, param_names=None) -> np.ndarray:
 
 
 def torque_prediction_error(case, c: Controller, res, t_final: float, a: np.ndarray, horizon: float = 5.0,
-                            points: int = 501) -> float:
+                            points: int = 201) -> float:
     r"""The relative error of the torque the final estimate predicts over the ``horizon`` seconds
     of the reference after the run (a stretch it did not learn on),
     :math:`\lVert \hat\tau - \tau\rVert / \lVert\tau\rVert` stacked over ``points`` times: the rigid
@@ -262,12 +268,17 @@ def learning_metrics(case, c: Controller, res, t_final: float, friction_truth=No
     half = res.t >= t_final / 2
     friction = res.states["friction_hat"][-1] if "friction_hat" in res.states else None
     rows = np.arange(0, len(res.t), step)
-    ident = [identifiable_error(case.plant.model, case.reference, t_final, res.a_hat[k], in_force[k], points=201)
-             for k in rows[:: max(1, len(rows) // 40)]]
+    rows = rows[:: max(1, len(rows) // 40)]
+    # the stacked regressor once: the final error on its 2001 times, every row's on every 10th
+    Y = reference_regressor(case.plant.model, case.reference, t_final, 2001)
+    n = case.plant.model.n_joints
+    Y10 = Y.reshape(2001, n, -1)[::10].reshape(-1, Y.shape[1])
+    ident = (np.linalg.norm(Y10 @ (res.a_hat[rows] - in_force[rows]).T, axis=0)
+             / np.linalg.norm(Y10 @ in_force[rows].T, axis=0)).tolist()
     return dict(
         out,
         param_error_final=float(err[-1]),
-        param_error_identifiable_final=identifiable_error(case.plant.model, case.reference, t_final, res.a_hat[-1], a),
+        param_error_identifiable_final=float(np.linalg.norm(Y @ (res.a_hat[-1] - a)) / np.linalg.norm(Y @ a)),
         param_bias=[None if ai == 0 else float((ah - ai) / abs(ai)) for ah, ai in zip(res.a_hat[-1], a)],
         nonphysical_fraction=float(nonphysical_rows(res.a_hat, res.param_names).mean()),
         torque_prediction_error=torque_prediction_error(case, c, res, t_final, a),
@@ -279,7 +290,7 @@ def learning_metrics(case, c: Controller, res, t_final: float, friction_truth=No
         friction_curve_rms_error=(None if curve is None else np.sqrt(np.mean((curve - truth) ** 2, axis=0)).tolist()),
         rms_error_second_half=np.sqrt(np.mean(res.e[half] ** 2, axis=0)).tolist(),
         curve=None if curve is None else {"v": v.tolist(), "learnt": curve.tolist(), "true": truth.tolist()},
-        identifiable={"t": res.t[rows[:: max(1, len(rows) // 40)]].tolist(), "error": ident},
+        identifiable={"t": res.t[rows].tolist(), "error": ident},
     )
 
 
