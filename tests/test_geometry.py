@@ -163,6 +163,16 @@ def test_every_sample_of_a_consistent_law_is_physical_and_it_tracks(panda, kind,
     if kind == "composite":
         fv = r.friction_hat[-1][:, 0]
         assert np.all(np.abs(fv) > 0.01)  # the columns moved from zero
+    # the torque the kernel applied is the Euclidean law's at the reported estimate pi(theta):
+    # the kernel's own body parameters are NumPy's
+    euclid = dict(options, gain="constant") if kind == "composite" else dict(options)
+    twin = da.Controller(start, (_term(kind, "euclidean", euclid, friction=kind == "composite"),
+                                 SlidingFeedback(kd=10.0)), lam=5.0, name="twin")
+    for k in (700, 2000):
+        state = twin.initial_state().replace(a_hat=r.a_hat[k], **(
+            {"friction_hat": r.friction_hat[k]} if kind == "composite" else {}))
+        out = twin.output(r.q[k], r.dq[k], state, r.q_d[k], r.dq_d[k], r.ddq_d[k])
+        np.testing.assert_allclose(out.tau, r.tau[k], rtol=1e-9, atol=1e-9)
 
 
 def test_the_c_step_of_a_consistent_law_is_its_python_step_to_the_bit(panda):

@@ -561,9 +561,12 @@ def test_a_sparse_state_is_recorded_sparsely_with_mujoco_as_the_plant_too():
     arm = da.TwoLinkArm.paper()
     c = da.Controller(arm.with_params(0.7 * arm.params), (da.CompositeAdaptation(gamma=10.0), da.SlidingFeedback(50.0)),
                       lam=5.0, name="ls")
-    kw = dict(t_final=1.0, dt=sc.dt, q0=sc.q0, control_period=sc.control_period)
+    kw = dict(t_final=1.05, dt=sc.dt, q0=sc.q0, control_period=sc.control_period)
     thin = da.simulate(sc.plant, c, sc.reference, **kw)
     full = da.simulate(sc.plant, c, sc.reference, sparse_every=1, **kw)
     assert thin.ok and set(thin.sparse_states) == {"gain", "regressor_filter"}
-    np.testing.assert_array_equal(thin.gain, full.gain[::100])
+    rows = np.r_[np.arange(0, len(full.t), 100), len(full.t) - 1]  # (the last is not a multiple of 100)
+    assert (len(full.t) - 1) % 100
+    np.testing.assert_array_equal(thin.sparse_t, full.t[rows])
+    np.testing.assert_array_equal(thin.gain, full.gain[rows])
     np.testing.assert_array_equal(thin.a_hat, full.a_hat)

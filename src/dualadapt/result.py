@@ -102,7 +102,9 @@ class SimulationResult:
     #: step in the loop (:func:`dualadapt.metrics.metrics_from_steps`)
     step_metrics: tuple | None = None
     #: the controller's sparse states (:attr:`~dualadapt.layout.StateSpec.sparse`) by name, at
-    #: the times ``sparse_t`` (every ``sparse_every``-th row and the last)
+    #: the times ``sparse_t`` (every ``sparse_every``-th row and the last; a run that diverged or
+    #: was stopped ends at the last such multiple before): their row ``k`` is at ``sparse_t[k]``,
+    #: not ``t[k]``
     sparse_states: dict = field(default_factory=dict)
     sparse_t: np.ndarray | None = None
 

@@ -187,7 +187,8 @@ class Scenario:
                 lines.append(f"  sensor: {sn.describe()} (seed {sn.seed})")
         for c in self.controllers:
             lines.append("  " + c.describe())
-            lines.append(("    model a_hat(0): " if c.has_state("a_hat") else "    fixed model: ")
+            adapts = c.has_state("a_hat") or c.has_state("log_cholesky")
+            lines.append(("    model a_hat(0): " if adapts else "    fixed model: ")
                          + ", ".join(f"{k}={v:.6g}" for k, v in zip(c.model.param_names, c.model.params)))
         lines += [f"  note: {n}" for n in self.notes]
         return "\n".join(lines)

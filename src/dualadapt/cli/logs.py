@@ -163,6 +163,10 @@ def replay_cmd(robot, log_path, controller, friction, held_out, lamf, initial_ga
         initial = c.model.params
         term = c.term(CompositeAdaptation)
         if term is not None:
+            if term.geometry != "euclidean":
+                bad_input(f"--controller {controller}: its composite term moves the estimate by the {term.geometry} "
+                          f"law; replay runs the Euclidean least squares with its own log-Cholesky retraction: "
+                          f"give a controller with geometry = 'euclidean' (or none)")
             if not term.weight > 0:
                 bad_input(f"--controller {controller}: its composite term has weight 0 (no prediction error): "
                           f"there is no online estimator to replay")

@@ -271,7 +271,12 @@ def learning_cmd(robot, out, t_final, runs, workers, overwrite):
     progress = lambda msg: click.echo(msg, err=True)  # noqa: E731
     workers = workers or available_cpus()
     if robot == "panda":
-        from ..learning.panda import run_panda_study
+        from ..learning.panda import RECORD_EVERY, run_panda_study
+
+        stretches = None if t_final is None else t_final / (RECORD_EVERY * 1e-3)
+        if stretches is not None and abs(stretches - round(stretches)) > 1e-9:
+            bad_input(f"--t-final {t_final:g}: the Panda study records every {RECORD_EVERY} steps of 1 ms, so its "
+                      f"runs last a whole number of {RECORD_EVERY * 1e-3:g} s")
 
         doc = run_panda_study(out, t_final=60.0 if t_final is None else t_final, runs=runs, workers=workers,
                               overwrite=overwrite, progress=progress)

@@ -93,8 +93,9 @@ class LoweredTerm:
         their declared initial value.  Python, called once.
     reports : callable, optional
         ``reports(states) -> {name: (values, labels)}``: what its states stand for, computed from
-        the recorded rows of every state (``states``, by name, time-major) and added to a result
-        beside them (the physical parameters ``a_hat`` of a log-Cholesky estimate).  Python,
+        the recorded rows of the controller's states that are recorded at every row (``states``,
+        by name, time-major; not the sparse ones) and added to a result beside them (the physical
+        parameters ``a_hat`` of a log-Cholesky estimate).  Python,
         called once a run.
     """
 

@@ -47,6 +47,10 @@ from ..trajectories import SumOfSines, Trajectory
 __all__ = ["stacked_regressor", "condition_number", "structural_rank", "exciting_reference", "fourier_reference",
            "ExcitationLimits"]
 
+#: a reference whose condition number is above this excites nothing worth the name (its weakest
+#: direction a millionth of its strongest): a start scaled back into the limits is kept only below it
+UNEXCITING = 1e6
+
 REGRESSOR = unbound("REGRESSOR")
 N_JOINTS = unbound("N_JOINTS")
 N_PARAMS = unbound("N_PARAMS")
@@ -227,7 +231,7 @@ def exciting_reference(model, *, limits: ExcitationLimits = ExcitationLimits(), 
             if np.isfinite(use) and use > 0:
                 x = x * ((1 - 1e-9) / use)
                 value = cost(x)
-                if fallback is None or value < fallback[0]:
+                if value < math.log(UNEXCITING) and (fallback is None or value < fallback[0]):
                     fallback = (value, x)
             continue
         value = cost(x)

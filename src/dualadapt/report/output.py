@@ -141,7 +141,7 @@ def run_size_estimate(scenario: Scenario, names, *, figures: bool = True, series
     """Bytes a ``run`` of the controllers ``names`` writes, about: the time series (a row a step
     or control sample; ``_BYTES_A_VALUE`` a value in the ``series`` format) and, with figures,
     ~0.3 MB a figure."""
-    rows, cols = _rows_and_columns(scenario, names)
+    rows, cols = _rows_and_columns(scenario, names, written=True)
     return rows * sum(cols) * _BYTES_A_VALUE[series] + (len(names) * 7 + 3) * 300_000 * bool(figures)
 
 
@@ -150,19 +150,20 @@ def folder_size(folder) -> int:
     return sum(p.stat().st_size for p in Path(folder).rglob("*") if p.is_file())
 
 
-def _rows_and_columns(scenario: Scenario, names):
+def _rows_and_columns(scenario: Scenario, names, written: bool = False):
     rows = int(round(scenario.t_final / scenario.record_step)) + 1
     n = scenario.plant.n_joints
     plant_states = sum(spec.size for spec in scenario.plant.state_specs)
-    return rows, [1 + 9 * n + _recorded_states(scenario.controller(name)) + plant_states for name in names]
+    return rows, [1 + 9 * n + _recorded_states(scenario.controller(name), written) + plant_states for name in names]
 
 
-def _recorded_states(c) -> float:
+def _recorded_states(c, written: bool = False) -> float:
     """Values a row of a run records of the controller's states, on average: the sparse ones at
-    one row in :data:`~dualadapt.layout.SPARSE_EVERY`, and what its terms report beside them."""
+    one row in :data:`~dualadapt.layout.SPARSE_EVERY` (none in the files: only ``result.sparse_states``
+    holds them), and what its terms report beside them."""
     sparse = sum(s.size for s in c.state_specs if s.sparse)
     reported = sum(c.model.n_params for lt in c.lowered if lt.reports is not None)
-    return c.n_states - sparse + sparse / SPARSE_EVERY + reported
+    return c.n_states - sparse + (0.0 if written else sparse / SPARSE_EVERY) + reported
 
 
 #: bytes a ``run`` holds per recorded value (8, about 3.2 times over) and for the process itself
