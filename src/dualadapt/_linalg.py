@@ -157,6 +157,16 @@ def matvec_add(M, x, alpha, out, rows=-1, cols=-1):
         out[i] += alpha * acc
 
 
+@helper(inline=True)
+def max_abs(v, n):
+    """:math:`\\max_{i < n} |v_i|` (0 for ``n = 0``): a dead zone's test of ``s``."""
+    out = 0.0
+    for i in range(n):
+        if abs(v[i]) > out:
+            out = abs(v[i])
+    return out
+
+
 @helper
 def all_finite(a):
     """True if every entry of the 1-D array ``a`` is finite."""

@@ -84,6 +84,8 @@ from ..term import LoweredTerm, Term, format_gain, register_term
 from .friction_regressor import FrictionRegressor, FrictionRegressorSpec, friction_columns
 from .geometry import (
     BODY_PARAMETERS,
+    LOG_CHOLESKY,
+    NATURAL,
     body_params,
     geometry_code,
     log_cholesky_jacobian,
@@ -436,7 +438,7 @@ class CompositeAdaptation(Term):
             raise TypeError(f"CompositeAdaptation.friction must be a FrictionRegressor, got "
                             f"{type(self.friction).__name__}")
         law = geometry_code(self.geometry, "CompositeAdaptation")
-        natural, log_cholesky = law == 1, law == 2
+        natural, log_cholesky = law == NATURAL, law == LOG_CHOLESKY
         if law and self.bounds is not None:
             raise ValueError(f"CompositeAdaptation: geometry = {self.geometry!r} keeps every body physical by itself; "
                              "bounds belong to the Euclidean law (leave them out)")
@@ -452,7 +454,7 @@ class CompositeAdaptation(Term):
         body_gamma = None
         if natural:
             body_gamma = consistent_gain(self.geometry, self.gamma, model)
-            gamma = np.diag(np.repeat(body_gamma[:, 0], 10))  # (what the report shows; the law uses body_gamma)
+            gamma = np.diag(np.repeat(body_gamma[:, 0], BODY_PARAMETERS))  # (P0's block; the law reads body_gamma)
         elif log_cholesky:
             gamma = consistent_gain(self.geometry, self.gamma, model)
         else:
@@ -515,7 +517,7 @@ class CompositeAdaptation(Term):
                    **({"gt": (m,), **({"Wt": (n, m)} if least_squares else {})} if log_cholesky else {})}
         values = {"gamma": gamma, "filter": lamf, "weight": kappa, "gain": self.gain, "forgetting": lam0,
                   "gain_bound": k0, "columns": k, "initial_gain": P0, "normalisation": nu,
-                  "reset_threshold": rho, "geometry": self.geometry}
+                  "reset_threshold": rho, "geometry": self.geometry, "body_gamma": body_gamma}
         kernel, finish = (bound_template(f, LEAST_SQUARES=int(least_squares), COLUMNS=int(k),
                                          NORMALISED=int(nu > 0), RESETTING=int(rho is not None),
                                          NATURAL_LAW=int(natural), LOG_CHOLESKY_LAW=int(log_cholesky),
@@ -544,7 +546,7 @@ class CompositeAdaptation(Term):
         extra = (f", normalised (nu = {v['normalisation']:g})" if v["normalisation"] > 0 else "") + (
             f", gain re-opened above {v['reset_threshold']:g} relative error" if v["reset_threshold"] else "")
         if self.geometry != "euclidean":
-            law = (f"natural law, gamma = {format_gain(np.diag(v['gamma'])[::10])} a body" if self.geometry == "natural"
+            law = (f"natural law, gamma = {format_gain(v['body_gamma'][:, 0])} a body" if self.geometry == "natural"
                    else f"log-Cholesky {law}")
             return (f"composite adaptation Y a^ + y0{fr}, physically consistent ({law}; "
                     f"{'' if self.geometry == 'natural' else 'Gamma_theta = ' + format_gain(v['gamma']) + ', '}"

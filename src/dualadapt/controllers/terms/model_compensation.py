@@ -37,7 +37,7 @@ import numpy as np
 from pydantic import BaseModel, Field
 
 from ..._jit import bound_template, higher_order, unbound
-from ..._linalg import matvec_add
+from ..._linalg import matvec_add, max_abs
 from ..._schema import Gain, strict_config
 from ..._validate import as_gain_matrix, as_nonnegative, is_diagonal
 from ...layout import StateSpec
@@ -85,11 +85,7 @@ def _adaptive_model(S, d, z, dz, w, tau, fhat):
     for i in range(n):
         tau[i] += y0[i]
     matvec_add(Y, a, 1.0, tau, n, p)
-    s_max = 0.0
-    for i in range(n):
-        if abs(s[i]) > s_max:
-            s_max = abs(s[i])
-    if s_max >= d.dead_zone:
+    if max_abs(s, n) >= d.dead_zone:
         # g = Y^T s + sigma a^;  da = -Gamma g
         sigma = d.sigma
         for j in range(p):
@@ -149,11 +145,7 @@ def _consistent_model(S, d, z, dz, w, tau, fhat):
     for i in range(n):
         tau[i] += y0[i]
     matvec_add(Y, a, 1.0, tau, n, p)
-    s_max = 0.0
-    for i in range(n):
-        if abs(s[i]) > s_max:
-            s_max = abs(s[i])
-    if s_max >= d.dead_zone:
+    if max_abs(s, n) >= d.dead_zone:
         for j in range(p):
             acc = 0.0
             for i in range(n):
